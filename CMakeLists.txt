@@ -1,0 +1,38 @@
+cmake_minimum_required(VERSION 3.25)
+project(haustra VERSION 0.1.0 LANGUAGES CXX)
+
+# Everything comes from Debian 12 packages (see deploy/install.sh).
+option(HAUSTRA_BUILD_TESTS "Build the unit tests and benchmarks" ON)
+option(HAUSTRA_BUILD_SERVICE "Build proto/, server/ and the network parts of client/" ON)
+
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE RelWithDebInfo CACHE STRING "Build type" FORCE)
+endif()
+
+find_package(OpenCV 4.6 REQUIRED COMPONENTS core imgproc imgcodecs video videoio calib3d optflow)
+find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+find_package(absl CONFIG REQUIRED)
+find_package(nlohmann_json 3.11 CONFIG REQUIRED)
+find_package(CLI11 CONFIG REQUIRED)
+
+# Per-target defaults: C++20 and warnings. Applied to each of our targets, never globally.
+function(haustra_target_defaults target)
+  target_compile_features(${target} PUBLIC cxx_std_20)
+  set_target_properties(${target} PROPERTIES CXX_EXTENSIONS OFF)
+  target_compile_options(${target} PRIVATE -Wall -Wextra -Wno-unused-parameter)
+endfunction()
+
+# Eigen and OpenCV as SYSTEM includes: GCC 12 false positives inside Eigen::umeyama.
+set_target_properties(Eigen3::Eigen PROPERTIES SYSTEM TRUE)
+
+add_subdirectory(core)
+if(HAUSTRA_BUILD_SERVICE)
+  add_subdirectory(proto)
+  add_subdirectory(server)
+endif()
+add_subdirectory(client)
+
+if(HAUSTRA_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()

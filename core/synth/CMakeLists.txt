@@ -1,0 +1,4 @@
+add_library(haustra_synth phantom.cc)
+add_library(haustra::synth ALIAS haustra_synth)
+haustra_target_defaults(haustra_synth)
+target_link_libraries(haustra_synth PUBLIC haustra::core haustra::io)

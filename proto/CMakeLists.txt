@@ -1,0 +1,1 @@
+# placeholder: haustra.v1 proto (issue 4)

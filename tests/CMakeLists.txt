@@ -1,0 +1,29 @@
+find_package(GTest REQUIRED)
+include(GoogleTest)
+
+# Where the shared public data lives (tests skip with a message when it is absent).
+set(HAUSTRA_SHARED_DATA_DIR "${PROJECT_SOURCE_DIR}/../shared/data" CACHE PATH "shared/data folder")
+
+# haustra_add_test(NAME name SOURCES ... LIBS ...): one gtest binary per module, registered with ctest.
+function(haustra_add_test)
+  cmake_parse_arguments(T "" "NAME" "SOURCES;LIBS" ${ARGN})
+  add_executable(${T_NAME} ${T_SOURCES})
+  haustra_target_defaults(${T_NAME})
+  target_link_libraries(${T_NAME} PRIVATE ${T_LIBS} GTest::gtest GTest::gmock GTest::gtest_main)
+  target_compile_definitions(${T_NAME} PRIVATE
+    HAUSTRA_SHARED_DATA_DIR="${HAUSTRA_SHARED_DATA_DIR}"
+    HAUSTRA_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+  gtest_discover_tests(${T_NAME} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
+endfunction()
+
+add_subdirectory(layering)
+add_subdirectory(common)
+add_subdirectory(io)
+add_subdirectory(synth)
+add_subdirectory(eval)
+add_subdirectory(pipeline)
+if(HAUSTRA_BUILD_SERVICE)
+  add_subdirectory(server)
+endif()
+add_subdirectory(client)
+add_subdirectory(bench)
