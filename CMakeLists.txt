@@ -3,7 +3,6 @@ project(haustra VERSION 0.1.0 LANGUAGES CXX)
 
 # Everything comes from Debian 12 packages (see deploy/install.sh).
 option(HAUSTRA_BUILD_TESTS "Build the unit tests and benchmarks" ON)
-option(HAUSTRA_BUILD_SERVICE "Build proto/, server/ and the network parts of client/" ON)
 
 if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
   set(CMAKE_BUILD_TYPE RelWithDebInfo CACHE STRING "Build type" FORCE)
@@ -26,10 +25,8 @@ endfunction()
 set_target_properties(Eigen3::Eigen PROPERTIES SYSTEM TRUE)
 
 add_subdirectory(core)
-if(HAUSTRA_BUILD_SERVICE)
-  add_subdirectory(proto)
-  add_subdirectory(server)
-endif()
+add_subdirectory(proto)
+add_subdirectory(server)
 add_subdirectory(client)
 
 if(HAUSTRA_BUILD_TESTS)

@@ -11,10 +11,8 @@ namespace haustra::cli {
 
 void AddSynthCommand(CLI::App& app);   // haustra synth [options] --out DIR
 void AddEvalCommand(CLI::App& app);    // haustra eval SEQ [--pipeline] [--out DIR]
-#ifdef HAUSTRA_WITH_SERVICE
 void AddReplayCommand(CLI::App& app);  // haustra replay SOURCE --server HOST:PORT ...
 void AddBenchCommand(CLI::App& app);   // haustra bench --server HOST:PORT --sessions N ...
 void AddHealthCommand(CLI::App& app);  // haustra health --server HOST:PORT
-#endif
 
 }  // namespace haustra::cli

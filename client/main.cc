@@ -8,11 +8,9 @@ int main(int argc, char** argv) {
   app.require_subcommand(1);
   haustra::cli::AddSynthCommand(app);
   haustra::cli::AddEvalCommand(app);
-#ifdef HAUSTRA_WITH_SERVICE
   haustra::cli::AddReplayCommand(app);
   haustra::cli::AddBenchCommand(app);
   haustra::cli::AddHealthCommand(app);
-#endif
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
