@@ -1,1 +1,638 @@
-// placeholder: being written
+#include "core/eval/metrics.h"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <utility>
+
+#include <Eigen/Geometry>
+
+#include "absl/strings/str_cat.h"
+
+namespace haustra::eval {
+namespace {
+
+constexpr double kRadToDeg = 180.0 / M_PI;
+
+double AngleBetweenDeg(const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
+  return std::atan2(a.cross(b).norm(), a.dot(b)) * kRadToDeg;
+}
+
+double Median(std::vector<double> v) {
+  const size_t n = v.size();
+  const size_t mid = n / 2;
+  std::nth_element(v.begin(), v.begin() + mid, v.end());
+  const double upper = v[mid];
+  if (n % 2 == 1) return upper;
+  const double lower = *std::max_element(v.begin(), v.begin() + mid);
+  return 0.5 * (lower + upper);
+}
+
+// The rays of a ring at equal azimuths around a mean ray (gnomonic projection onto the plane
+// perpendicular to the mean ray, where great-circle arcs between rays are straight lines).
+class AzimuthSampler {
+ public:
+  AzimuthSampler(const Eigen::Vector3d& mean_ray, int azimuths) : m_(mean_ray), k_(azimuths) {
+    const Eigen::Vector3d a =
+        std::abs(m_.x()) < 0.9 ? Eigen::Vector3d::UnitX() : Eigen::Vector3d::UnitY();
+    e1_ = m_.cross(a).normalized();
+    e2_ = m_.cross(e1_);
+  }
+
+  std::vector<std::optional<Eigen::Vector3d>> Sample(const Points3d& ring, bool closed) const {
+    const int n = static_cast<int>(ring.size());
+    std::vector<std::optional<Eigen::Vector2d>> q(n);
+    for (int j = 0; j < n; ++j) {
+      const double norm = ring[j].norm();
+      if (!(norm > 0)) continue;
+      const Eigen::Vector3d u = ring[j] / norm;
+      const double c = u.dot(m_);
+      if (c <= 1e-9) continue;  // at or beyond 90 degrees from the mean ray
+      q[j] = Eigen::Vector2d(u.dot(e1_) / c, u.dot(e2_) / c);
+    }
+    const int segments = closed ? n : n - 1;
+    std::vector<std::optional<Eigen::Vector3d>> rays(k_);
+    for (int k = 0; k < k_; ++k) {
+      const double phi = 2.0 * M_PI * k / k_;
+      const Eigen::Vector2d d(std::cos(phi), std::sin(phi));
+      double best_lambda = std::numeric_limits<double>::infinity();
+      for (int s = 0; s < segments; ++s) {
+        const auto& qa = q[s];
+        const auto& qb = q[(s + 1) % n];
+        if (!qa || !qb) continue;
+        const Eigen::Vector2d w = *qb - *qa;
+        const double w_cross_d = Cross(w, d);
+        if (std::abs(w_cross_d) < 1e-15) continue;
+        const double t = Cross(d, *qa) / w_cross_d;
+        const double lambda = Cross(*qa, w) / -w_cross_d;
+        if (t < 0.0 || t > 1.0 || lambda <= 0.0) continue;
+        if (lambda < best_lambda) best_lambda = lambda;
+      }
+      if (std::isfinite(best_lambda)) {
+        rays[k] = (m_ + best_lambda * (d.x() * e1_ + d.y() * e2_)).normalized();
+      }
+    }
+    return rays;
+  }
+
+ private:
+  static double Cross(const Eigen::Vector2d& a, const Eigen::Vector2d& b) {
+    return a.x() * b.y() - a.y() * b.x();
+  }
+  Eigen::Vector3d m_, e1_, e2_;
+  int k_;
+};
+
+// Timestamp matching of trajectory lines to frames.
+struct FrameMatch {
+  std::vector<int> line_of_frame;  // -1 = no line
+  int unmatched_lines = 0;
+};
+
+FrameMatch MatchTimestamps(const std::vector<io::FrameEntry>& frames,
+                           const std::vector<double>& stamps, double tolerance_s) {
+  FrameMatch fm;
+  fm.line_of_frame.assign(frames.size(), -1);
+  std::vector<double> best_dt(frames.size(), std::numeric_limits<double>::infinity());
+  std::vector<int> owner(stamps.size(), -1);
+  for (size_t j = 0; j < stamps.size(); ++j) {
+    // Frames are in increasing time: binary search for the nearest.
+    auto it = std::lower_bound(frames.begin(), frames.end(), stamps[j],
+                               [](const io::FrameEntry& f, double t) { return f.timestamp_s < t; });
+    int best = -1;
+    double dt = std::numeric_limits<double>::infinity();
+    for (auto c : {it, it == frames.begin() ? it : it - 1}) {
+      if (c == frames.end()) continue;
+      const double d = std::abs(c->timestamp_s - stamps[j]);
+      if (d < dt) {
+        dt = d;
+        best = static_cast<int>(c - frames.begin());
+      }
+    }
+    if (best < 0 || dt > tolerance_s) continue;
+    if (dt < best_dt[best]) {
+      best_dt[best] = dt;
+      fm.line_of_frame[best] = static_cast<int>(j);
+    }
+  }
+  int used = 0;
+  for (int l : fm.line_of_frame) used += l >= 0;
+  fm.unmatched_lines = static_cast<int>(stamps.size()) - used;
+  return fm;
+}
+
+double ScaleRmse(const std::vector<double>& sq) {
+  if (sq.empty()) return 0.0;
+  double s = 0.0;
+  for (double v : sq) s += v;
+  return std::sqrt(s / sq.size());
+}
+
+}  // namespace
+
+// ---- options -----------------------------------------------------------------------------
+
+absl::Status EvalOptions::Validate() const {
+  if (!(timestamp_tolerance_s >= 0.0)) {
+    return absl::InvalidArgumentError("EvalOptions.timestamp_tolerance_s must be >= 0");
+  }
+  if (!(visible_min_fraction > 0.0 && visible_min_fraction <= 1.0)) {
+    return absl::InvalidArgumentError("EvalOptions.visible_min_fraction must be in (0, 1]");
+  }
+  if (!(match_max_angle_deg > 0.0 && match_max_angle_deg < 90.0)) {
+    return absl::InvalidArgumentError("EvalOptions.match_max_angle_deg must be in (0, 90)");
+  }
+  if (min_ring_points < 2)
+    return absl::InvalidArgumentError("EvalOptions.min_ring_points must be >= 2");
+  if (match_azimuths < 4)
+    return absl::InvalidArgumentError("EvalOptions.match_azimuths must be >= 4");
+  if (min_paired_azimuths < 1 || min_paired_azimuths > match_azimuths) {
+    return absl::InvalidArgumentError(
+        "EvalOptions.min_paired_azimuths must be in [1, match_azimuths]");
+  }
+  if (centroid_samples < 8)
+    return absl::InvalidArgumentError("EvalOptions.centroid_samples must be >= 8");
+  if (!(min_translation_for_pct_mm >= 0.0) || !(min_rotation_for_pct_deg >= 0.0)) {
+    return absl::InvalidArgumentError("EvalOptions: the % thresholds must be >= 0");
+  }
+  if (rpe_gap_frames < 1)
+    return absl::InvalidArgumentError("EvalOptions.rpe_gap_frames must be >= 1");
+  if (!std::isfinite(depth_cap_mm))
+    return absl::InvalidArgumentError("EvalOptions.depth_cap_mm must be finite");
+  return absl::OkStatus();
+}
+
+// ---- reading -----------------------------------------------------------------------------
+
+absl::StatusOr<Reconstruction> ReadReconstruction(const std::string& trajectory_tum,
+                                                  const std::string& folds_json) {
+  Reconstruction rec;
+  absl::StatusOr<std::vector<io::PoseStamped>> traj = io::ReadTum(trajectory_tum);
+  if (!traj.ok()) return traj.status();
+  rec.trajectory = *std::move(traj);
+  if (!folds_json.empty()) {
+    absl::StatusOr<io::FoldSet> folds = io::ReadFoldsJson(folds_json);
+    if (!folds.ok()) return folds.status();
+    rec.folds = *std::move(folds);
+    rec.metric_scale = rec.folds.scale == "metric";
+  } else {
+    rec.folds.scale = "relative";
+  }
+  return rec;
+}
+
+// ---- reusable pieces ---------------------------------------------------------------------
+
+double VisibleFraction(const Camera& camera, const Points3d& ring_in_cam) {
+  if (ring_in_cam.empty()) return 0.0;
+  int seen = 0;
+  for (const Eigen::Vector3d& p : ring_in_cam) {
+    if (p.z() > 0.0 && camera.Sees(p)) ++seen;
+  }
+  return static_cast<double>(seen) / ring_in_cam.size();
+}
+
+bool IsRingVisible(const Camera& camera, const Points3d& ring_in_cam, double min_fraction) {
+  return !ring_in_cam.empty() && VisibleFraction(camera, ring_in_cam) >= min_fraction;
+}
+
+double FoldDepthMm(const Points3d& ring_in_cam, bool closed, int samples) {
+  return ArcLengthCentroid(ring_in_cam, closed, samples).z();
+}
+
+double FoldCircumferenceMm(const Points3d& ring) { return PolylineLength(ring, /*closed=*/true); }
+
+bool IsMatchable(const Points3d& ring_in_cam, bool closed, const EvalOptions& options) {
+  if (static_cast<int>(ring_in_cam.size()) < options.min_ring_points) return false;
+  return FoldDepthMm(ring_in_cam, closed, options.centroid_samples) > 0.0;
+}
+
+std::optional<double> RingAngleDeg(const Points3d& gt_in_cam, bool gt_closed,
+                                   const Points3d& rec_in_cam, bool rec_closed,
+                                   const EvalOptions& options) {
+  if (gt_in_cam.size() < 2 || rec_in_cam.size() < 2) return std::nullopt;
+  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+  for (const Eigen::Vector3d& p :
+       ResamplePolyline(gt_in_cam, options.centroid_samples, gt_closed)) {
+    if (p.norm() > 0) mean += p.normalized();
+  }
+  if (!(mean.norm() > 1e-12)) return std::nullopt;
+  const AzimuthSampler sampler(mean.normalized(), options.match_azimuths);
+  const auto gt_rays = sampler.Sample(gt_in_cam, gt_closed);
+  const auto rec_rays = sampler.Sample(rec_in_cam, rec_closed);
+  double sum = 0.0;
+  int paired = 0;
+  for (int k = 0; k < options.match_azimuths; ++k) {
+    if (!gt_rays[k] || !rec_rays[k]) continue;
+    sum += AngleBetweenDeg(*gt_rays[k], *rec_rays[k]);
+    ++paired;
+  }
+  if (paired < options.min_paired_azimuths) return std::nullopt;
+  return sum / paired;
+}
+
+std::vector<RingMatch> MatchRings(const std::vector<Ring>& gt, const std::vector<Ring>& rec,
+                                  const EvalOptions& options) {
+  std::vector<bool> gt_ok(gt.size());
+  for (size_t g = 0; g < gt.size(); ++g) {
+    gt_ok[g] = IsMatchable(gt[g].points_in_cam, gt[g].closed, options);
+  }
+  // Per GT ring, the nearest reconstructed ring that chose it.
+  std::vector<RingMatch> best(gt.size());
+  for (size_t r = 0; r < rec.size(); ++r) {
+    if (!IsMatchable(rec[r].points_in_cam, rec[r].closed, options)) continue;
+    int choice = -1;
+    double choice_angle = options.match_max_angle_deg;
+    for (size_t g = 0; g < gt.size(); ++g) {
+      if (!gt_ok[g]) continue;
+      const std::optional<double> a = RingAngleDeg(gt[g].points_in_cam, gt[g].closed,
+                                                   rec[r].points_in_cam, rec[r].closed, options);
+      // The nearest; on a tie the first GT ring keeps it.
+      if (a && (*a < choice_angle || (choice < 0 && *a <= choice_angle))) {
+        choice_angle = *a;
+        choice = static_cast<int>(g);
+      }
+    }
+    if (choice < 0) continue;
+    RingMatch& b = best[choice];
+    if (b.rec < 0 || choice_angle < b.angle_deg)
+      b = RingMatch{choice, static_cast<int>(r), choice_angle};
+  }
+  std::vector<RingMatch> out;
+  for (const RingMatch& m : best) {
+    if (m.rec >= 0) out.push_back(m);
+  }
+  return out;
+}
+
+absl::StatusOr<AteResult> ComputeAte(const Points3d& est, const Points3d& gt, bool with_scale) {
+  if (est.size() != gt.size()) {
+    return absl::InvalidArgumentError(absl::StrCat("ATE needs equal counts, got ", est.size(),
+                                                   " estimated and ", gt.size(),
+                                                   " true positions"));
+  }
+  if (est.size() < 3) {
+    return absl::FailedPreconditionError(
+        absl::StrCat("ATE needs at least 3 positions, got ", est.size()));
+  }
+  const int n = static_cast<int>(est.size());
+  Eigen::Matrix3Xd src(3, n), dst(3, n);
+  for (int i = 0; i < n; ++i) {
+    src.col(i) = est[i];
+    dst.col(i) = gt[i];
+  }
+  const Eigen::Vector3d mean = src.rowwise().mean();
+  if ((src.colwise() - mean).norm() < 1e-12) {
+    return absl::FailedPreconditionError("ATE: the estimated positions are all equal");
+  }
+  AteResult r;
+  r.n = n;
+  r.gt_from_est = Eigen::umeyama(src, dst, with_scale);
+  const Eigen::Matrix3d sr = r.gt_from_est.topLeftCorner<3, 3>();
+  r.scale = with_scale ? std::cbrt(sr.determinant()) : 1.0;
+  double sum = 0.0;
+  for (int i = 0; i < n; ++i) {
+    const Eigen::Vector3d aligned = sr * src.col(i) + r.gt_from_est.topRightCorner<3, 1>();
+    sum += (aligned - dst.col(i)).squaredNorm();
+  }
+  r.rmse_mm = std::sqrt(sum / n);
+  if (!std::isfinite(r.rmse_mm) || !std::isfinite(r.scale)) {
+    return absl::FailedPreconditionError("ATE: degenerate alignment");
+  }
+  return r;
+}
+
+double PathLength(const Points3d& positions) { return PolylineLength(positions, false); }
+
+absl::StatusOr<DepthFrameErrors> EvaluateDepthFrame(const cv::Mat& est, const cv::Mat& gt_mm,
+                                                    const cv::Mat& valid_mask, double cap_mm) {
+  if (est.empty() || gt_mm.empty() || est.size() != gt_mm.size()) {
+    return absl::InvalidArgumentError(
+        "depth: estimate and ground truth must be non-empty maps "
+        "of the same size");
+  }
+  if (est.channels() != 1 || gt_mm.channels() != 1) {
+    return absl::InvalidArgumentError("depth: maps must be single-channel");
+  }
+  if (!valid_mask.empty() && (valid_mask.size() != gt_mm.size() || valid_mask.type() != CV_8UC1)) {
+    return absl::InvalidArgumentError("depth: the valid mask must be CV_8UC1 of the maps' size");
+  }
+  cv::Mat e, g;
+  est.convertTo(e, CV_64F);
+  gt_mm.convertTo(g, CV_64F);
+  std::vector<double> ev, gv;
+  for (int v = 0; v < g.rows; ++v) {
+    const double* ep = e.ptr<double>(v);
+    const double* gp = g.ptr<double>(v);
+    const uint8_t* mp = valid_mask.empty() ? nullptr : valid_mask.ptr<uint8_t>(v);
+    for (int u = 0; u < g.cols; ++u) {
+      if (!(gp[u] > 0.0) || (cap_mm > 0.0 && gp[u] > cap_mm)) continue;
+      if (mp && mp[u] == 0) continue;
+      if (!std::isfinite(ep[u]) || !(ep[u] > 0.0)) continue;
+      ev.push_back(ep[u]);
+      gv.push_back(gp[u]);
+    }
+  }
+  if (ev.empty()) return absl::FailedPreconditionError("depth: no valid pixel to score");
+  DepthFrameErrors r;
+  r.valid_px = static_cast<int>(ev.size());
+  r.median_scale = Median(gv) / Median(ev);
+  double abs_rel = 0.0, sq = 0.0;
+  int inliers = 0;
+  for (size_t i = 0; i < ev.size(); ++i) {
+    double s = r.median_scale * ev[i];
+    if (cap_mm > 0.0) s = std::min(s, cap_mm);
+    abs_rel += std::abs(s - gv[i]) / gv[i];
+    sq += (s - gv[i]) * (s - gv[i]);
+    if (std::max(s / gv[i], gv[i] / s) < 1.25) ++inliers;
+  }
+  r.abs_rel = abs_rel / ev.size();
+  r.rmse_mm = std::sqrt(sq / ev.size());
+  r.delta_1_25 = static_cast<double>(inliers) / ev.size();
+  return r;
+}
+
+// ---- Evaluate ----------------------------------------------------------------------------
+
+absl::StatusOr<EvalReport> Evaluate(const io::Sequence& seq, const Reconstruction& rec,
+                                    const EvalOptions& options) {
+  if (absl::Status st = options.Validate(); !st.ok()) return st;
+  if (seq.frames.empty()) {
+    return absl::InvalidArgumentError(absl::StrCat("sequence ", seq.dir, " has no frames"));
+  }
+  if (rec.trajectory.empty()) {
+    return absl::InvalidArgumentError("the reconstruction's trajectory is empty");
+  }
+  if (seq.gt_poses && seq.gt_poses->size() != seq.frames.size()) {
+    return absl::InvalidArgumentError(absl::StrCat("sequence ", seq.dir, " has ",
+                                                   seq.gt_poses->size(), " GT poses for ",
+                                                   seq.frames.size(), " frames"));
+  }
+  EvalReport report;
+  report.sequence = seq.info.name;
+  report.options = options;
+  const int n = static_cast<int>(seq.frames.size());
+
+  std::vector<double> stamps;
+  for (const io::PoseStamped& p : rec.trajectory) stamps.push_back(p.timestamp_s);
+  const FrameMatch fm = MatchTimestamps(seq.frames, stamps, options.timestamp_tolerance_s);
+  TrajectoryMetrics& tm = report.trajectory;
+  tm.frames = n;
+  tm.unmatched_lines = fm.unmatched_lines;
+  std::vector<int> lined;  // frame indices with a line, in order
+  for (int i = 0; i < n; ++i) {
+    if (fm.line_of_frame[i] >= 0) lined.push_back(i);
+  }
+  tm.frames_reconstructed = static_cast<int>(lined.size());
+  if (lined.empty()) {
+    return absl::FailedPreconditionError(
+        absl::StrCat("no trajectory line matches a frame timestamp of ", seq.dir, " (tolerance ",
+                     options.timestamp_tolerance_s, " s)"));
+  }
+  const int ref = lined.front();
+  const int last = lined.back();
+  tm.ref_index = ref;
+  tm.last_index = last;
+  const Eigen::Isometry3d rec_ref_from_world =
+      rec.trajectory[fm.line_of_frame[ref]].world_from_cam.inverse();
+  auto est_ref_from = [&](int i) {
+    return rec_ref_from_world * rec.trajectory[fm.line_of_frame[i]].world_from_cam;
+  };
+  tm.has_gt = seq.gt_poses.has_value();
+  Eigen::Isometry3d gt_ref_from_world = Eigen::Isometry3d::Identity();
+  if (tm.has_gt) gt_ref_from_world = (*seq.gt_poses)[ref].world_from_cam.inverse();
+  auto gt_ref_from = [&](int i) { return gt_ref_from_world * (*seq.gt_poses)[i].world_from_cam; };
+
+  // ---- folds ----
+  FoldMetrics& fo = report.folds;
+  if (seq.gt_folds && tm.has_gt) {
+    fo.available = true;
+    std::vector<Ring> gt_rings, rec_rings;
+    for (const io::Fold& f : seq.gt_folds->folds) {
+      gt_rings.push_back(Ring{Transform(gt_ref_from_world, f.points_world_mm), f.closed});
+    }
+    for (const io::Fold& f : rec.folds.folds) {
+      rec_rings.push_back(Ring{Transform(rec_ref_from_world, f.points_world_mm), f.closed});
+    }
+    fo.gt_folds = static_cast<int>(gt_rings.size());
+    fo.rec_rings = static_cast<int>(rec_rings.size());
+    const std::vector<RingMatch> matches = MatchRings(gt_rings, rec_rings, options);
+    std::vector<std::optional<RingMatch>> match_of_gt(gt_rings.size());
+    for (const RingMatch& m : matches) match_of_gt[m.gt] = m;
+    fo.rec_unmatched = fo.rec_rings - static_cast<int>(matches.size());
+
+    std::vector<double> raw_rec_depth(gt_rings.size(), 0.0), raw_rec_circ(gt_rings.size(), 0.0);
+    for (size_t g = 0; g < gt_rings.size(); ++g) {
+      FoldRow row;
+      row.gt_id = seq.gt_folds->folds[g].id;
+      row.visible =
+          IsRingVisible(seq.camera, gt_rings[g].points_in_cam, options.visible_min_fraction);
+      row.matchable = IsMatchable(gt_rings[g].points_in_cam, gt_rings[g].closed, options);
+      row.depth_gt_mm =
+          FoldDepthMm(gt_rings[g].points_in_cam, gt_rings[g].closed, options.centroid_samples);
+      row.circumference_gt_mm = FoldCircumferenceMm(gt_rings[g].points_in_cam);
+      if (match_of_gt[g]) {
+        const int r = match_of_gt[g]->rec;
+        row.rec_id = rec.folds.folds[r].id;
+        row.match_angle_deg = match_of_gt[g]->angle_deg;
+        raw_rec_depth[g] =
+            FoldDepthMm(rec_rings[r].points_in_cam, rec_rings[r].closed, options.centroid_samples);
+        raw_rec_circ[g] = FoldCircumferenceMm(rec_rings[r].points_in_cam);
+        row.circumference_scored = gt_rings[g].closed && rec_rings[r].closed;
+        ++fo.matched;
+        if (row.visible) ++fo.matched_visible;
+      }
+      if (row.visible) ++fo.visible;
+      if (row.visible && !row.rec_id) ++fo.failures;
+      fo.rows.push_back(row);
+    }
+
+    // Scale: metric, else fold 0# = the matched fold with the least GT depth.
+    int zero = -1;
+    if (rec.metric_scale) {
+      fo.scale = 1.0;
+      fo.scale_source = "metric";
+    } else {
+      for (size_t g = 0; g < fo.rows.size(); ++g) {
+        if (fo.rows[g].rec_id && (zero < 0 || fo.rows[g].depth_gt_mm < fo.rows[zero].depth_gt_mm)) {
+          zero = static_cast<int>(g);
+        }
+      }
+      if (zero >= 0) {
+        fo.scale = fo.rows[zero].depth_gt_mm / raw_rec_depth[zero];
+        fo.scale_source = absl::StrCat("fold 0# (gt id ", fo.rows[zero].gt_id, ")");
+        fo.rows[zero].scale_reference = true;
+      } else {
+        fo.scale = 1.0;
+        fo.scale_source = "none";
+      }
+    }
+    double depth_pct = 0.0, depth_abs = 0.0, circ_pct = 0.0, circ_abs = 0.0;
+    for (size_t g = 0; g < fo.rows.size(); ++g) {
+      FoldRow& row = fo.rows[g];
+      if (!row.rec_id) continue;
+      row.depth_rec_mm = fo.scale * raw_rec_depth[g];
+      row.depth_abs_diff_mm = std::abs(row.depth_rec_mm - row.depth_gt_mm);
+      row.depth_error_pct = 100.0 * row.depth_abs_diff_mm / std::abs(row.depth_gt_mm);
+      row.circumference_rec_mm = fo.scale * raw_rec_circ[g];
+      row.circumference_abs_diff_mm = std::abs(row.circumference_rec_mm - row.circumference_gt_mm);
+      row.circumference_error_pct =
+          row.circumference_gt_mm > 0
+              ? 100.0 * row.circumference_abs_diff_mm / row.circumference_gt_mm
+              : 0.0;
+      if (row.scale_reference) continue;
+      row.scored = true;
+      ++fo.scored_depth;
+      depth_pct += row.depth_error_pct;
+      depth_abs += row.depth_abs_diff_mm;
+      if (row.circumference_scored) {
+        ++fo.scored_circumference;
+        circ_pct += row.circumference_error_pct;
+        circ_abs += row.circumference_abs_diff_mm;
+      }
+    }
+    if (fo.scored_depth > 0) {
+      fo.depth_error_pct_mean = depth_pct / fo.scored_depth;
+      fo.depth_mad_mm = depth_abs / fo.scored_depth;
+    }
+    if (fo.scored_circumference > 0) {
+      fo.circumference_error_pct_mean = circ_pct / fo.scored_circumference;
+      fo.circumference_mad_mm = circ_abs / fo.scored_circumference;
+    }
+  }
+  const bool fold_scale = fo.available && fo.scale_source != "none" && fo.scale_source != "metric";
+
+  // ---- trajectory: ATE ----
+  Points3d est_pos, gt_pos;
+  if (tm.has_gt) {
+    for (int i : lined) {
+      est_pos.push_back(est_ref_from(i).translation());
+      gt_pos.push_back(gt_ref_from(i).translation());
+    }
+    if (absl::StatusOr<AteResult> a = ComputeAte(est_pos, gt_pos, true); a.ok()) tm.ate_sim3 = *a;
+    if (rec.metric_scale) {
+      if (absl::StatusOr<AteResult> a = ComputeAte(est_pos, gt_pos, false); a.ok()) tm.ate_se3 = *a;
+    } else if (fold_scale) {
+      Points3d scaled = est_pos;
+      for (Eigen::Vector3d& p : scaled) p *= fo.scale;
+      if (absl::StatusOr<AteResult> a = ComputeAte(scaled, gt_pos, false); a.ok()) {
+        tm.ate_se3_scaled = *a;
+      }
+    }
+  }
+
+  // The scale for motion, RPE and travel: metric, the fold scale, else the Sim(3) scale.
+  double motion_scale = 1.0;
+  std::string motion_scale_source = "none";
+  if (rec.metric_scale) {
+    motion_scale_source = "metric";
+  } else if (fold_scale) {
+    motion_scale = fo.scale;
+    motion_scale_source = "fold 0#";
+  } else if (tm.ate_sim3) {
+    motion_scale = tm.ate_sim3->scale;
+    motion_scale_source = "sim3";
+  }
+
+  // ---- motion: ref_from_last ----
+  MotionMetrics& mo = report.motion;
+  if (tm.has_gt && last > ref) {
+    mo.available = true;
+    mo.ref_index = ref;
+    mo.last_index = last;
+    mo.scale = motion_scale;
+    mo.scale_source = motion_scale_source;
+    const Eigen::Isometry3d est = est_ref_from(last);
+    const Eigen::Isometry3d gt = gt_ref_from(last);
+    mo.t_gt_mm = gt.translation();
+    mo.t_est_mm = motion_scale * est.translation();
+    mo.r_gt_deg = RotationVector(gt.rotation()) * kRadToDeg;
+    mo.r_est_deg = RotationVector(est.rotation()) * kRadToDeg;
+    mo.translation_gt_mm = mo.t_gt_mm.norm();
+    mo.rotation_gt_deg = mo.r_gt_deg.norm();
+    mo.translation_error_mm = (mo.t_est_mm - mo.t_gt_mm).norm();
+    mo.rotation_error_deg = (mo.r_est_deg - mo.r_gt_deg).norm();
+    mo.rotation_geodesic_error_deg = RotationAngleDeg(gt.rotation().transpose() * est.rotation());
+    if (mo.translation_gt_mm >= options.min_translation_for_pct_mm && mo.translation_gt_mm > 0) {
+      mo.translation_error_pct = 100.0 * mo.translation_error_mm / mo.translation_gt_mm;
+    }
+    if (mo.rotation_gt_deg >= options.min_rotation_for_pct_deg && mo.rotation_gt_deg > 0) {
+      mo.rotation_error_pct = 100.0 * mo.rotation_error_deg / mo.rotation_gt_deg;
+    }
+  }
+
+  // ---- RPE and travel ----
+  tm.rpe_gap_frames = options.rpe_gap_frames;
+  tm.rpe_scale = motion_scale;
+  tm.rpe_scale_source = motion_scale_source;
+  tm.travel_scale = motion_scale;
+  tm.travel_scale_source = motion_scale_source;
+  if (tm.has_gt) {
+    std::vector<double> dt_sq, dr_sq;
+    for (int i : lined) {
+      const int j = i + options.rpe_gap_frames;
+      if (j >= n || fm.line_of_frame[j] < 0) continue;
+      const Eigen::Isometry3d rel_gt = gt_ref_from(i).inverse() * gt_ref_from(j);
+      Eigen::Isometry3d rel_est = est_ref_from(i).inverse() * est_ref_from(j);
+      rel_est.translation() *= motion_scale;
+      const Eigen::Isometry3d err = rel_gt.inverse() * rel_est;
+      dt_sq.push_back(err.translation().squaredNorm());
+      const double a = RotationAngleDeg(err.rotation());
+      dr_sq.push_back(a * a);
+    }
+    tm.rpe_pairs = static_cast<int>(dt_sq.size());
+    tm.rpe_translation_rmse_mm = ScaleRmse(dt_sq);
+    tm.rpe_rotation_rmse_deg = ScaleRmse(dr_sq);
+
+    if (last > ref) {
+      tm.travel_available = true;
+      Points3d gt_path;
+      for (int i = ref; i <= last; ++i) gt_path.push_back(gt_ref_from(i).translation());
+      tm.travel_gt_mm = PathLength(gt_path);
+      tm.travel_est_mm = motion_scale * PathLength(est_pos);
+      tm.travel_error_mm = std::abs(tm.travel_est_mm - tm.travel_gt_mm);
+      tm.travel_error_pct =
+          tm.travel_gt_mm > 0 ? 100.0 * tm.travel_error_mm / tm.travel_gt_mm : 0.0;
+    }
+  }
+
+  // ---- dense depth ----
+  DepthMetrics& de = report.depth;
+  de.cap_mm = options.depth_cap_mm;
+  de.estimates = static_cast<int>(rec.depth.size());
+  if (seq.has_gt_depth && !rec.depth.empty()) {
+    std::vector<double> depth_stamps;
+    for (const DepthEstimate& d : rec.depth) depth_stamps.push_back(d.timestamp_s);
+    const FrameMatch dm = MatchTimestamps(seq.frames, depth_stamps, options.timestamp_tolerance_s);
+    const cv::Mat valid = seq.camera.ValidMask();
+    for (int i = 0; i < n; ++i) {
+      if (dm.line_of_frame[i] < 0) continue;
+      absl::StatusOr<cv::Mat> gt = io::ReadGtDepth(seq, i);
+      if (!gt.ok()) {
+        if (gt.status().code() == absl::StatusCode::kNotFound) continue;
+        return gt.status();
+      }
+      absl::StatusOr<DepthFrameErrors> e = EvaluateDepthFrame(rec.depth[dm.line_of_frame[i]].depth,
+                                                              *gt, valid, options.depth_cap_mm);
+      if (!e.ok()) {
+        if (e.status().code() == absl::StatusCode::kFailedPrecondition) continue;
+        return absl::Status(e.status().code(),
+                            absl::StrCat("frame ", i, ": ", e.status().message()));
+      }
+      ++de.frames_scored;
+      de.abs_rel += e->abs_rel;
+      de.rmse_mm += e->rmse_mm;
+      de.delta_1_25 += e->delta_1_25;
+    }
+    if (de.frames_scored > 0) {
+      de.available = true;
+      de.abs_rel /= de.frames_scored;
+      de.rmse_mm /= de.frames_scored;
+      de.delta_1_25 /= de.frames_scored;
+    }
+  }
+  de.estimates_unscored = de.estimates - de.frames_scored;
+  return report;
+}
+
+}  // namespace haustra::eval

@@ -32,7 +32,7 @@ struct PoseStamped {
 
 struct Fold {
   int id = 0;
-  Points3d points_world_mm;              // ridge polyline, in order
+  Points3d points_world_mm;                // ridge polyline, in order
   std::optional<double> circumference_mm;  // as stored; else PolylineLength(points, closed)
   bool closed = true;
   std::optional<int> first_frame, last_frame;  // optional keys of reconstructed folds
@@ -65,24 +65,46 @@ struct Sequence {
 };
 
 // Reads camera.yaml, sequence.yaml, frames/ (or frames.csv), light.yaml and gt/.
+// frames.csv, when present, must list every file of frames/ once (index 0..n-1, the file
+// column may be "frames/000000.png" or "000000.png") with increasing timestamps.
 absl::StatusOr<Sequence> ReadSequence(const std::string& dir);
 
 // Decodes one frame as stored (8-bit gray or BGR), checking its size against the camera.
 absl::StatusOr<cv::Mat> ReadFrame(const Sequence& seq, int index);
 
-// Ground-truth ray-distance map in mm (CV_32F, 0 = unknown), when gt/depth has it.
+// Ground-truth ray-distance map in mm (CV_32F, 0 = unknown), when gt/depth has it: the file
+// with the frame's stem (gt/depth/000003.png for frames/000003.jpg), else gt/depth/NNNNNN.png.
 absl::StatusOr<cv::Mat> ReadGtDepth(const Sequence& seq, int index);
 
 // Single files.
+// camera.yaml: model, image_width, image_height, K, D, optional fov_deg and mask. The mask path
+// is resolved relative to the yaml's folder; nonzero = valid (a .jpg mask: > 127). Any
+// cv::Exception becomes InvalidArgument naming the file.
 absl::StatusOr<Camera> ReadCameraYaml(const std::string& path);  // mask resolved next to it
+// Writes camera.yaml; when the camera has a mask it is also written as an 8-bit PNG next to the
+// yaml under mask_file ("mask.png" when mask_file is empty). fov_deg is written only when the
+// camera's field of view came from a file (Camera::has_explicit_fov).
 absl::Status WriteCameraYaml(const std::string& path, const Camera& camera,
                              const std::string& mask_file = "");
+// light.yaml (OpenCV FileStorage YAML), our keys:
+//   C                required, > 0: the brightness-to-depth constant (LightCalibration::c)
+//   gamma            optional, default 1, > 0: stored gray = linear^(1/gamma)
+//   light_offset_mm  optional, default [0, 0, 0]: light position in camera coordinates
+//   albedo           optional, default 1, > 0
+// The result has known = true.
 absl::StatusOr<LightCalibration> ReadLightYaml(const std::string& path);
 absl::Status WriteLightYaml(const std::string& path, const LightCalibration& light);
+// TUM "timestamp tx ty tz qx qy qz qw" (world_from_cam, mm); '#' lines and blank lines are
+// skipped; a malformed line or a non-unit quaternion (|norm - 1| > 1e-3) is an error naming the
+// file and line number. Lines are returned in file order (timestamps are not required to
+// increase: evaluation matches them to frames by value).
 absl::StatusOr<std::vector<PoseStamped>> ReadTum(const std::string& path);
 // header_comment lines are written first, each prefixed with "# ".
 absl::Status WriteTum(const std::string& path, const std::vector<PoseStamped>& poses,
                       const std::vector<std::string>& header_comments = {});
+// folds.json: top-level units ("mm" if present), frame (default "world"), scale ("metric" |
+// "relative", default "metric"), folds[] with points_world (required), id (default: position),
+// circumference_mm, closed (default true), first_frame, last_frame (optional).
 absl::StatusOr<FoldSet> ReadFoldsJson(const std::string& path);
 absl::Status WriteFoldsJson(const std::string& path, const FoldSet& folds);
 
@@ -93,15 +115,20 @@ class SequenceWriter {
   struct Options {
     std::string frame_extension = ".png";  // ".png" or ".jpg"
     int jpeg_quality = 90;                 // 0..100, for ".jpg"
+    absl::Status Validate() const;
   };
   static absl::StatusOr<SequenceWriter> Create(const std::string& dir, const Camera& camera,
                                                const SequenceInfo& info, const Options& options);
-  // Adds one frame (8-bit gray or BGR) with its timestamp; optional GT pose and depth (mm).
+  // Adds one frame (8-bit gray or BGR) with its timestamp (strictly increasing); optional GT
+  // pose (all frames or none) and depth (CV_32F ray distance in mm, stored in 1/100 mm:
+  // beyond 655.35 mm it is clipped, <= 0 or NaN is written as 0 = unknown).
   absl::Status AddFrame(const cv::Mat& image, double timestamp_s,
                         const std::optional<Eigen::Isometry3d>& world_from_cam = std::nullopt,
                         const cv::Mat& depth_mm = cv::Mat());
   absl::Status SetLight(const LightCalibration& light);
   absl::Status SetGtFolds(const FoldSet& folds);
+  // Create() writes camera.yaml (+ mask.png) at once and refuses a folder whose frames/ is not
+  // empty; SetLight / SetGtFolds write light.yaml / gt/folds.json when called.
   absl::Status Finish();  // writes frames.csv, sequence.yaml, gt/poses.txt
 
  private:

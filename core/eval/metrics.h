@@ -1,0 +1,277 @@
+// Scoring of a reconstruction against a sequence's ground truth, exactly as
+// ../shared/docs/evaluation.md defines it, so that an outside checker scoring the same files
+// agrees with our report:
+//   - folds (Xu et al., Tables I and III): visibility, ray-angle matching, the 0# scale, depth
+//     and circumference errors, MAD, failures counted;
+//   - motion (Table II): ref_from_last translation and rotation, absolute and %;
+//   - trajectory: ATE after Sim(3) (and SE(3)) Umeyama alignment, RPE over a frame gap,
+//     travel distance;
+//   - dense depth: AbsRel, RMSE and delta < 1.25 after per-frame median scaling.
+// Every report says which alignment and which scale source it used.
+//
+// Conventions: all lengths are mm, angles in the report are degrees. A reconstruction's
+// trajectory is world_from_frame with world = its first reference camera; its folds are in that
+// same world frame. Frames are matched to the sequence by timestamp.
+#pragma once
+
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+#include <Eigen/Geometry>
+#include <opencv2/core.hpp>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "core/common/camera.h"
+#include "core/common/geometry.h"
+#include "core/io/sequence.h"
+
+namespace haustra::eval {
+
+// ---- Inputs ------------------------------------------------------------------------------
+
+// One estimated dense depth map: ray distance from the camera centre (as gt/depth stores it),
+// CV_32F, any unit (median scaling removes it); <= 0 or NaN = no estimate.
+struct DepthEstimate {
+  double timestamp_s = 0.0;
+  cv::Mat depth;
+};
+
+struct Reconstruction {
+  std::vector<io::PoseStamped> trajectory;  // world_from_frame, world = first reference camera
+  io::FoldSet folds;                        // registered rings in that world frame
+  // True when the reconstruction claims metric scale (calibrated light): every matched fold is
+  // then scored with s = 1. False: the scale comes from fold 0# (or Sim(3), see MotionMetrics).
+  bool metric_scale = false;
+  std::vector<DepthEstimate> depth;  // optional dense depth maps
+};
+
+// Reads a reconstruction from its files: trajectory.tum (TUM, world_from_frame) and, when
+// folds_json is not empty, folds.json. metric_scale is taken from folds.json's "scale" key
+// ("metric" = true); without folds.json it is false.
+absl::StatusOr<Reconstruction> ReadReconstruction(const std::string& trajectory_tum,
+                                                  const std::string& folds_json = "");
+
+// ---- Options -----------------------------------------------------------------------------
+
+struct EvalOptions {
+  // A trajectory line belongs to a frame when |t_line - t_frame| <= this (seconds).
+  double timestamp_tolerance_s = 1e-4;
+  // A GT ring is visible when at least this fraction of its points is in front of the
+  // reference camera and projects inside its image, field of view and mask.
+  double visible_min_fraction = 0.8;
+  // Matching: a reconstructed ring matches the nearest GT ring within this mean ray angle.
+  double match_max_angle_deg = 4.0;
+  // Rings with fewer points than this are not matched.
+  int min_ring_points = 8;
+  // Number of equal azimuths (around the GT ring's mean ray) at which the rings are paired.
+  int match_azimuths = 72;
+  // At least this many azimuths must hold a ray of both rings for an angle to be defined
+  // (matters for open, partial rings).
+  int min_paired_azimuths = 8;
+  // Arc-length samples for ring centroids and mean rays.
+  int centroid_samples = 256;
+  // The % motion errors are reported only when the true ref_from_last translation is at
+  // least this (mm) and the true rotation at least this (degrees).
+  double min_translation_for_pct_mm = 1.0;
+  double min_rotation_for_pct_deg = 0.5;
+  // RPE frame gap (in frame indices; both frames need a trajectory line).
+  int rpe_gap_frames = 1;
+  // Dense depth: pixels with gt above this are not scored, and scaled estimates are clipped
+  // to it. <= 0 = no cap.
+  double depth_cap_mm = 100.0;
+
+  absl::Status Validate() const;
+};
+
+// ---- Reusable pieces ---------------------------------------------------------------------
+
+// Fraction of the ring's points that lie in front of the camera (z > 0) and that the camera
+// sees (Camera::Sees: image bounds, field of view, mask). 0 for an empty ring.
+double VisibleFraction(const Camera& camera, const Points3d& ring_in_cam);
+bool IsRingVisible(const Camera& camera, const Points3d& ring_in_cam, double min_fraction = 0.8);
+
+// Fold depth: z of the ring's centroid over its uniform arc-length resampling.
+double FoldDepthMm(const Points3d& ring_in_cam, bool closed, int samples = 256);
+// Fold circumference: the length of the closed polyline.
+double FoldCircumferenceMm(const Points3d& ring);
+
+// True when a ring can take part in matching: at least min_points points and its arc-length
+// centroid in front of the camera (z > 0).
+bool IsMatchable(const Points3d& ring_in_cam, bool closed, const EvalOptions& options);
+
+// Mean angle (degrees) between a GT ring and a reconstructed ring seen from the camera at the
+// origin: both rings as unit rays, each intersected at options.match_azimuths equal azimuths
+// around the GT ring's mean ray (mean of its arc-length-resampled unit rays; a ring crossing an
+// azimuth more than once gives the crossing nearest that mean ray), and the angle between the
+// two rays averaged over the azimuths where both have one. nullopt when fewer than
+// options.min_paired_azimuths azimuths pair up. Scale-free: it depends only on the rays.
+std::optional<double> RingAngleDeg(const Points3d& gt_in_cam, bool gt_closed,
+                                   const Points3d& rec_in_cam, bool rec_closed,
+                                   const EvalOptions& options);
+
+struct RingMatch {
+  int gt = -1;   // index into the GT ring list
+  int rec = -1;  // index into the reconstructed ring list
+  double angle_deg = 0.0;
+};
+struct Ring {
+  Points3d points_in_cam;
+  bool closed = true;
+};
+// Each reconstructed ring picks the nearest matchable GT ring within match_max_angle_deg; a GT
+// ring picked by several keeps the nearest. Result sorted by GT index.
+std::vector<RingMatch> MatchRings(const std::vector<Ring>& gt, const std::vector<Ring>& rec,
+                                  const EvalOptions& options);
+
+struct AteResult {
+  int n = 0;
+  double rmse_mm = 0.0;
+  double scale = 1.0;  // of the alignment (1 for SE(3))
+  Eigen::Matrix4d gt_from_est = Eigen::Matrix4d::Identity();
+};
+// Umeyama alignment est -> gt (Eigen::umeyama), with_scale = Sim(3), else SE(3); RMSE of the
+// aligned positions. Needs >= 3 pairs of equal count.
+absl::StatusOr<AteResult> ComputeAte(const Points3d& est, const Points3d& gt, bool with_scale);
+
+// Sum of the steps between consecutive positions.
+double PathLength(const Points3d& positions);
+
+struct DepthFrameErrors {
+  int valid_px = 0;
+  double median_scale = 1.0;  // median(gt) / median(est) over the valid pixels
+  double abs_rel = 0.0;       // mean |s e - g| / g
+  double rmse_mm = 0.0;       // sqrt(mean (s e - g)^2)
+  double delta_1_25 = 0.0;    // fraction with max(s e / g, g / s e) < 1.25
+};
+// One frame. Valid pixels: gt > 0 (and <= cap_mm when cap_mm > 0), valid_mask nonzero (when
+// not empty), estimate finite and > 0. Scaled estimates are clipped to cap_mm. The median of
+// an even count is the mean of the two middle values. Error when no pixel is valid.
+absl::StatusOr<DepthFrameErrors> EvaluateDepthFrame(const cv::Mat& est, const cv::Mat& gt_mm,
+                                                    const cv::Mat& valid_mask, double cap_mm);
+
+// ---- Report ------------------------------------------------------------------------------
+
+struct FoldRow {
+  int gt_id = -1;
+  std::optional<int> rec_id;     // set when matched
+  bool visible = false;          // from the reference camera
+  bool matchable = false;        // >= min points and in front of the reference camera
+  bool scale_reference = false;  // the 0# fold (used for the scale, not scored)
+  bool scored = false;           // counted in the means
+  double match_angle_deg = 0.0;
+  double depth_gt_mm = 0.0;
+  double depth_rec_mm = 0.0;  // after scaling by s
+  double depth_abs_diff_mm = 0.0;
+  double depth_error_pct = 0.0;
+  // Circumference, when both rings are closed.
+  bool circumference_scored = false;
+  double circumference_gt_mm = 0.0;
+  double circumference_rec_mm = 0.0;  // after scaling by s
+  double circumference_abs_diff_mm = 0.0;
+  double circumference_error_pct = 0.0;
+};
+
+struct FoldMetrics {
+  bool available = false;  // the sequence has gt/folds.json
+  int gt_folds = 0;
+  int visible = 0;  // GT folds visible from the reference camera
+  int matched = 0;  // GT folds with a matched ring (visible or not)
+  int matched_visible = 0;
+  int failures = 0;  // visible GT folds with no matched ring
+  int rec_rings = 0;
+  int rec_unmatched = 0;     // reconstructed rings that matched no GT ring
+  double scale = 1.0;        // s applied to reconstructed lengths
+  std::string scale_source;  // "metric", "fold 0# (gt id N)" or "none"
+  int scored_depth = 0;
+  int scored_circumference = 0;
+  // Means over the scored folds (0 when none is scored; see the counts).
+  double depth_error_pct_mean = 0.0;
+  double depth_mad_mm = 0.0;
+  double circumference_error_pct_mean = 0.0;
+  double circumference_mad_mm = 0.0;
+  std::vector<FoldRow> rows;  // every GT fold, in GT order
+};
+
+struct MotionMetrics {
+  bool available = false;
+  int ref_index = -1;  // frame indices in the sequence
+  int last_index = -1;
+  double scale = 1.0;
+  std::string scale_source;  // "metric", "fold 0#", "sim3" or "none"
+  Eigen::Vector3d t_gt_mm = Eigen::Vector3d::Zero();
+  Eigen::Vector3d t_est_mm = Eigen::Vector3d::Zero();  // after scaling
+  Eigen::Vector3d r_gt_deg = Eigen::Vector3d::Zero();  // rotation vector, reference axes
+  Eigen::Vector3d r_est_deg = Eigen::Vector3d::Zero();
+  double translation_gt_mm = 0.0;            // ||t_gt||
+  double rotation_gt_deg = 0.0;              // ||r_gt||
+  double translation_error_mm = 0.0;         // ||s t_est - t_gt||
+  double rotation_error_deg = 0.0;           // ||r_est - r_gt||
+  double rotation_geodesic_error_deg = 0.0;  // angle of R_gt^T R_est
+  std::optional<double> translation_error_pct;
+  std::optional<double> rotation_error_pct;
+};
+
+struct TrajectoryMetrics {
+  int frames = 0;
+  int frames_reconstructed = 0;  // frames with a trajectory line
+  int unmatched_lines = 0;       // trajectory lines that match no frame
+  int ref_index = -1;            // reference frame: the first frame with a line
+  int last_index = -1;           // the last frame with a line
+  bool has_gt = false;           // the sequence has gt/poses.txt
+  std::optional<AteResult> ate_sim3;
+  std::optional<AteResult> ate_se3;         // when the reconstruction is metric
+  std::optional<AteResult> ate_se3_scaled;  // SE(3) after the fold scale, when from folds
+  int rpe_gap_frames = 1;
+  int rpe_pairs = 0;
+  double rpe_scale = 1.0;
+  std::string rpe_scale_source;
+  double rpe_translation_rmse_mm = 0.0;
+  double rpe_rotation_rmse_deg = 0.0;
+  bool travel_available = false;
+  double travel_scale = 1.0;
+  std::string travel_scale_source;
+  double travel_gt_mm = 0.0;
+  double travel_est_mm = 0.0;  // after scaling
+  double travel_error_mm = 0.0;
+  double travel_error_pct = 0.0;
+};
+
+struct DepthMetrics {
+  bool available = false;
+  int estimates = 0;           // depth maps in the reconstruction
+  int frames_scored = 0;       // estimates matched to a frame that has GT depth
+  int estimates_unscored = 0;  // no frame at that timestamp, no GT depth, or no valid pixel
+  double cap_mm = 0.0;
+  // Means of the per-frame values.
+  double abs_rel = 0.0;
+  double rmse_mm = 0.0;
+  double delta_1_25 = 0.0;
+};
+
+struct EvalReport {
+  std::string sequence;
+  EvalOptions options;
+  TrajectoryMetrics trajectory;
+  FoldMetrics folds;
+  MotionMetrics motion;
+  DepthMetrics depth;
+};
+
+// Scores a reconstruction of seq. Errors (InvalidArgument / FailedPrecondition) for bad options,
+// an empty trajectory, or a trajectory that matches none of the frames. Missing ground truth
+// leaves the corresponding section with available = false.
+absl::StatusOr<EvalReport> Evaluate(const io::Sequence& seq, const Reconstruction& rec,
+                                    const EvalOptions& options = EvalOptions());
+
+// Plain-text tables in the layout of Xu et al.: Table I/III per fold (depth and circumference,
+// GT vs reconstructed, absolute difference, % error, MAD), Table II (ref_from_last motion),
+// followed by the trajectory and dense-depth figures; each states its alignment and scale.
+std::string FormatPaperTables(const EvalReport& report);
+
+// The whole report as JSON (nlohmann_json), keys named as the struct fields.
+std::string ReportToJson(const EvalReport& report);
+
+}  // namespace haustra::eval

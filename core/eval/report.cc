@@ -1,0 +1,297 @@
+// Text tables and JSON for an EvalReport.
+#include <string>
+
+#include <nlohmann/json.hpp>
+
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "core/eval/metrics.h"
+
+namespace haustra::eval {
+namespace {
+
+nlohmann::json Vec(const Eigen::Vector3d& v) { return {v.x(), v.y(), v.z()}; }
+
+nlohmann::json AteJson(const std::optional<AteResult>& a) {
+  if (!a) return nullptr;
+  return {{"n", a->n}, {"rmse_mm", a->rmse_mm}, {"scale", a->scale}};
+}
+
+nlohmann::json OptJson(const std::optional<double>& v) {
+  return v ? nlohmann::json(*v) : nlohmann::json(nullptr);
+}
+
+std::string Pct(const std::optional<double>& v) {
+  return v ? absl::StrFormat("%.1f %%", *v) : std::string("n/a");
+}
+
+}  // namespace
+
+std::string FormatPaperTables(const EvalReport& r) {
+  std::string out;
+  absl::StrAppend(&out, "Sequence ", r.sequence, ": ", r.trajectory.frames_reconstructed, " / ",
+                  r.trajectory.frames, " frames reconstructed");
+  if (r.trajectory.unmatched_lines > 0) {
+    absl::StrAppend(&out, " (", r.trajectory.unmatched_lines,
+                    " trajectory lines match no frame timestamp)");
+  }
+  absl::StrAppend(&out, "\n\n");
+
+  // Table I / III: folds.
+  const FoldMetrics& f = r.folds;
+  absl::StrAppend(&out, "Table I/III. Fold depth and circumference (reference camera = frame ",
+                  r.trajectory.ref_index, ")\n");
+  if (!f.available) {
+    absl::StrAppend(&out,
+                    "  not available (the sequence has no gt/folds.json or gt/poses.txt)\n\n");
+  } else {
+    absl::StrAppend(&out,
+                    absl::StrFormat("  scale s = %.6g, source: %s\n", f.scale, f.scale_source));
+    absl::StrAppend(
+        &out,
+        absl::StrFormat("  GT folds %d, visible %d, matched %d (%d of them visible), not found %d, "
+                        "reconstructed rings %d (%d unmatched)\n",
+                        f.gt_folds, f.visible, f.matched, f.matched_visible, f.failures,
+                        f.rec_rings, f.rec_unmatched));
+    absl::StrAppend(
+        &out, absl::StrFormat("  %-6s %-5s %-5s | %9s %9s %8s %7s | %9s %9s %8s %7s | %s\n", "fold",
+                              "rec", "vis", "depth GT", "depth rec", "|diff|", "err %", "circ GT",
+                              "circ rec", "|diff|", "err %", "note"));
+    for (const FoldRow& row : f.rows) {
+      const std::string rec_id = row.rec_id ? absl::StrCat(*row.rec_id) : "-";
+      std::string note;
+      if (row.scale_reference)
+        note = "0#: scale reference";
+      else if (!row.rec_id && row.visible)
+        note = "NOT FOUND (failure)";
+      else if (!row.rec_id)
+        note = "not visible";
+      else if (!row.visible)
+        note = "matched, not visible";
+      if (row.rec_id)
+        absl::StrAppend(&note, note.empty() ? "" : "; ",
+                        absl::StrFormat("angle %.2f deg", row.match_angle_deg));
+      if (!row.rec_id) {
+        absl::StrAppend(
+            &out, absl::StrFormat("  %-6d %-5s %-5s | %9.2f %9s %8s %7s | %9.2f %9s %8s %7s | %s\n",
+                                  row.gt_id, rec_id, row.visible ? "yes" : "no", row.depth_gt_mm,
+                                  "-", "-", "-", row.circumference_gt_mm, "-", "-", "-", note));
+        continue;
+      }
+      const std::string circ_rec =
+          row.circumference_scored ? absl::StrFormat("%9.2f", row.circumference_rec_mm) : "open";
+      const std::string circ_diff =
+          row.circumference_scored ? absl::StrFormat("%8.2f", row.circumference_abs_diff_mm) : "-";
+      const std::string circ_pct =
+          row.circumference_scored ? absl::StrFormat("%7.1f", row.circumference_error_pct) : "-";
+      absl::StrAppend(
+          &out,
+          absl::StrFormat("  %-6d %-5s %-5s | %9.2f %9.2f %8.2f %7.1f | %9.2f %9s %8s %7s | %s\n",
+                          row.gt_id, rec_id, row.visible ? "yes" : "no", row.depth_gt_mm,
+                          row.depth_rec_mm, row.depth_abs_diff_mm, row.depth_error_pct,
+                          row.circumference_gt_mm, circ_rec, circ_diff, circ_pct, note));
+    }
+    absl::StrAppend(
+        &out,
+        absl::StrFormat(
+            "  depth: MAD %.2f mm, mean error %.1f %% over %d folds; circumference: MAD %.2f mm, "
+            "mean error %.1f %% over %d folds\n\n",
+            f.depth_mad_mm, f.depth_error_pct_mean, f.scored_depth, f.circumference_mad_mm,
+            f.circumference_error_pct_mean, f.scored_circumference));
+  }
+
+  // Table II: motion.
+  const MotionMetrics& m = r.motion;
+  absl::StrAppend(&out, "Table II. Motion ref_from_last");
+  if (!m.available) {
+    absl::StrAppend(&out, ": not available (no GT poses, or a single reconstructed frame)\n\n");
+  } else {
+    absl::StrAppend(&out, absl::StrFormat(" (frame %d from frame %d), scale s = %.6g (%s)\n",
+                                          m.last_index, m.ref_index, m.scale, m.scale_source));
+    absl::StrAppend(&out,
+                    absl::StrFormat("  %-12s %9s %9s %9s | %9s\n", "", "x", "y", "z", "norm"));
+    absl::StrAppend(
+        &out, absl::StrFormat("  %-12s %9.3f %9.3f %9.3f | %9.3f\n", "t GT (mm)", m.t_gt_mm.x(),
+                              m.t_gt_mm.y(), m.t_gt_mm.z(), m.translation_gt_mm));
+    absl::StrAppend(
+        &out, absl::StrFormat("  %-12s %9.3f %9.3f %9.3f | %9.3f\n", "t est (mm)", m.t_est_mm.x(),
+                              m.t_est_mm.y(), m.t_est_mm.z(), m.t_est_mm.norm()));
+    absl::StrAppend(
+        &out, absl::StrFormat("  %-12s %9.3f %9.3f %9.3f | %9.3f\n", "r GT (deg)", m.r_gt_deg.x(),
+                              m.r_gt_deg.y(), m.r_gt_deg.z(), m.rotation_gt_deg));
+    absl::StrAppend(
+        &out, absl::StrFormat("  %-12s %9.3f %9.3f %9.3f | %9.3f\n", "r est (deg)", m.r_est_deg.x(),
+                              m.r_est_deg.y(), m.r_est_deg.z(), m.r_est_deg.norm()));
+    absl::StrAppend(
+        &out,
+        absl::StrFormat(
+            "  translation error %.3f mm (%s), rotation error %.3f deg (%s; geodesic %.3f deg)\n\n",
+            m.translation_error_mm, Pct(m.translation_error_pct), m.rotation_error_deg,
+            Pct(m.rotation_error_pct), m.rotation_geodesic_error_deg));
+  }
+
+  // Trajectory.
+  const TrajectoryMetrics& t = r.trajectory;
+  absl::StrAppend(&out, "Trajectory\n");
+  if (!t.has_gt) {
+    absl::StrAppend(&out, "  not available (no gt/poses.txt)\n\n");
+  } else {
+    if (t.ate_sim3) {
+      absl::StrAppend(&out, absl::StrFormat("  ATE (Sim(3) Umeyama, %d frames): RMSE %.3f mm, "
+                                            "alignment scale %.6g\n",
+                                            t.ate_sim3->n, t.ate_sim3->rmse_mm, t.ate_sim3->scale));
+    } else {
+      absl::StrAppend(&out, "  ATE: not available (fewer than 3 frames)\n");
+    }
+    if (t.ate_se3) {
+      absl::StrAppend(&out, absl::StrFormat("  ATE (SE(3), metric reconstruction): RMSE %.3f mm\n",
+                                            t.ate_se3->rmse_mm));
+    }
+    if (t.ate_se3_scaled) {
+      absl::StrAppend(&out, absl::StrFormat("  ATE (SE(3) after the fold 0# scale): RMSE %.3f mm\n",
+                                            t.ate_se3_scaled->rmse_mm));
+    }
+    absl::StrAppend(
+        &out, absl::StrFormat(
+                  "  RPE (gap %d frames, %d pairs, scale %.6g from %s): translation RMSE %.3f mm, "
+                  "rotation RMSE %.3f deg\n",
+                  t.rpe_gap_frames, t.rpe_pairs, t.rpe_scale, t.rpe_scale_source,
+                  t.rpe_translation_rmse_mm, t.rpe_rotation_rmse_deg));
+    if (t.travel_available) {
+      absl::StrAppend(
+          &out, absl::StrFormat(
+                    "  Travel distance (scale %.6g from %s): true %.2f mm, estimated %.2f mm, "
+                    "error %.2f mm (%.1f %%)\n",
+                    t.travel_scale, t.travel_scale_source, t.travel_gt_mm, t.travel_est_mm,
+                    t.travel_error_mm, t.travel_error_pct));
+    }
+    absl::StrAppend(&out, "\n");
+  }
+
+  // Dense depth.
+  const DepthMetrics& d = r.depth;
+  absl::StrAppend(&out, "Dense depth (per-frame median scaling");
+  if (d.cap_mm > 0) absl::StrAppend(&out, absl::StrFormat(", cap %.0f mm", d.cap_mm));
+  absl::StrAppend(&out, ")\n");
+  if (!d.available) {
+    absl::StrAppend(&out, absl::StrFormat("  not available (%d estimates, no GT depth to score)\n",
+                                          d.estimates));
+  } else {
+    absl::StrAppend(
+        &out,
+        absl::StrFormat(
+            "  %d frames: AbsRel %.4f, RMSE %.3f mm, delta<1.25 %.4f (%d estimates unscored)\n",
+            d.frames_scored, d.abs_rel, d.rmse_mm, d.delta_1_25, d.estimates_unscored));
+  }
+  return out;
+}
+
+std::string ReportToJson(const EvalReport& r) {
+  nlohmann::json j;
+  j["sequence"] = r.sequence;
+  const EvalOptions& o = r.options;
+  j["options"] = {{"timestamp_tolerance_s", o.timestamp_tolerance_s},
+                  {"visible_min_fraction", o.visible_min_fraction},
+                  {"match_max_angle_deg", o.match_max_angle_deg},
+                  {"min_ring_points", o.min_ring_points},
+                  {"match_azimuths", o.match_azimuths},
+                  {"min_paired_azimuths", o.min_paired_azimuths},
+                  {"centroid_samples", o.centroid_samples},
+                  {"min_translation_for_pct_mm", o.min_translation_for_pct_mm},
+                  {"min_rotation_for_pct_deg", o.min_rotation_for_pct_deg},
+                  {"rpe_gap_frames", o.rpe_gap_frames},
+                  {"depth_cap_mm", o.depth_cap_mm}};
+
+  const TrajectoryMetrics& t = r.trajectory;
+  j["trajectory"] = {{"frames", t.frames},
+                     {"frames_reconstructed", t.frames_reconstructed},
+                     {"unmatched_lines", t.unmatched_lines},
+                     {"ref_index", t.ref_index},
+                     {"last_index", t.last_index},
+                     {"has_gt", t.has_gt},
+                     {"ate_sim3", AteJson(t.ate_sim3)},
+                     {"ate_se3", AteJson(t.ate_se3)},
+                     {"ate_se3_scaled", AteJson(t.ate_se3_scaled)},
+                     {"rpe_gap_frames", t.rpe_gap_frames},
+                     {"rpe_pairs", t.rpe_pairs},
+                     {"rpe_scale", t.rpe_scale},
+                     {"rpe_scale_source", t.rpe_scale_source},
+                     {"rpe_translation_rmse_mm", t.rpe_translation_rmse_mm},
+                     {"rpe_rotation_rmse_deg", t.rpe_rotation_rmse_deg},
+                     {"travel_available", t.travel_available},
+                     {"travel_scale", t.travel_scale},
+                     {"travel_scale_source", t.travel_scale_source},
+                     {"travel_gt_mm", t.travel_gt_mm},
+                     {"travel_est_mm", t.travel_est_mm},
+                     {"travel_error_mm", t.travel_error_mm},
+                     {"travel_error_pct", t.travel_error_pct}};
+
+  const FoldMetrics& f = r.folds;
+  nlohmann::json rows = nlohmann::json::array();
+  for (const FoldRow& row : f.rows) {
+    rows.push_back({{"gt_id", row.gt_id},
+                    {"rec_id", row.rec_id ? nlohmann::json(*row.rec_id) : nlohmann::json(nullptr)},
+                    {"visible", row.visible},
+                    {"matchable", row.matchable},
+                    {"scale_reference", row.scale_reference},
+                    {"scored", row.scored},
+                    {"match_angle_deg", row.match_angle_deg},
+                    {"depth_gt_mm", row.depth_gt_mm},
+                    {"depth_rec_mm", row.depth_rec_mm},
+                    {"depth_abs_diff_mm", row.depth_abs_diff_mm},
+                    {"depth_error_pct", row.depth_error_pct},
+                    {"circumference_scored", row.circumference_scored},
+                    {"circumference_gt_mm", row.circumference_gt_mm},
+                    {"circumference_rec_mm", row.circumference_rec_mm},
+                    {"circumference_abs_diff_mm", row.circumference_abs_diff_mm},
+                    {"circumference_error_pct", row.circumference_error_pct}});
+  }
+  j["folds"] = {{"available", f.available},
+                {"gt_folds", f.gt_folds},
+                {"visible", f.visible},
+                {"matched", f.matched},
+                {"matched_visible", f.matched_visible},
+                {"failures", f.failures},
+                {"rec_rings", f.rec_rings},
+                {"rec_unmatched", f.rec_unmatched},
+                {"scale", f.scale},
+                {"scale_source", f.scale_source},
+                {"scored_depth", f.scored_depth},
+                {"scored_circumference", f.scored_circumference},
+                {"depth_error_pct_mean", f.depth_error_pct_mean},
+                {"depth_mad_mm", f.depth_mad_mm},
+                {"circumference_error_pct_mean", f.circumference_error_pct_mean},
+                {"circumference_mad_mm", f.circumference_mad_mm},
+                {"rows", rows}};
+
+  const MotionMetrics& m = r.motion;
+  j["motion"] = {{"available", m.available},
+                 {"ref_index", m.ref_index},
+                 {"last_index", m.last_index},
+                 {"scale", m.scale},
+                 {"scale_source", m.scale_source},
+                 {"t_gt_mm", Vec(m.t_gt_mm)},
+                 {"t_est_mm", Vec(m.t_est_mm)},
+                 {"r_gt_deg", Vec(m.r_gt_deg)},
+                 {"r_est_deg", Vec(m.r_est_deg)},
+                 {"translation_gt_mm", m.translation_gt_mm},
+                 {"rotation_gt_deg", m.rotation_gt_deg},
+                 {"translation_error_mm", m.translation_error_mm},
+                 {"rotation_error_deg", m.rotation_error_deg},
+                 {"rotation_geodesic_error_deg", m.rotation_geodesic_error_deg},
+                 {"translation_error_pct", OptJson(m.translation_error_pct)},
+                 {"rotation_error_pct", OptJson(m.rotation_error_pct)}};
+
+  const DepthMetrics& d = r.depth;
+  j["depth"] = {{"available", d.available},
+                {"estimates", d.estimates},
+                {"frames_scored", d.frames_scored},
+                {"estimates_unscored", d.estimates_unscored},
+                {"cap_mm", d.cap_mm},
+                {"abs_rel", d.abs_rel},
+                {"rmse_mm", d.rmse_mm},
+                {"delta_1_25", d.delta_1_25}};
+  return j.dump(2);
+}
+
+}  // namespace haustra::eval

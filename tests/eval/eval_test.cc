@@ -1,0 +1,690 @@
+// Every metric of core/eval on cases whose answer is known by hand.
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "core/common/camera.h"
+#include "core/common/geometry.h"
+#include "core/eval/metrics.h"
+#include "core/io/sequence.h"
+
+namespace haustra::eval {
+namespace {
+
+using ::testing::HasSubstr;
+constexpr double kDeg = M_PI / 180.0;
+
+// A circle of radius r around the optical axis at depth z (camera coordinates).
+Points3d Circle(double radius_mm, double z_mm, int n = 90) {
+  Points3d pts;
+  for (int i = 0; i < n; ++i) {
+    const double a = 2.0 * M_PI * i / n;
+    pts.emplace_back(radius_mm * std::cos(a), radius_mm * std::sin(a), z_mm);
+  }
+  return pts;
+}
+
+Points3d Scaled(const Points3d& pts, double s) {
+  Points3d out = pts;
+  for (Eigen::Vector3d& p : out) p *= s;
+  return out;
+}
+
+Camera WideCamera() {
+  absl::StatusOr<Camera> cam = Camera::Equidistant(400, 400, 170.0, 200.0);
+  EXPECT_TRUE(cam.ok()) << cam.status();
+  return *cam;
+}
+
+// A GT world frame that is not the reference camera, to exercise the transforms.
+const Eigen::Isometry3d kWorldFromRef =
+    MakeIsometry(Eigen::Vector3d(0.3, -0.2, 0.5), Eigen::Vector3d(100.0, -50.0, 20.0));
+
+// An in-memory sequence: n frames at 0.2 s, GT poses world_from_ref * ref_from_frame(i), GT
+// rings given in reference-camera coordinates.
+io::Sequence MakeSequence(const std::vector<Eigen::Isometry3d>& ref_from_frame,
+                          const std::vector<Points3d>& rings_in_ref,
+                          const std::vector<bool>& closed = {}) {
+  io::Sequence seq;
+  seq.dir = "in-memory";
+  seq.info.name = "hand";
+  seq.camera = WideCamera();
+  std::vector<io::PoseStamped> poses;
+  for (size_t i = 0; i < ref_from_frame.size(); ++i) {
+    seq.frames.push_back(io::FrameEntry{static_cast<int>(i), 0.2 * i, ""});
+    poses.push_back(io::PoseStamped{0.2 * i, kWorldFromRef * ref_from_frame[i]});
+  }
+  seq.gt_poses = poses;
+  io::FoldSet folds;
+  for (size_t k = 0; k < rings_in_ref.size(); ++k) {
+    io::Fold f;
+    f.id = static_cast<int>(k);
+    f.points_world_mm = Transform(kWorldFromRef, rings_in_ref[k]);
+    f.closed = closed.empty() ? true : closed[k];
+    folds.folds.push_back(f);
+  }
+  seq.gt_folds = folds;
+  return seq;
+}
+
+// Reconstruction trajectory: world = reference camera (frame 0), translations scaled by s.
+std::vector<io::PoseStamped> Trajectory(const std::vector<Eigen::Isometry3d>& ref_from_frame,
+                                        double s) {
+  std::vector<io::PoseStamped> out;
+  for (size_t i = 0; i < ref_from_frame.size(); ++i) {
+    Eigen::Isometry3d p = ref_from_frame[i];
+    p.translation() *= s;
+    out.push_back(io::PoseStamped{0.2 * i, p});
+  }
+  return out;
+}
+
+io::FoldSet RecFolds(const std::vector<Points3d>& rings, std::vector<int> ids = {}) {
+  io::FoldSet set;
+  set.scale = "relative";
+  for (size_t k = 0; k < rings.size(); ++k) {
+    io::Fold f;
+    f.id = ids.empty() ? static_cast<int>(100 + k) : ids[k];
+    f.points_world_mm = rings[k];
+    set.folds.push_back(f);
+  }
+  return set;
+}
+
+// Straight motion along z, step_mm per frame, with a slow yaw.
+std::vector<Eigen::Isometry3d> Forward(int n, double step_mm, double yaw_deg_per_frame = 0.0) {
+  std::vector<Eigen::Isometry3d> out;
+  for (int i = 0; i < n; ++i) {
+    out.push_back(MakeIsometry(Eigen::Vector3d(0, yaw_deg_per_frame * i * kDeg, 0),
+                               Eigen::Vector3d(0, 0, step_mm * i)));
+  }
+  return out;
+}
+
+const std::vector<Points3d> kGtRings = {Circle(20, 30), Circle(22, 50), Circle(18, 70),
+                                        Circle(25, 90)};
+
+// ---- pieces --------------------------------------------------------------------------
+
+TEST(FoldGeometry, DepthAndCircumferenceOfACircle) {
+  const Points3d ring = Circle(20.0, 40.0, 360);
+  EXPECT_NEAR(FoldDepthMm(ring, true), 40.0, 1e-9);
+  EXPECT_NEAR(FoldCircumferenceMm(ring), 360 * 2 * 20.0 * std::sin(M_PI / 360), 1e-9);
+  // Uneven point spacing does not pull the centroid: it is taken over the arc length. A
+  // tilted square ring (z = 40 + x / 2) with 20 extra points crowded on its x = +10 side: the
+  // plain point mean sits deeper, the arc-length centroid stays at 40.
+  Points3d square = {{10, 10, 0}, {-10, 10, 0}, {-10, -10, 0}, {10, -10, 0}};
+  for (int i = 1; i <= 20; ++i) square.emplace_back(10, -10 + 20.0 * i / 21.0, 0);
+  double mean_z = 0.0;
+  for (Eigen::Vector3d& p : square) {
+    p.z() = 40.0 + 0.5 * p.x();
+    mean_z += p.z() / square.size();
+  }
+  EXPECT_GT(mean_z, 44.0);
+  EXPECT_NEAR(FoldDepthMm(square, true), 40.0, 1e-9);
+}
+
+TEST(Visibility, EightyPercentThreshold) {
+  absl::StatusOr<Camera> cam =
+      Camera::Create(CameraModel::kPinhole, 100, 100, 50, 50, 49.5, 49.5, {});
+  ASSERT_TRUE(cam.ok());
+  auto ring_with = [](int seen) {
+    Points3d pts;
+    for (int i = 0; i < 100; ++i) {
+      // Seen points inside the image; the rest behind the camera.
+      pts.emplace_back(0.1 * (i % 10), 0.1 * (i / 10), i < seen ? 20.0 : -20.0);
+    }
+    return pts;
+  };
+  EXPECT_DOUBLE_EQ(VisibleFraction(*cam, ring_with(79)), 0.79);
+  EXPECT_FALSE(IsRingVisible(*cam, ring_with(79), 0.8));
+  EXPECT_TRUE(IsRingVisible(*cam, ring_with(81), 0.8));
+  // Points in front but outside the image do not count either.
+  Points3d outside = ring_with(100);
+  for (int i = 0; i < 21; ++i) outside[i].x() = 100.0;  // projects far right of the image
+  EXPECT_DOUBLE_EQ(VisibleFraction(*cam, outside), 0.79);
+  // A fisheye that sees beyond 180 degrees still does not count points behind its lens plane.
+  absl::StatusOr<Camera> fisheye = Camera::Equidistant(400, 400, 200.0, 200.0);
+  ASSERT_TRUE(fisheye.ok());
+  const Eigen::Vector3d behind(std::sin(95 * kDeg), 0.0, std::cos(95 * kDeg));
+  ASSERT_TRUE(fisheye->Sees(behind));
+  EXPECT_DOUBLE_EQ(VisibleFraction(*fisheye, {behind, Eigen::Vector3d(0, 0, 1)}), 0.5);
+  // Nor do points that the mask hides.
+  cv::Mat mask(100, 100, CV_8UC1, cv::Scalar(255));
+  mask.colRange(0, 50).setTo(0);
+  absl::StatusOr<Camera> masked =
+      Camera::Create(CameraModel::kPinhole, 100, 100, 50, 50, 49.5, 49.5, {}, 0.0, mask);
+  ASSERT_TRUE(masked.ok());
+  Points3d half = {{-5, 0, 20}, {5, 0, 20}};
+  EXPECT_DOUBLE_EQ(VisibleFraction(*masked, half), 0.5);
+}
+
+// Two coaxial cones: at every azimuth the paired rays are exactly (alpha' - alpha) apart.
+TEST(RingAngle, CoaxialConesDifferByTheirHalfAngles) {
+  const EvalOptions opts;
+  const double alpha = std::atan(20.0 / 40.0);
+  const Points3d gt = Circle(20.0, 40.0);
+  const Points3d rec3 = Circle(40.0 * std::tan(alpha + 3.0 * kDeg), 40.0);
+  std::optional<double> a = RingAngleDeg(gt, true, rec3, true, opts);
+  ASSERT_TRUE(a.has_value());
+  // Chords of a 90-gon bend the rays slightly; the cones' difference holds to ~0.01 deg.
+  EXPECT_NEAR(*a, 3.0, 0.02);
+  // Scale does not change rays: the same ring at half size is 0 degrees off.
+  a = RingAngleDeg(gt, true, Scaled(gt, 0.5), true, opts);
+  ASSERT_TRUE(a.has_value());
+  EXPECT_NEAR(*a, 0.0, 1e-9);
+  // A half ring (open) pairs with half of the azimuths and lies on the GT rays.
+  Points3d half(gt.begin(), gt.begin() + 46);
+  a = RingAngleDeg(gt, true, Scaled(half, 2.0), false, opts);
+  ASSERT_TRUE(a.has_value());
+  EXPECT_NEAR(*a, 0.0, 1e-9);
+}
+
+TEST(MatchRings, NearestWithinFourDegreesOnePerGt) {
+  const EvalOptions opts;
+  const double alpha = std::atan(20.0 / 40.0);
+  const std::vector<Ring> gt = {{Circle(20.0, 40.0), true}};
+  const Ring off3{Circle(40.0 * std::tan(alpha + 3.0 * kDeg), 40.0), true};
+  const Ring off2{Circle(40.0 * std::tan(alpha - 2.0 * kDeg), 40.0), true};
+  const Ring off5{Circle(40.0 * std::tan(alpha + 5.0 * kDeg), 40.0), true};
+
+  std::vector<RingMatch> m = MatchRings(gt, {off5}, opts);
+  EXPECT_TRUE(m.empty()) << "a ring 5 degrees off must not match";
+  m = MatchRings(gt, {off3}, opts);
+  ASSERT_EQ(m.size(), 1u);
+  EXPECT_NEAR(m[0].angle_deg, 3.0, 0.02);
+  // Both within 4 degrees: the GT ring keeps the nearer (2 degrees, index 1).
+  m = MatchRings(gt, {off3, off2, off5}, opts);
+  ASSERT_EQ(m.size(), 1u);
+  EXPECT_EQ(m[0].rec, 1);
+  EXPECT_NEAR(m[0].angle_deg, 2.0, 0.02);
+}
+
+TEST(MatchRings, TooFewPointsOrBehindIsNotMatched) {
+  const EvalOptions opts;
+  const std::vector<Ring> gt = {{Circle(20.0, 40.0), true}};
+  EXPECT_TRUE(MatchRings(gt, {{Circle(20.0, 40.0, 7), true}}, opts).empty());
+  EXPECT_EQ(MatchRings(gt, {{Circle(20.0, 40.0, 8), true}}, opts).size(), 1u);
+  // Behind the camera: the same rays reversed.
+  EXPECT_TRUE(MatchRings(gt, {{Scaled(Circle(20.0, 40.0), -1.0), true}}, opts).empty());
+  EXPECT_TRUE(
+      MatchRings({{Scaled(Circle(20.0, 40.0), -1.0), true}}, {{Circle(20.0, 40.0), true}}, opts)
+          .empty());
+}
+
+TEST(Ate, Sim3RemovesSimilarityAndKnownOffsetGivesKnownRmse) {
+  Points3d gt;
+  for (int i = 0; i < 10; ++i) gt.emplace_back(3.0 * i, std::sin(0.5 * i) * 10.0, 0.2 * i * i);
+  const Eigen::Isometry3d t =
+      MakeIsometry(Eigen::Vector3d(0.4, 1.1, -0.7), Eigen::Vector3d(5.0, -3.0, 12.0));
+  Points3d est;
+  for (const auto& p : gt) est.push_back(t * (0.3 * p));
+  absl::StatusOr<AteResult> a = ComputeAte(est, gt, true);
+  ASSERT_TRUE(a.ok()) << a.status();
+  EXPECT_NEAR(a->rmse_mm, 0.0, 1e-9);
+  EXPECT_NEAR(a->scale, 1.0 / 0.3, 1e-9);
+  // Rigid but not scaled: SE(3) leaves a residual, Sim(3) does not.
+  EXPECT_GT(ComputeAte(est, gt, false)->rmse_mm, 1.0);
+
+  // Square with a +-1 mm saddle in z (orthogonal to every similarity's first-order motion):
+  // SE(3) keeps the identity, RMSE 1; Sim(3) shrinks by 50/51, RMSE sqrt(50/51).
+  const Points3d square = {{0, 0, 0}, {10, 0, 0}, {0, 10, 0}, {10, 10, 0}};
+  const Points3d saddle = {{0, 0, 1}, {10, 0, -1}, {0, 10, -1}, {10, 10, 1}};
+  absl::StatusOr<AteResult> se3 = ComputeAte(saddle, square, false);
+  ASSERT_TRUE(se3.ok()) << se3.status();
+  EXPECT_NEAR(se3->rmse_mm, 1.0, 1e-9);
+  absl::StatusOr<AteResult> sim3 = ComputeAte(saddle, square, true);
+  ASSERT_TRUE(sim3.ok()) << sim3.status();
+  EXPECT_NEAR(sim3->scale, 50.0 / 51.0, 1e-9);
+  EXPECT_NEAR(sim3->rmse_mm, std::sqrt(50.0 / 51.0), 1e-9);
+
+  EXPECT_FALSE(ComputeAte({{0, 0, 0}, {1, 0, 0}}, {{0, 0, 0}, {1, 0, 0}}, true).ok());
+}
+
+TEST(DenseDepth, HandMadeMaps) {
+  // Estimate = half the truth: median scaling makes it exact.
+  cv::Mat gt = (cv::Mat_<float>(2, 2) << 10, 20, 40, 0);
+  absl::StatusOr<DepthFrameErrors> e = EvaluateDepthFrame(gt * 0.5, gt, cv::Mat(), 100.0);
+  ASSERT_TRUE(e.ok()) << e.status();
+  EXPECT_EQ(e->valid_px, 3);  // gt = 0 is unknown
+  EXPECT_NEAR(e->median_scale, 2.0, 1e-12);
+  EXPECT_NEAR(e->abs_rel, 0.0, 1e-12);
+  EXPECT_NEAR(e->rmse_mm, 0.0, 1e-12);
+  EXPECT_DOUBLE_EQ(e->delta_1_25, 1.0);
+
+  // gt 10 10 10, est 10 10 20 (+ a masked pixel and one beyond the cap): median s = 1;
+  // AbsRel = 1/3, RMSE = sqrt(100/3), delta = 2/3.
+  cv::Mat gt2 = (cv::Mat_<float>(1, 5) << 10, 10, 10, 10, 150);
+  cv::Mat est2 = (cv::Mat_<float>(1, 5) << 10, 10, 20, 500, 150);
+  cv::Mat mask = (cv::Mat_<uint8_t>(1, 5) << 255, 255, 255, 0, 255);
+  e = EvaluateDepthFrame(est2, gt2, mask, 100.0);
+  ASSERT_TRUE(e.ok()) << e.status();
+  EXPECT_EQ(e->valid_px, 3);
+  EXPECT_NEAR(e->median_scale, 1.0, 1e-12);
+  EXPECT_NEAR(e->abs_rel, 1.0 / 3.0, 1e-12);
+  EXPECT_NEAR(e->rmse_mm, std::sqrt(100.0 / 3.0), 1e-12);
+  EXPECT_NEAR(e->delta_1_25, 2.0 / 3.0, 1e-12);
+
+  // Even count: the median is the mean of the middle two, (10 + 20) / 2 = 15 vs 15.
+  cv::Mat gt3 = (cv::Mat_<float>(1, 4) << 10, 10, 20, 20);
+  cv::Mat est3 = (cv::Mat_<float>(1, 4) << 1, 1, 2, 2);
+  e = EvaluateDepthFrame(est3, gt3, cv::Mat(), 0.0);
+  ASSERT_TRUE(e.ok());
+  EXPECT_NEAR(e->median_scale, 10.0, 1e-12);
+
+  // The cap clips scaled estimates: gt 90, est 200 with s = 1 scored as 100.
+  cv::Mat gt4 = (cv::Mat_<float>(1, 3) << 50, 50, 90);
+  cv::Mat est4 = (cv::Mat_<float>(1, 3) << 50, 50, 200);
+  e = EvaluateDepthFrame(est4, gt4, cv::Mat(), 100.0);
+  ASSERT_TRUE(e.ok());
+  EXPECT_NEAR(e->rmse_mm, std::sqrt(100.0 / 3.0), 1e-12);
+
+  EXPECT_FALSE(EvaluateDepthFrame(cv::Mat::zeros(2, 2, CV_32F), gt, cv::Mat(), 100.0).ok());
+}
+
+// ---- Evaluate --------------------------------------------------------------------------
+
+TEST(Evaluate, HalfScaleReconstructionHasZeroErrorAfterFoldScale) {
+  const auto motion = Forward(5, 2.0, 1.0);
+  const io::Sequence seq = MakeSequence(motion, kGtRings);
+  Reconstruction rec;
+  rec.trajectory = Trajectory(motion, 0.5);
+  std::vector<Points3d> rings;
+  for (const auto& r : kGtRings) rings.push_back(Scaled(r, 0.5));
+  rec.folds = RecFolds(rings);
+  absl::StatusOr<EvalReport> report = Evaluate(seq, rec);
+  ASSERT_TRUE(report.ok()) << report.status();
+  const FoldMetrics& f = report->folds;
+  ASSERT_TRUE(f.available);
+  EXPECT_EQ(f.gt_folds, 4);
+  EXPECT_EQ(f.visible, 4);
+  EXPECT_EQ(f.matched, 4);
+  EXPECT_EQ(f.failures, 0);
+  EXPECT_NEAR(f.scale, 2.0, 1e-9);
+  EXPECT_EQ(f.scale_source, "fold 0# (gt id 0)");
+  EXPECT_TRUE(f.rows[0].scale_reference);
+  EXPECT_FALSE(f.rows[0].scored);
+  EXPECT_EQ(f.scored_depth, 3);  // 0# gives the scale and is not scored
+  EXPECT_EQ(f.scored_circumference, 3);
+  for (const FoldRow& row : f.rows) {
+    EXPECT_EQ(row.rec_id, 100 + row.gt_id);
+    EXPECT_NEAR(row.depth_error_pct, 0.0, 1e-9);
+    EXPECT_NEAR(row.circumference_error_pct, 0.0, 1e-9);
+  }
+  EXPECT_NEAR(f.rows[2].depth_gt_mm, 70.0, 1e-9);
+  EXPECT_NEAR(f.depth_mad_mm, 0.0, 1e-9);
+
+  const MotionMetrics& m = report->motion;
+  ASSERT_TRUE(m.available);
+  EXPECT_EQ(m.scale_source, "fold 0#");
+  EXPECT_NEAR(m.translation_error_mm, 0.0, 1e-9);
+  EXPECT_NEAR(m.rotation_error_deg, 0.0, 1e-9);
+  ASSERT_TRUE(m.translation_error_pct.has_value());
+  EXPECT_NEAR(*m.translation_error_pct, 0.0, 1e-9);
+  EXPECT_NEAR(m.rotation_gt_deg, 4.0, 1e-9);
+  const TrajectoryMetrics& t = report->trajectory;
+  EXPECT_EQ(t.frames_reconstructed, 5);
+  ASSERT_TRUE(t.ate_sim3.has_value());
+  EXPECT_NEAR(t.ate_sim3->rmse_mm, 0.0, 1e-9);
+  EXPECT_NEAR(t.ate_sim3->scale, 2.0, 1e-9);
+  ASSERT_TRUE(t.ate_se3_scaled.has_value());
+  EXPECT_NEAR(t.ate_se3_scaled->rmse_mm, 0.0, 1e-9);
+  EXPECT_FALSE(t.ate_se3.has_value());  // not metric
+  EXPECT_NEAR(t.travel_gt_mm, 8.0, 1e-9);
+  EXPECT_NEAR(t.travel_error_mm, 0.0, 1e-9);
+  EXPECT_NEAR(t.rpe_translation_rmse_mm, 0.0, 1e-9);
+}
+
+TEST(Evaluate, RingTenPercentTooDeepGivesTenPercent) {
+  const auto motion = Forward(3, 2.0);
+  const io::Sequence seq = MakeSequence(motion, kGtRings);
+  Reconstruction rec;
+  rec.trajectory = Trajectory(motion, 0.5);
+  std::vector<Points3d> rings;
+  for (const auto& r : kGtRings) rings.push_back(Scaled(r, 0.5));
+  rings[2] = Scaled(rings[2], 1.1);  // same rays, 10 % deeper and 10 % larger
+  rec.folds = RecFolds(rings);
+  absl::StatusOr<EvalReport> report = Evaluate(seq, rec);
+  ASSERT_TRUE(report.ok()) << report.status();
+  const FoldMetrics& f = report->folds;
+  EXPECT_EQ(f.matched, 4);
+  EXPECT_NEAR(f.rows[2].depth_rec_mm, 77.0, 1e-9);
+  EXPECT_NEAR(f.rows[2].depth_abs_diff_mm, 7.0, 1e-9);
+  EXPECT_NEAR(f.rows[2].depth_error_pct, 10.0, 1e-9);
+  EXPECT_NEAR(f.rows[2].circumference_error_pct, 10.0, 1e-9);
+  EXPECT_NEAR(f.rows[1].depth_error_pct, 0.0, 1e-9);
+  EXPECT_NEAR(f.depth_mad_mm, 7.0 / 3.0, 1e-9);
+  EXPECT_NEAR(f.depth_error_pct_mean, 10.0 / 3.0, 1e-9);
+  EXPECT_NEAR(f.circumference_mad_mm, 0.1 * FoldCircumferenceMm(kGtRings[2]) / 3.0, 1e-9);
+}
+
+TEST(Evaluate, MetricScaleScoresEveryFoldAndMissingFoldIsAFailure) {
+  const auto motion = Forward(3, 2.0);
+  const io::Sequence seq = MakeSequence(motion, kGtRings);
+  Reconstruction rec;
+  rec.trajectory = Trajectory(motion, 1.0);
+  rec.metric_scale = true;
+  // Folds 0..2, fold 0 5 % too near; fold 3 not found; plus a stray ring that matches nothing.
+  rec.folds = RecFolds({Scaled(kGtRings[0], 0.95), kGtRings[1], kGtRings[2], Circle(30.0, 10.0)});
+  absl::StatusOr<EvalReport> report = Evaluate(seq, rec);
+  ASSERT_TRUE(report.ok()) << report.status();
+  const FoldMetrics& f = report->folds;
+  EXPECT_EQ(f.scale_source, "metric");
+  EXPECT_DOUBLE_EQ(f.scale, 1.0);
+  EXPECT_EQ(f.visible, 4);
+  EXPECT_EQ(f.matched, 3);
+  EXPECT_EQ(f.failures, 1);
+  EXPECT_EQ(f.rec_unmatched, 1);
+  EXPECT_FALSE(f.rows[3].rec_id.has_value());
+  EXPECT_EQ(f.scored_depth, 3);  // all matched folds, 0# included
+  EXPECT_NEAR(f.rows[0].depth_error_pct, 5.0, 1e-9);
+  EXPECT_NEAR(f.depth_error_pct_mean, 5.0 / 3.0, 1e-9);
+  ASSERT_TRUE(report->trajectory.ate_se3.has_value());
+  EXPECT_NEAR(report->trajectory.ate_se3->rmse_mm, 0.0, 1e-9);
+  const std::string tables = FormatPaperTables(*report);
+  EXPECT_THAT(tables, HasSubstr("NOT FOUND"));
+  EXPECT_THAT(tables, HasSubstr("source: metric"));
+}
+
+TEST(Evaluate, OpenRingScoredOnDepthOnlyAndInvisibleRingsCounted) {
+  const auto motion = Forward(3, 2.0);
+  // GT fold 1 is open; GT fold 2 lies mostly outside the 170 degree field of view (a wide
+  // ring close to the lens: 85 % of the angle beyond 85 degrees).
+  std::vector<Points3d> gt = {kGtRings[0], kGtRings[1], Circle(40.0, 2.0)};
+  const io::Sequence seq = MakeSequence(motion, gt, {true, false, true});
+  Reconstruction rec;
+  rec.trajectory = Trajectory(motion, 1.0);
+  rec.metric_scale = true;
+  rec.folds = RecFolds({kGtRings[0], Scaled(kGtRings[1], 1.2)});
+  absl::StatusOr<EvalReport> report = Evaluate(seq, rec);
+  ASSERT_TRUE(report.ok()) << report.status();
+  const FoldMetrics& f = report->folds;
+  EXPECT_EQ(f.visible, 2);
+  EXPECT_FALSE(f.rows[2].visible);
+  EXPECT_EQ(f.failures, 0);  // the invisible fold is not a failure
+  EXPECT_TRUE(f.rows[1].rec_id.has_value());
+  EXPECT_FALSE(f.rows[1].circumference_scored);
+  EXPECT_NEAR(f.rows[1].depth_error_pct, 20.0, 1e-9);
+  EXPECT_EQ(f.scored_depth, 2);
+  EXPECT_EQ(f.scored_circumference, 1);
+}
+
+TEST(Evaluate, MotionErrorsAbsoluteAndPercent) {
+  // GT ref_from_last: 20 mm forward, 10 degrees about y. Estimate (metric): 2 mm off in x,
+  // 11 degrees: translation error 2 mm = 10 %, rotation 1 degree = 10 %.
+  std::vector<Eigen::Isometry3d> gt = {
+      Eigen::Isometry3d::Identity(),
+      MakeIsometry(Eigen::Vector3d(0, 5 * kDeg, 0), Eigen::Vector3d(0, 0, 10)),
+      MakeIsometry(Eigen::Vector3d(0, 10 * kDeg, 0), Eigen::Vector3d(0, 0, 20))};
+  std::vector<Eigen::Isometry3d> est = gt;
+  est[2] = MakeIsometry(Eigen::Vector3d(0, 11 * kDeg, 0), Eigen::Vector3d(2, 0, 20));
+  io::Sequence seq = MakeSequence(gt, {});
+  seq.gt_folds.reset();
+  Reconstruction rec;
+  rec.trajectory = Trajectory(est, 1.0);
+  rec.metric_scale = true;
+  absl::StatusOr<EvalReport> report = Evaluate(seq, rec);
+  ASSERT_TRUE(report.ok()) << report.status();
+  const MotionMetrics& m = report->motion;
+  ASSERT_TRUE(m.available);
+  EXPECT_EQ(m.ref_index, 0);
+  EXPECT_EQ(m.last_index, 2);
+  EXPECT_EQ(m.scale_source, "metric");
+  EXPECT_NEAR(m.translation_error_mm, 2.0, 1e-9);
+  EXPECT_NEAR(*m.translation_error_pct, 10.0, 1e-9);
+  EXPECT_NEAR(m.rotation_error_deg, 1.0, 1e-9);
+  EXPECT_NEAR(m.rotation_geodesic_error_deg, 1.0, 1e-9);
+  EXPECT_NEAR(*m.rotation_error_pct, 10.0, 1e-9);
+  EXPECT_NEAR(m.r_gt_deg.y(), 10.0, 1e-9);
+  EXPECT_FALSE(report->folds.available);
+}
+
+TEST(Evaluate, SmallMotionHasNoPercentAndSim3ScaleWithoutFolds) {
+  // 0.5 mm and 0.3 degrees: below the thresholds, so only absolute errors.
+  std::vector<Eigen::Isometry3d> gt = {
+      Eigen::Isometry3d::Identity(),
+      MakeIsometry(Eigen::Vector3d(0.15 * kDeg, 0, 0), Eigen::Vector3d(0.2, 0, 0.25)),
+      MakeIsometry(Eigen::Vector3d(0.3 * kDeg, 0, 0), Eigen::Vector3d(0.3, 0.1, 0.4))};
+  io::Sequence seq = MakeSequence(gt, {});
+  seq.gt_folds.reset();
+  Reconstruction rec;
+  rec.trajectory = Trajectory(gt, 0.25);  // relative scale, no folds: Sim(3) gives s = 4
+  absl::StatusOr<EvalReport> report = Evaluate(seq, rec);
+  ASSERT_TRUE(report.ok()) << report.status();
+  const MotionMetrics& m = report->motion;
+  EXPECT_EQ(m.scale_source, "sim3");
+  EXPECT_NEAR(m.scale, 4.0, 1e-9);
+  EXPECT_NEAR(m.translation_error_mm, 0.0, 1e-9);
+  EXPECT_FALSE(m.translation_error_pct.has_value());
+  EXPECT_FALSE(m.rotation_error_pct.has_value());
+  EXPECT_THAT(FormatPaperTables(*report), HasSubstr("n/a"));
+}
+
+TEST(Evaluate, RpeAndTravelDistance) {
+  // GT 1 mm per frame, estimate 1.1 mm per frame (metric): RPE = 0.1 mm per frame of gap,
+  // travel 9 mm true vs 9.9 mm: 0.9 mm, 10 %.
+  const auto gt = Forward(10, 1.0);
+  const auto est = Forward(10, 1.1);
+  io::Sequence seq = MakeSequence(gt, {});
+  seq.gt_folds.reset();
+  Reconstruction rec;
+  rec.trajectory = Trajectory(est, 1.0);
+  rec.metric_scale = true;
+  EvalOptions opts;
+  absl::StatusOr<EvalReport> report = Evaluate(seq, rec, opts);
+  ASSERT_TRUE(report.ok()) << report.status();
+  const TrajectoryMetrics& t = report->trajectory;
+  EXPECT_EQ(t.rpe_pairs, 9);
+  EXPECT_NEAR(t.rpe_translation_rmse_mm, 0.1, 1e-9);
+  EXPECT_NEAR(t.rpe_rotation_rmse_deg, 0.0, 1e-9);
+  EXPECT_NEAR(t.travel_gt_mm, 9.0, 1e-9);
+  EXPECT_NEAR(t.travel_est_mm, 9.9, 1e-9);
+  EXPECT_NEAR(t.travel_error_mm, 0.9, 1e-9);
+  EXPECT_NEAR(t.travel_error_pct, 10.0, 1e-9);
+  opts.rpe_gap_frames = 3;
+  report = Evaluate(seq, rec, opts);
+  ASSERT_TRUE(report.ok());
+  EXPECT_EQ(report->trajectory.rpe_pairs, 7);
+  EXPECT_NEAR(report->trajectory.rpe_translation_rmse_mm, 0.3, 1e-9);
+}
+
+TEST(Evaluate, FramesMatchedByTimestampAndMissingFramesAreFailures) {
+  const auto gt = Forward(5, 1.0);
+  io::Sequence seq = MakeSequence(gt, {});
+  seq.gt_folds.reset();
+  Reconstruction rec;
+  rec.metric_scale = true;
+  const auto full = Trajectory(gt, 1.0);
+  // Frames 1, 2 (5e-5 s late: within tolerance), 4; frame 3 only 5e-4 s off (no match); one
+  // line far from any frame.
+  rec.trajectory = {full[1], full[2], full[3], full[4],
+                    io::PoseStamped{100.0, full[4].world_from_cam}};
+  rec.trajectory[1].timestamp_s += 5e-5;
+  rec.trajectory[2].timestamp_s += 5e-4;
+  absl::StatusOr<EvalReport> report = Evaluate(seq, rec);
+  ASSERT_TRUE(report.ok()) << report.status();
+  const TrajectoryMetrics& t = report->trajectory;
+  EXPECT_EQ(t.frames, 5);
+  EXPECT_EQ(t.frames_reconstructed, 3);
+  EXPECT_EQ(t.unmatched_lines, 2);
+  // The reference is frame 1 (the first with a line): ref_from_last = 3 mm forward.
+  EXPECT_EQ(report->motion.ref_index, 1);
+  EXPECT_EQ(t.ref_index, 1);
+  EXPECT_EQ(t.last_index, 4);
+  EXPECT_NEAR(report->motion.translation_gt_mm, 3.0, 1e-9);
+  EXPECT_NEAR(report->motion.translation_error_mm, 0.0, 1e-9);
+  // Travel bridges the missing frame: 3 mm along a straight line either way.
+  EXPECT_NEAR(t.travel_gt_mm, 3.0, 1e-9);
+  EXPECT_NEAR(t.travel_error_mm, 0.0, 1e-9);
+  EXPECT_EQ(t.rpe_pairs, 1);  // only 1 -> 2 has both frames
+  EXPECT_THAT(FormatPaperTables(*report), HasSubstr("3 / 5 frames reconstructed"));
+
+  rec.trajectory = {io::PoseStamped{50.0, Eigen::Isometry3d::Identity()}};
+  EXPECT_EQ(Evaluate(seq, rec).status().code(), absl::StatusCode::kFailedPrecondition);
+}
+
+TEST(Evaluate, ReferenceOtherThanFrameZeroMovesGtRingsIntoItsCamera) {
+  // The reconstruction starts at frame 2 (4 mm along): GT rings appear 4 mm nearer to it.
+  const auto motion = Forward(5, 2.0);
+  const io::Sequence seq = MakeSequence(motion, kGtRings);
+  Reconstruction rec;
+  rec.metric_scale = true;
+  const Eigen::Isometry3d ref_from_world = motion[2].inverse();
+  for (int i = 2; i < 5; ++i)
+    rec.trajectory.push_back(io::PoseStamped{0.2 * i, ref_from_world * motion[i]});
+  std::vector<Points3d> rings;
+  for (const auto& r : kGtRings) rings.push_back(Transform(ref_from_world, r));
+  rec.folds = RecFolds(rings);
+  absl::StatusOr<EvalReport> report = Evaluate(seq, rec);
+  ASSERT_TRUE(report.ok()) << report.status();
+  EXPECT_EQ(report->motion.ref_index, 2);
+  EXPECT_EQ(report->folds.matched, 4);
+  EXPECT_NEAR(report->folds.rows[0].depth_gt_mm, 26.0, 1e-9);
+  EXPECT_NEAR(report->folds.depth_mad_mm, 0.0, 1e-9);
+}
+
+TEST(Evaluate, DenseDepthThroughASequenceFolder) {
+  const std::string dir =
+      (std::filesystem::path(::testing::TempDir()) / "haustra_eval_test_depth").string();
+  std::filesystem::remove_all(dir);
+  absl::StatusOr<Camera> cam = Camera::Create(CameraModel::kPinhole, 4, 2, 5, 5, 1.5, 0.5, {});
+  ASSERT_TRUE(cam.ok());
+  absl::StatusOr<io::SequenceWriter> w =
+      io::SequenceWriter::Create(dir, *cam, io::SequenceInfo{}, io::SequenceWriter::Options{});
+  ASSERT_TRUE(w.ok()) << w.status();
+  cv::Mat gt0 = (cv::Mat_<float>(2, 4) << 10, 10, 10, 0, 20, 20, 20, 0);
+  cv::Mat gt1 = (cv::Mat_<float>(2, 4) << 10, 10, 10, 10, 10, 10, 10, 10);
+  for (int i = 0; i < 2; ++i) {
+    ASSERT_TRUE(w->AddFrame(cv::Mat(2, 4, CV_8UC1, cv::Scalar(100)), 0.2 * i,
+                            Eigen::Isometry3d::Identity(), i == 0 ? gt0 : gt1)
+                    .ok());
+  }
+  ASSERT_TRUE(w->Finish().ok());
+  absl::StatusOr<io::Sequence> seq = io::ReadSequence(dir);
+  ASSERT_TRUE(seq.ok()) << seq.status();
+  Reconstruction rec;
+  rec.metric_scale = true;
+  rec.trajectory = {io::PoseStamped{0.0, Eigen::Isometry3d::Identity()},
+                    io::PoseStamped{0.2, Eigen::Isometry3d::Identity()}};
+  // Frame 0: exact up to scale 3. Frame 1: one pixel of 8 twice too far (median 1 -> s = 10):
+  // AbsRel 1/8, RMSE sqrt(100/8), delta 7/8.
+  cv::Mat est1(2, 4, CV_32F, cv::Scalar(1.0f));
+  est1.at<float>(1, 3) = 2.0f;
+  rec.depth = {DepthEstimate{0.0, gt0 / 3.0}, DepthEstimate{0.2, est1}, DepthEstimate{7.0, gt0}};
+  absl::StatusOr<EvalReport> report = Evaluate(*seq, rec);
+  ASSERT_TRUE(report.ok()) << report.status();
+  const DepthMetrics& d = report->depth;
+  ASSERT_TRUE(d.available);
+  EXPECT_EQ(d.frames_scored, 2);
+  EXPECT_EQ(d.estimates_unscored, 1);
+  EXPECT_NEAR(d.abs_rel, (0.0 + 1.0 / 8.0) / 2.0, 1e-6);
+  EXPECT_NEAR(d.rmse_mm, (0.0 + std::sqrt(100.0 / 8.0)) / 2.0, 1e-5);
+  EXPECT_NEAR(d.delta_1_25, (1.0 + 7.0 / 8.0) / 2.0, 1e-12);
+}
+
+TEST(Report, JsonCarriesTheNumbersAndScaleSources) {
+  const auto motion = Forward(4, 2.0);
+  const io::Sequence seq = MakeSequence(motion, kGtRings);
+  Reconstruction rec;
+  rec.trajectory = Trajectory(motion, 0.5);
+  std::vector<Points3d> rings;
+  for (const auto& r : kGtRings) rings.push_back(Scaled(r, 0.5));
+  rings[3] = Scaled(rings[3], 0.9);
+  rec.folds = RecFolds(rings);
+  absl::StatusOr<EvalReport> report = Evaluate(seq, rec);
+  ASSERT_TRUE(report.ok()) << report.status();
+  const nlohmann::json j = nlohmann::json::parse(ReportToJson(*report));
+  EXPECT_EQ(j["folds"]["scale_source"], "fold 0# (gt id 0)");
+  EXPECT_NEAR(j["folds"]["rows"][3]["depth_error_pct"].get<double>(), 10.0, 1e-9);
+  EXPECT_EQ(j["folds"]["rows"][3]["rec_id"], 103);
+  EXPECT_EQ(j["motion"]["scale_source"], "fold 0#");
+  EXPECT_NEAR(j["trajectory"]["ate_sim3"]["rmse_mm"].get<double>(), 0.0, 1e-9);
+  EXPECT_TRUE(j["trajectory"]["ate_se3"].is_null());
+  EXPECT_EQ(j["trajectory"]["frames_reconstructed"], 4);
+  const std::string tables = FormatPaperTables(*report);
+  EXPECT_THAT(tables, HasSubstr("Table I/III"));
+  EXPECT_THAT(tables, HasSubstr("Table II"));
+  EXPECT_THAT(tables, HasSubstr("0#: scale reference"));
+  EXPECT_THAT(tables, HasSubstr("Sim(3) Umeyama"));
+}
+
+TEST(Reconstruction, ReadFromFilesTakesTheScaleFlagFromFoldsJson) {
+  const std::filesystem::path dir =
+      std::filesystem::path(::testing::TempDir()) / "haustra_eval_test_rec";
+  std::filesystem::remove_all(dir);
+  std::filesystem::create_directories(dir);
+  const auto traj = Trajectory(Forward(3, 1.0), 1.0);
+  ASSERT_TRUE(io::WriteTum((dir / "trajectory.tum").string(), traj).ok());
+  io::FoldSet folds = RecFolds({kGtRings[0]});
+  folds.scale = "metric";
+  ASSERT_TRUE(io::WriteFoldsJson((dir / "folds.json").string(), folds).ok());
+  absl::StatusOr<Reconstruction> rec =
+      ReadReconstruction((dir / "trajectory.tum").string(), (dir / "folds.json").string());
+  ASSERT_TRUE(rec.ok()) << rec.status();
+  EXPECT_TRUE(rec->metric_scale);
+  EXPECT_EQ(rec->trajectory.size(), 3u);
+  EXPECT_EQ(rec->folds.folds.size(), 1u);
+  folds.scale = "relative";
+  ASSERT_TRUE(io::WriteFoldsJson((dir / "folds.json").string(), folds).ok());
+  EXPECT_FALSE(ReadReconstruction((dir / "trajectory.tum").string(), (dir / "folds.json").string())
+                   ->metric_scale);
+  EXPECT_FALSE(ReadReconstruction((dir / "trajectory.tum").string())->metric_scale);
+  EXPECT_THAT(ReadReconstruction((dir / "missing.tum").string()).status().message(),
+              HasSubstr("missing.tum"));
+}
+
+// The shared SimCol3D sequence scored against its own GT, scaled by 0.5 and with depth maps
+// scaled by 0.37: every error is zero and the Sim(3) scale is 2.
+TEST(SharedData, SimCol3dGroundTruthAsReconstruction) {
+  const std::string dir = std::string(HAUSTRA_SHARED_DATA_DIR) + "/real/simcol3d-10";
+  if (!std::filesystem::exists(dir + "/camera.yaml")) {
+    GTEST_SKIP() << "shared data not found at " << dir;
+  }
+  absl::StatusOr<io::Sequence> seq = io::ReadSequence(dir);
+  ASSERT_TRUE(seq.ok()) << seq.status();
+  Reconstruction rec;
+  const Eigen::Isometry3d ref_from_world = (*seq->gt_poses)[0].world_from_cam.inverse();
+  for (size_t i = 0; i < seq->frames.size(); ++i) {
+    Eigen::Isometry3d p = ref_from_world * (*seq->gt_poses)[i].world_from_cam;
+    p.translation() *= 0.5;
+    rec.trajectory.push_back(io::PoseStamped{seq->frames[i].timestamp_s, p});
+    absl::StatusOr<cv::Mat> d = io::ReadGtDepth(*seq, static_cast<int>(i));
+    ASSERT_TRUE(d.ok()) << d.status();
+    rec.depth.push_back(DepthEstimate{seq->frames[i].timestamp_s, *d * 0.37});
+  }
+  absl::StatusOr<EvalReport> report = Evaluate(*seq, rec);
+  ASSERT_TRUE(report.ok()) << report.status();
+  EXPECT_EQ(report->trajectory.frames_reconstructed, 10);
+  EXPECT_FALSE(report->folds.available);  // SimCol3D has no fold rings
+  EXPECT_EQ(report->motion.scale_source, "sim3");
+  EXPECT_NEAR(report->motion.scale, 2.0, 1e-9);
+  EXPECT_NEAR(report->trajectory.ate_sim3->rmse_mm, 0.0, 1e-9);
+  EXPECT_NEAR(report->motion.translation_error_mm, 0.0, 1e-9);
+  EXPECT_NEAR(report->trajectory.travel_error_mm, 0.0, 1e-9);
+  ASSERT_TRUE(report->depth.available);
+  EXPECT_EQ(report->depth.frames_scored, 10);
+  EXPECT_NEAR(report->depth.abs_rel, 0.0, 1e-6);
+  EXPECT_DOUBLE_EQ(report->depth.delta_1_25, 1.0);
+}
+
+TEST(Options, ValidateRejectsImpossibleValues) {
+  EXPECT_TRUE(EvalOptions().Validate().ok());
+  EvalOptions o;
+  o.visible_min_fraction = 1.5;
+  EXPECT_FALSE(o.Validate().ok());
+  o = EvalOptions();
+  o.rpe_gap_frames = 0;
+  EXPECT_FALSE(o.Validate().ok());
+  o = EvalOptions();
+  o.min_paired_azimuths = 1000;
+  EXPECT_FALSE(o.Validate().ok());
+}
+
+}  // namespace
+}  // namespace haustra::eval
