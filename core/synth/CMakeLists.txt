@@ -1,4 +1,8 @@
-add_library(haustra_synth phantom.cc)
+add_library(haustra_synth
+  phantom.cc
+  trajectory.cc
+  sequence_writer.cc
+)
 add_library(haustra::synth ALIAS haustra_synth)
 haustra_target_defaults(haustra_synth)
-target_link_libraries(haustra_synth PUBLIC haustra::core haustra::io)
+target_link_libraries(haustra_synth PUBLIC haustra::core haustra::io PRIVATE opencv_imgcodecs absl::str_format)

@@ -1,1 +1,1 @@
-# tests for synth
+haustra_add_test(NAME synth_test SOURCES synth_test.cc LIBS haustra::synth haustra::io opencv_imgproc)
