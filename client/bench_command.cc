@@ -1,10 +1,32 @@
+// haustra bench --server HOST:PORT --sessions N --fps F --frames M
 #include <CLI/CLI.hpp>
 
 #include "client/commands.h"
+#include "client/credentials_flags.h"
+#include "client/net_commands.h"
 
 namespace haustra::cli {
+
 void AddBenchCommand(CLI::App& app) {
-  // placeholder: being written
-  app.add_subcommand("bench", "not yet available");
+  auto args = std::make_shared<client::BenchArgs>();
+  CLI::App* cmd = app.add_subcommand(
+      "bench", "N concurrent sessions replaying a phantom sequence: latency and throughput");
+  cmd->add_option("--server", args->server, "HOST:PORT of haustra-server")->capture_default_str();
+  cmd->add_option("--sessions", args->sessions, "concurrent sessions")->capture_default_str();
+  cmd->add_option("--fps", args->fps, "frames per second per session (0: full speed)")
+      ->capture_default_str();
+  cmd->add_option("--frames", args->frames, "frames per session")->capture_default_str();
+  cmd->add_option("--sequence", args->sequence,
+                  "sequence folder to replay (default: render a phantom)");
+  cmd->add_option("--width", args->width_px, "rendered phantom width, px")->capture_default_str();
+  cmd->add_option("--height", args->height_px, "rendered phantom height, px")
+      ->capture_default_str();
+  cmd->add_option("--pipeline", args->pipeline, "pipeline name (default: the server's)");
+  client::AddClientSecurityFlags(*cmd, &args->security);
+  cmd->callback([args] {
+    const int rc = client::RunBench(*args);
+    if (rc != 0) throw CLI::RuntimeError(rc);
+  });
 }
+
 }  // namespace haustra::cli

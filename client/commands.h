@@ -14,5 +14,6 @@ void AddEvalCommand(CLI::App& app);    // haustra eval SEQ [--pipeline] [--out D
 void AddReplayCommand(CLI::App& app);  // haustra replay SOURCE --server HOST:PORT ...
 void AddBenchCommand(CLI::App& app);   // haustra bench --server HOST:PORT --sessions N ...
 void AddHealthCommand(CLI::App& app);  // haustra health --server HOST:PORT
+void AddCalibrateCommand(CLI::App& app);  // haustra calibrate IMAGES --board 7x6 --square-mm 2 --out F
 
 }  // namespace haustra::cli

@@ -1,10 +1,153 @@
+// haustra eval SEQ [--pipeline bam|single-frame] [--out DIR] [--depth-model near_light|paper]
+//                  [--light auto|ignore] [--quiet]
+// Runs the core over a sequence folder offline and writes trajectory.tum, folds.json and
+// frames.jsonl (client/results_writer.h) into DIR (default ./haustra-out/<sequence folder name>).
+// When the sequence has gt/, scores the written files with core/eval: report.json in DIR and
+// the paper-style tables on stdout.
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <map>
+#include <memory>
+#include <string>
+
 #include <CLI/CLI.hpp>
 
 #include "client/commands.h"
+#include "client/results_writer.h"
+#include "core/eval/metrics.h"
+#include "core/io/sequence.h"
+#include "core/pipeline/reconstructor.h"
 
 namespace haustra::cli {
-void AddEvalCommand(CLI::App& app) {
-  // placeholder: being written
-  app.add_subcommand("eval", "not yet available");
+namespace {
+
+struct EvalArgs {
+  std::string sequence;
+  std::string pipeline = "bam";
+  std::string out;
+  std::string depth_model = "near_light";
+  std::string light = "auto";
+  uint64_t seed = 1;
+  bool quiet = false;
+};
+
+int RunEval(const EvalArgs& args) {
+  auto seq = io::ReadSequence(args.sequence);
+  if (!seq.ok()) {
+    std::cerr << "haustra eval: " << seq.status() << "\n";
+    return 1;
+  }
+  std::string out = args.out;
+  if (out.empty()) {
+    std::string name = std::filesystem::path(args.sequence).lexically_normal().filename().string();
+    if (name.empty() || name == ".") name = std::filesystem::path(args.sequence).lexically_normal().parent_path().filename().string();
+    out = "haustra-out/" + name;
+  }
+  // With light.yaml the near-light depth is metric. Eq. 7's C is a different constant (the
+  // calibration does not give it), so the paper model always works in relative units.
+  LightCalibration light;
+  if (args.light == "auto" && seq->light && args.depth_model == "near_light") light = *seq->light;
+  PipelineOptions options;
+  options.depth_model = args.depth_model;
+  options.seed = args.seed;
+  auto reconstructor = MakeReconstructor(args.pipeline, seq->camera, light, options);
+  if (!reconstructor.ok()) {
+    std::cerr << "haustra eval: " << reconstructor.status() << "\n";
+    return 1;
+  }
+  auto writer = client::ResultsWriter::Open(out);
+  if (!writer.ok()) {
+    std::cerr << "haustra eval: " << writer.status() << "\n";
+    return 1;
+  }
+  std::map<std::string, double> stage_ms;
+  std::map<std::string, int> statuses;
+  const int n = static_cast<int>(seq->frames.size());
+  for (int i = 0; i < n; ++i) {
+    auto image = io::ReadFrame(*seq, i);
+    if (!image.ok()) {
+      std::cerr << "haustra eval: " << image.status() << "\n";
+      return 1;
+    }
+    FrameInput frame{*image, i, seq->frames[i].timestamp_s};
+    auto result = (*reconstructor)->ProcessFrame(frame);
+    if (!result.ok()) {
+      std::cerr << "haustra eval: frame " << i << ": " << result.status() << "\n";
+      return 1;
+    }
+    for (const auto& t : result->timings) stage_ms[t.stage] += t.ms;
+    ++statuses[std::string(FrameStatusName(result->status))];
+    if (auto s = (*writer)->WriteFrame(*result); !s.ok()) {
+      std::cerr << "haustra eval: " << s << "\n";
+      return 1;
+    }
+  }
+  const ReconstructionModel model = (*reconstructor)->Model();
+  if (auto s = (*writer)->Finish(model); !s.ok()) {
+    std::cerr << "haustra eval: " << s << "\n";
+    return 1;
+  }
+  if (!args.quiet) {
+    std::printf("%s: %d frames, pipeline %s, depth %s, scale %s, %zu poses, %zu folds -> %s\n",
+                seq->info.name.empty() ? args.sequence.c_str() : seq->info.name.c_str(), n,
+                args.pipeline.c_str(), args.depth_model.c_str(),
+                model.metric_scale ? "metric" : "relative", model.trajectory.size(),
+                model.folds.size(), out.c_str());
+    std::printf("frame status:");
+    for (const auto& [k, v] : statuses) std::printf(" %s %d", k.c_str(), v);
+    std::printf("\nms per frame:");
+    for (const auto& [k, v] : stage_ms) std::printf(" %s %.2f", k.c_str(), n > 0 ? v / n : 0.0);
+    std::printf("\n");
+  }
+  const bool has_gt = seq->gt_poses.has_value() || seq->gt_folds.has_value();
+  if (!has_gt) return 0;
+  if (model.trajectory.empty()) {
+    std::printf("no frame was reconstructed: nothing to score\n");
+    return 0;
+  }
+  // Score the files as written (what an outside checker would read).
+  auto rec = eval::ReadReconstruction((*writer)->trajectory_path(), (*writer)->folds_path());
+  if (!rec.ok()) {
+    std::cerr << "haustra eval: " << rec.status() << "\n";
+    return 1;
+  }
+  auto report = eval::Evaluate(*seq, *rec);
+  if (!report.ok()) {
+    std::cerr << "haustra eval: scoring: " << report.status() << "\n";
+    return 1;
+  }
+  std::ofstream json(out + "/report.json");
+  json << eval::ReportToJson(*report) << "\n";
+  if (!json) {
+    std::cerr << "haustra eval: cannot write " << out << "/report.json\n";
+    return 1;
+  }
+  std::printf("%s", eval::FormatPaperTables(*report).c_str());
+  return 0;
 }
+
+}  // namespace
+
+void AddEvalCommand(CLI::App& app) {
+  auto args = std::make_shared<EvalArgs>();
+  CLI::App* cmd = app.add_subcommand("eval", "run the core over a sequence folder offline and score it");
+  cmd->add_option("sequence", args->sequence, "sequence folder")->required();
+  cmd->add_option("--pipeline", args->pipeline, "pipeline: bam or single-frame")
+      ->check(CLI::IsMember({"bam", "single-frame"}));
+  cmd->add_option("--out", args->out, "output folder (default ./haustra-out/<sequence folder name>)");
+  cmd->add_option("--depth-model", args->depth_model, "brightness depth model: near_light or paper")
+      ->check(CLI::IsMember({"near_light", "paper"}));
+  cmd->add_option("--light", args->light,
+                  "auto: use light.yaml when present (metric near-light depth); ignore: relative scale")
+      ->check(CLI::IsMember({"auto", "ignore"}));
+  cmd->add_option("--seed", args->seed, "seed of the session's random number generator");
+  cmd->add_flag("--quiet", args->quiet, "print only the tables");
+  cmd->callback([args] {
+    const int rc = RunEval(*args);
+    if (rc != 0) throw CLI::RuntimeError(rc);
+  });
+}
+
 }  // namespace haustra::cli

@@ -11,6 +11,7 @@ int main(int argc, char** argv) {
   haustra::cli::AddReplayCommand(app);
   haustra::cli::AddBenchCommand(app);
   haustra::cli::AddHealthCommand(app);
+  haustra::cli::AddCalibrateCommand(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

@@ -13,10 +13,12 @@ build_packages=(
   libgtest-dev libgmock-dev libbenchmark-dev
   python3 python3-grpcio python3-protobuf python3-yaml openssl
 )
+# Runtime: what the binaries link (tests/deploy checks it against `ldd` of the built binaries);
+# optflow and ximgproc live in Debian's libopencv-contrib406.
 runtime_packages=(
   libgrpc++1.51 libprotobuf32 libspdlog1.10
   libopencv-core406 libopencv-imgproc406 libopencv-imgcodecs406 libopencv-video406
-  libopencv-videoio406 libopencv-calib3d406 libopencv-optflow406 ca-certificates
+  libopencv-videoio406 libopencv-calib3d406 libopencv-contrib406 ca-certificates
 )
 
 packages=("${build_packages[@]}")

@@ -1,1 +1,37 @@
-# placeholder: haustra.v1 proto (issue 4)
+# --- haustra_security (issue 5: TLS / mTLS / bearer tokens) -------------------------------
+# Owned by the security work; the server targets below link haustra::security.
+find_package(gRPC CONFIG REQUIRED)
+add_library(haustra_security security.cc security.h)
+add_library(haustra::security ALIAS haustra_security)
+haustra_target_defaults(haustra_security)
+target_include_directories(haustra_security PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(haustra_security
+  PUBLIC gRPC::grpc++ absl::status absl::statusor absl::strings)
+# --- end haustra_security -------------------------------------------------------------------
+
+# --- haustra_server (issue 4: the streaming reconstruction service) -------------------------
+find_package(spdlog REQUIRED)
+# The service without main(): sessions, worker pool, reactors, limits. Tests link this with a
+# fake Reconstructor factory; the binary adds the real pipelines and security.
+add_library(haustra_server_lib
+  config.cc config.h
+  image_header.cc image_header.h
+  worker_pool.cc worker_pool.h
+  session.cc session.h
+  session_registry.cc session_registry.h
+  service.cc service.h
+  server.cc server.h
+)
+add_library(haustra::server ALIAS haustra_server_lib)
+haustra_target_defaults(haustra_server_lib)
+target_link_libraries(haustra_server_lib
+  PUBLIC haustra::proto haustra::proto_convert haustra::core haustra::security
+         gRPC::grpc++ gRPC::grpc++_reflection spdlog::spdlog absl::status absl::statusor
+         absl::time absl::strings
+  PRIVATE opencv_imgcodecs opencv_imgproc)
+
+add_executable(haustra-server main.cc)
+haustra_target_defaults(haustra-server)
+target_compile_definitions(haustra-server PRIVATE HAUSTRA_VERSION="${PROJECT_VERSION}")
+target_link_libraries(haustra-server PRIVATE haustra::server haustra::pipeline CLI11::CLI11)
+# --- end haustra_server ---------------------------------------------------------------------

@@ -1,1 +1,559 @@
-// placeholder: being written
+#include "core/pipeline/bam.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <map>
+#include <optional>
+#include <random>
+#include <utility>
+
+#include "absl/strings/str_cat.h"
+
+namespace haustra {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+constexpr double kTwoPi = 6.283185307179586;
+
+double MsSince(Clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+}
+
+double Median(std::vector<double> v) {
+  const size_t mid = v.size() / 2;
+  std::nth_element(v.begin(), v.begin() + mid, v.end());
+  if (v.size() % 2 == 1) return v[mid];
+  const double hi = v[mid];
+  return 0.5 * (hi + *std::max_element(v.begin(), v.begin() + mid));
+}
+
+}  // namespace
+
+absl::Status FusionOptions::Validate() const {
+  if (azimuth_bins < 8) return absl::InvalidArgumentError("azimuth_bins must be >= 8");
+  if (!(closed_coverage > 0.0 && closed_coverage <= 1.0))
+    return absl::InvalidArgumentError("closed_coverage must be in (0, 1]");
+  if (!(min_bin_observation_fraction >= 0.0 && min_bin_observation_fraction <= 1.0))
+    return absl::InvalidArgumentError("min_bin_observation_fraction must be in [0, 1]");
+  if (smoothing_half_bins < 0) return absl::InvalidArgumentError("smoothing_half_bins must be >= 0");
+  if (min_observations < 1) return absl::InvalidArgumentError("min_observations must be >= 1");
+  if (!(min_coverage >= 0.0 && min_coverage <= 1.0)) return absl::InvalidArgumentError("min_coverage must be in [0, 1]");
+  if (!(min_observation_fraction >= 0.0 && min_observation_fraction <= 1.0))
+    return absl::InvalidArgumentError("min_observation_fraction must be in [0, 1]");
+  return absl::OkStatus();
+}
+
+RegisteredFold FuseFold(int label, const std::vector<FoldObservation>& observations,
+                        const FusionOptions& options) {
+  RegisteredFold fold;
+  fold.label = label;
+  if (observations.empty()) return fold;
+  Eigen::Vector3d axis = Eigen::Vector3d::Zero(), centre = Eigen::Vector3d::Zero();
+  size_t total = 0;
+  fold.first_frame = observations.front().frame_index;
+  fold.last_frame = observations.front().frame_index;
+  bool any_closed = false;
+  for (const auto& o : observations) {
+    axis += o.lumen_axis_world;
+    for (const auto& p : o.points_world_mm) centre += p;
+    total += o.points_world_mm.size();
+    fold.first_frame = std::min(fold.first_frame, o.frame_index);
+    fold.last_frame = std::max(fold.last_frame, o.frame_index);
+    any_closed = any_closed || o.closed;
+  }
+  fold.observations = static_cast<int>(observations.size());
+  if (total == 0) return fold;
+  centre /= static_cast<double>(total);
+  axis = axis.norm() > 1e-12 ? axis.normalized() : Eigen::Vector3d::UnitZ();
+  const Eigen::Vector3d helper = std::abs(axis.x()) < 0.9 ? Eigen::Vector3d::UnitX() : Eigen::Vector3d::UnitY();
+  const Eigen::Vector3d e1 = axis.cross(helper).normalized();
+  const Eigen::Vector3d e2 = axis.cross(e1);
+  const int bins = options.azimuth_bins;
+  auto bin_of = [&](const Eigen::Vector3d& p) {
+    const Eigen::Vector3d r = p - centre;
+    double az = std::atan2(r.dot(e2), r.dot(e1));
+    if (az < 0) az += kTwoPi;
+    return std::min(bins - 1, static_cast<int>(az / kTwoPi * bins));
+  };
+  // Per bin: one mean point per observation.
+  std::vector<std::vector<Eigen::Vector3d>> per_bin(bins);
+  for (const auto& o : observations) {
+    std::vector<Eigen::Vector3d> sum(bins, Eigen::Vector3d::Zero());
+    std::vector<int> count(bins, 0);
+    for (const auto& p : o.points_world_mm) {
+      const int b = bin_of(p);
+      sum[b] += p;
+      ++count[b];
+    }
+    for (int b = 0; b < bins; ++b)
+      if (count[b] > 0) per_bin[b].push_back(sum[b] / count[b]);
+  }
+  const size_t min_obs = std::max<size_t>(
+      1, static_cast<size_t>(std::ceil(options.min_bin_observation_fraction * observations.size())));
+  int covered = 0;
+  std::vector<int> bin_ids;
+  for (int b = 0; b < bins; ++b) {
+    const auto& v = per_bin[b];
+    if (v.size() < min_obs) continue;
+    ++covered;
+    bin_ids.push_back(b);
+    Eigen::Vector3d m;
+    for (int k = 0; k < 3; ++k) {
+      std::vector<double> comp;
+      comp.reserve(v.size());
+      for (const auto& p : v) comp.push_back(p[k]);
+      m[k] = Median(std::move(comp));
+    }
+    fold.points_world_mm.push_back(m);
+  }
+  fold.closed = any_closed && covered >= options.closed_coverage * bins;
+  if (covered < options.min_coverage * bins) {
+    fold.points_world_mm.clear();  // too short an arc: not part of the model
+    return fold;
+  }
+  // Smoothing over neighbouring covered bins.
+  const int hs = options.smoothing_half_bins;
+  const int m = static_cast<int>(fold.points_world_mm.size());
+  if (hs > 0 && m > 2 * hs + 1) {
+    Points3d smoothed(m);
+    for (int i = 0; i < m; ++i) {
+      Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+      int count = 0;
+      for (int k = -hs; k <= hs; ++k) {
+        int j = i + k;
+        if (fold.closed) {
+          j = (j % m + m) % m;
+        } else if (j < 0 || j >= m) {
+          continue;
+        }
+        // Only bins that are neighbours in azimuth (no smoothing across a gap).
+        int gap = std::abs(bin_ids[j] - bin_ids[i]);
+        gap = std::min(gap, bins - gap);
+        if (gap > hs) continue;
+        sum += fold.points_world_mm[j];
+        ++count;
+      }
+      smoothed[i] = sum / count;
+    }
+    fold.points_world_mm = std::move(smoothed);
+  }
+  fold.circumference_mm = PolylineLength(fold.points_world_mm, fold.closed);
+  return fold;
+}
+
+absl::Status BamOptions::Validate() const {
+  if (auto s = frame.Validate(); !s.ok()) return s;
+  if (auto s = flow.Validate(); !s.ok()) return s;
+  if (auto s = registry.Validate(); !s.ok()) return s;
+  if (auto s = motion.Validate(); !s.ok()) return s;
+  if (auto s = fusion.Validate(); !s.ok()) return s;
+  if (auto s = epipolar.Validate(); !s.ok()) return s;
+  if (!(epipolar_grid_fraction > 0.0)) return absl::InvalidArgumentError("epipolar_grid_fraction must be > 0");
+  if (!(min_triangulation_weight > 0.0)) return absl::InvalidArgumentError("min_triangulation_weight must be > 0");
+  if (!(min_triangulation_parallax_rad >= 0.0)) return absl::InvalidArgumentError("min_triangulation_parallax_rad < 0");
+  if (!(correspondence_distance_fraction > 0.0))
+    return absl::InvalidArgumentError("correspondence_distance_fraction must be > 0");
+  if (!(min_common_label_fraction >= 0.0 && min_common_label_fraction <= 1.0))
+    return absl::InvalidArgumentError("min_common_label_fraction must be in [0, 1]");
+  if (pose_smoothing_frames < 1) return absl::InvalidArgumentError("pose_smoothing_frames must be >= 1");
+  if (!(max_reference_flow_fraction > 0.0))
+    return absl::InvalidArgumentError("max_reference_flow_fraction must be > 0");
+  return absl::OkStatus();
+}
+
+absl::StatusOr<BamOptions> BamOptionsFrom(const PipelineOptions& options) {
+  auto frame = FrameStageOptionsFrom(options);
+  if (!frame.ok()) return frame.status();
+  BamOptions out;
+  out.frame = *frame;
+  out.min_common_label_fraction = options.min_common_label_fraction;
+  out.seed = options.seed;
+  return out;
+}
+
+namespace {
+
+class BamReconstructor : public Reconstructor {
+ public:
+  BamReconstructor(const Camera& camera, const LightCalibration& light, BamOptions options)
+      : camera_(camera),
+        light_(light),
+        options_(std::move(options)),
+        valid_mask_(camera.ValidMask()),
+        registry_(options_.registry),
+        rng_(static_cast<std::mt19937::result_type>(options_.seed)) {
+    const double step = std::max(2.0, options_.epipolar_grid_fraction * std::min(camera.width_px(), camera.height_px()));
+    for (double y = step / 2; y < camera.height_px(); y += step) {
+      for (double x = step / 2; x < camera.width_px(); x += step) {
+        const Eigen::Vector2d px(x, y);
+        if (valid_mask_.at<uint8_t>(static_cast<int>(y), static_cast<int>(x)) == 0) continue;
+        const auto ray = camera.Unproject(px);
+        if (!ray) continue;
+        grid_px_.push_back(px);
+        grid_rays_.push_back(*ray);
+      }
+    }
+  }
+
+  absl::StatusOr<FrameResult> ProcessFrame(const FrameInput& frame) override;
+  ReconstructionModel Model() const override;
+  std::string_view pipeline_name() const override { return "bam"; }
+
+ private:
+  void MakeReference(const FrameFolds& folds, FrameResult* r);
+  void Record(const FrameResult& r, const Eigen::Vector3d& lumen_ray);
+
+  Camera camera_;
+  LightCalibration light_;
+  BamOptions options_;
+  cv::Mat valid_mask_;
+  LabelRegistry registry_;
+  std::mt19937 rng_;
+  std::optional<int64_t> last_index_;
+
+  // The current reference.
+  bool has_reference_ = false;
+  int64_t reference_index_ = -1;
+  cv::Mat reference_gray_;
+  Eigen::Vector2d reference_lumen_px_ = Eigen::Vector2d::Zero();
+  std::map<int, FoldContour> reference_folds_;  // label -> fold (points_px, points_cam_mm)
+  Eigen::Isometry3d world_from_ref_ = Eigen::Isometry3d::Identity();
+  BestOmega best_;
+
+  // Triangulated distances of the current reference's contour points: label -> per point the
+  // (distance, weight) samples from the targets.
+  struct Samples { std::vector<std::vector<std::pair<double, double>>> per_point; };
+  std::map<int, Samples> triangulated_;
+  std::vector<Eigen::Vector2d> grid_px_;
+  std::vector<Eigen::Vector3d> grid_rays_;
+  Eigen::Vector3d reference_lumen_ray_ = Eigen::Vector3d::UnitZ();
+  // The triangulated rings of finished references, in the world frame.
+  std::map<int, std::vector<FoldObservation>> refined_;
+  // The current reference's triangulated rings (nullopt per label when too little parallax).
+  std::map<int, FoldObservation> RefinedObservations() const;
+
+  std::map<int, std::vector<FoldObservation>> observations_;
+  std::vector<TrajectoryPoint> trajectory_;
+  // Raw Omegas against the current reference: (timestamp, rotation vector, translation).
+  struct RawPose { double t_s; Eigen::Vector3d rotation; Eigen::Vector3d translation; };
+  std::vector<RawPose> raw_poses_;
+  Eigen::Isometry3d SmoothedPose(double t_s) const;
+};
+
+std::map<int, FoldObservation> BamReconstructor::RefinedObservations() const {
+  std::map<int, FoldObservation> out;
+  if (!options_.triangulate_depth) return out;
+  for (const auto& [label, samples] : triangulated_) {
+    const auto it = reference_folds_.find(label);
+    if (it == reference_folds_.end()) continue;
+    const FoldContour& ref = it->second;
+    const size_t n = ref.points_cam_mm.size();
+    std::vector<double> depth(n, 0.0);
+    std::vector<bool> valid(n, false);
+    int refined = 0;
+    for (size_t i = 0; i < n; ++i) {
+      auto s = samples.per_point[i];
+      double total = 0.0;
+      for (const auto& [d, w] : s) total += w;
+      if (total < options_.min_triangulation_weight) continue;
+      // Weighted median.
+      std::sort(s.begin(), s.end());
+      double acc = 0.0;
+      for (const auto& [d, w] : s) {
+        acc += w;
+        if (acc >= 0.5 * total) { depth[i] = d; break; }
+      }
+      valid[i] = true;
+      ++refined;
+    }
+    if (refined < static_cast<int>(n) / 2) continue;  // mostly too little parallax
+    SmoothAlongContour(ref.closed, options_.triangulation_smoothing_fraction, 4, &depth, &valid);
+    FoldObservation o;
+    o.frame_index = reference_index_;
+    o.closed = ref.closed;
+    o.lumen_axis_world = world_from_ref_.linear() * reference_lumen_ray_;
+    o.camera_centre_world = world_from_ref_.translation();
+    for (size_t i = 0; i < n; ++i) {
+      if (!valid[i]) continue;
+      o.points_world_mm.push_back(world_from_ref_ * (ref.points_cam_mm[i].normalized() * depth[i]));
+    }
+    out[label] = std::move(o);
+  }
+  return out;
+}
+
+Eigen::Isometry3d BamReconstructor::SmoothedPose(double t_s) const {
+  // Straight-line least squares over the last K raw poses, the reference itself (identity at its
+  // own time) included as a sample while fewer than K targets exist.
+  const int k = options_.pose_smoothing_frames;
+  std::vector<RawPose> window(raw_poses_.end() - std::min<size_t>(raw_poses_.size(), k), raw_poses_.end());
+  if (window.size() < 2) {
+    const RawPose& p = raw_poses_.back();
+    return MakeIsometry(p.rotation, p.translation);
+  }
+  double st = 0, stt = 0;
+  Eigen::Matrix<double, 6, 1> sy = Eigen::Matrix<double, 6, 1>::Zero(), sty = sy;
+  for (const auto& p : window) {
+    Eigen::Matrix<double, 6, 1> y;
+    y << p.rotation, p.translation;
+    const double t = p.t_s - t_s;
+    st += t; stt += t * t; sy += y; sty += t * y;
+  }
+  const double n = static_cast<double>(window.size());
+  const double det = n * stt - st * st;
+  Eigen::Matrix<double, 6, 1> value = sy / n;
+  if (std::abs(det) > 1e-12) value = (stt * sy - st * sty) / det;  // intercept at t_s
+  return MakeIsometry(value.head<3>(), value.tail<3>());
+}
+
+void BamReconstructor::MakeReference(const FrameFolds& folds, FrameResult* r) {
+  // The previous reference's triangulated rings are final.
+  for (auto& [label, o] : RefinedObservations()) refined_[label].push_back(std::move(o));
+  triangulated_.clear();
+  std::vector<LabelledContour2d> contours;
+  for (const auto& c : r->contours) contours.push_back({c.label, c.points_px});
+  const auto labels = registry_.SetReference(r->index, std::move(contours));
+  reference_folds_.clear();
+  for (size_t i = 0; i < r->contours.size(); ++i) {
+    r->contours[i].label = labels[i];
+    reference_folds_[labels[i]] = r->contours[i];
+    triangulated_[labels[i]].per_point.resize(r->contours[i].points_px.size());
+  }
+  reference_lumen_ray_ = folds.lumen_ray;
+  reference_gray_ = folds.gray.clone();
+  reference_lumen_px_ = folds.lumen.centre_px;
+  reference_index_ = r->index;
+  world_from_ref_ = r->world_from_frame;
+  has_reference_ = true;
+  best_.Reset();
+  raw_poses_.clear();
+  raw_poses_.push_back({r->timestamp_s, Eigen::Vector3d::Zero(), Eigen::Vector3d::Zero()});
+  r->status = FrameStatus::kReference;
+  r->reference_index = r->index;
+  r->ref_from_frame = Eigen::Isometry3d::Identity();
+  for (auto& c : r->contours) c.points_ref_mm = c.points_cam_mm;
+}
+
+void BamReconstructor::Record(const FrameResult& r, const Eigen::Vector3d& lumen_ray) {
+  trajectory_.push_back({r.index, r.timestamp_s, r.world_from_frame});
+  for (const auto& c : r.contours) {
+    FoldObservation o;
+    o.frame_index = r.index;
+    o.points_world_mm = c.points_world_mm;
+    o.lumen_axis_world = r.world_from_frame.linear() * lumen_ray;
+    o.camera_centre_world = r.world_from_frame.translation();
+    o.closed = c.closed;
+    observations_[c.label].push_back(std::move(o));
+  }
+}
+
+absl::StatusOr<FrameResult> BamReconstructor::ProcessFrame(const FrameInput& frame) {
+  if (last_index_ && frame.index <= *last_index_)
+    return absl::InvalidArgumentError(absl::StrCat("frame index ", frame.index, " out of order"));
+  const auto t_total = Clock::now();
+  auto folds = ReconstructFrameFolds(frame.image, camera_, valid_mask_, light_, options_.frame);
+  if (!folds.ok()) return folds.status();
+  last_index_ = frame.index;
+
+  FrameResult r;
+  r.index = frame.index;
+  r.timestamp_s = frame.timestamp_s;
+  r.status = folds->status;
+  r.message = folds->message;
+  r.lumen = folds->lumen;
+  r.metric_scale = light_.known;
+  r.timings = folds->timings;
+  r.reference_index = reference_index_;
+  auto finish = [&]() -> absl::StatusOr<FrameResult> {
+    r.best_omega_index = best_.frame_index;
+    r.best_ref_from_frame = best_.ref_from_target;
+    r.best_omega_residual_mm = best_.rms_residual;
+    r.timings.push_back({"total", MsSince(t_total)});
+    return r;
+  };
+  if (folds->status != FrameStatus::kOk) return finish();
+  r.contours = std::move(folds->contours);
+
+  if (!has_reference_) {
+    // The session's first reference: the world frame.
+    r.has_pose = true;
+    r.world_from_frame = Eigen::Isometry3d::Identity();
+    MakeReference(*folds, &r);
+    for (auto& c : r.contours) c.points_world_mm = c.points_cam_mm;
+    Record(r, folds->lumen_ray);
+    return finish();
+  }
+
+  // Flow from the reference, labels, correspondences.
+  auto t0 = Clock::now();
+  auto flow = ComputeFlow(reference_gray_, folds->gray, options_.flow);
+  r.timings.push_back({"flow", MsSince(t0)});
+  if (!flow.ok()) return flow.status();
+
+  t0 = Clock::now();
+  const int min_side = std::min(camera_.width_px(), camera_.height_px());
+  std::vector<std::vector<Eigen::Vector2d>> target_px;
+  for (const auto& c : r.contours) target_px.push_back(c.points_px);
+  const auto labels = registry_.Assign(frame.index, target_px, *flow, min_side);
+  for (size_t i = 0; i < r.contours.size(); ++i) r.contours[i].label = labels[i];
+  r.timings.push_back({"registry", MsSince(t0)});
+
+  t0 = Clock::now();
+  Points3d q, p, rays;
+  int common = 0;
+  CorrespondenceOptions corr;
+  corr.max_distance_px = options_.correspondence_distance_fraction * min_side;
+  corr.flow_offset_px = options_.flow_offset_fraction * min_side;
+  corr.lumen_px = reference_lumen_px_;
+  for (const auto& c : r.contours) {
+    const auto it = reference_folds_.find(c.label);
+    if (it == reference_folds_.end()) continue;
+    ++common;
+    const FoldContour& ref = it->second;
+    FoldCorrespondences(ref.points_px, ref.points_cam_mm, std::vector<bool>(ref.points_px.size(), true),
+                        c.points_px, c.points_cam_mm, std::vector<bool>(c.points_px.size(), true),
+                        *flow, corr, &q, &p, &camera_, &rays);
+  }
+  absl::StatusOr<MotionEstimate> motion =
+      common > 0 ? EstimateMotion(q, p, options_.motion, rng_, &rays)
+                 : absl::StatusOr<MotionEstimate>(absl::FailedPreconditionError("no fold in common with the reference"));
+  // Epipolar motion from the flow rays of the reference contours and a grid.
+  struct ContourRay { int label; int point; Eigen::Vector3d ref_ray, target_ray; };
+  std::vector<ContourRay> contour_rays;
+  bool epipolar_used = false;
+  if (options_.use_epipolar_motion) {
+    Points3d ref_rays, target_rays;
+    for (const auto& [label, ref] : reference_folds_) {
+      for (size_t i = 0; i < ref.points_px.size(); ++i) {
+        const auto t_ray = camera_.Unproject(ref.points_px[i] + FlowAt(*flow, ref.points_px[i]));
+        if (!t_ray) continue;
+        contour_rays.push_back({label, static_cast<int>(i), ref.points_cam_mm[i].normalized(), *t_ray});
+        ref_rays.push_back(contour_rays.back().ref_ray);
+        target_rays.push_back(*t_ray);
+      }
+    }
+    for (size_t g = 0; g < grid_px_.size(); ++g) {
+      const auto t_ray = camera_.Unproject(grid_px_[g] + FlowAt(*flow, grid_px_[g]));
+      if (!t_ray) continue;
+      ref_rays.push_back(grid_rays_[g]);
+      target_rays.push_back(*t_ray);
+    }
+    auto epi = EstimateEpipolarMotion(ref_rays, target_rays, options_.epipolar);
+    if (epi.ok()) {
+      // Scale: median ratio of the brightness distance to the unit-baseline triangulation.
+      std::vector<double> ratios;
+      std::vector<double> unit_depth(contour_rays.size(), 0.0), parallax(contour_rays.size(), 0.0);
+      for (size_t k = 0; k < contour_rays.size(); ++k) {
+        if (!epi->inlier_mask[k]) continue;
+        const auto& c = contour_rays[k];
+        unit_depth[k] = TriangulateAlongReferenceRay(c.ref_ray, c.target_ray, epi->ref_from_target_unit, &parallax[k]);
+        if (unit_depth[k] <= 0.0 || parallax[k] < options_.min_triangulation_parallax_rad) continue;
+        ratios.push_back(reference_folds_.at(c.label).points_cam_mm[c.point].norm() / unit_depth[k]);
+      }
+      if (static_cast<int>(ratios.size()) >= options_.epipolar.min_points) {
+        std::nth_element(ratios.begin(), ratios.begin() + ratios.size() / 2, ratios.end());
+        const double scale = ratios[ratios.size() / 2];
+        MotionEstimate m;
+        m.ref_from_target = epi->ref_from_target_unit;
+        m.ref_from_target.translation() *= scale;
+        m.inliers = epi->inliers;
+        m.correspondences = static_cast<int>(ref_rays.size());
+        // Residual (Eq. 12): the 3D-3D residual of the same-label points under this motion.
+        double sum = 0.0;
+        for (size_t i = 0; i < q.size(); ++i) sum += (q[i] - m.ref_from_target * p[i]).squaredNorm();
+        m.rms_residual = q.empty() ? 0.0 : std::sqrt(sum / q.size());
+        motion = m;
+        epipolar_used = true;
+        if (options_.triangulate_depth) {
+          for (size_t k = 0; k < contour_rays.size(); ++k) {
+            if (unit_depth[k] <= 0.0 || parallax[k] < options_.min_triangulation_parallax_rad) continue;
+            const auto& c = contour_rays[k];
+            triangulated_[c.label].per_point[c.point].emplace_back(scale * unit_depth[k], parallax[k] * parallax[k]);
+          }
+        }
+      }
+    }
+  }
+  r.timings.push_back({"motion", MsSince(t0)});
+  if (!motion.ok()) {
+    r.status = FrameStatus::kTrackingLost;
+    r.message = std::string(motion.status().message());
+    return finish();
+  }
+  r.has_pose = true;
+  raw_poses_.push_back({frame.timestamp_s, RotationVector(motion->ref_from_target.linear()),
+                        motion->ref_from_target.translation()});
+  r.ref_from_frame = options_.pose_smoothing_frames > 1 ? SmoothedPose(frame.timestamp_s)
+                                                         : motion->ref_from_target;
+  r.world_from_frame = world_from_ref_ * r.ref_from_frame;
+  r.omega_residual_mm = motion->rms_residual;
+  r.omega_inliers = motion->inliers;
+  best_.Offer(frame.index, *motion);
+  for (auto& c : r.contours) {
+    c.points_ref_mm = Transform(r.ref_from_frame, c.points_cam_mm);
+    c.points_world_mm = Transform(r.world_from_frame, c.points_cam_mm);
+  }
+  r.status = FrameStatus::kOk;
+  r.message = absl::StrCat(common, " of ", reference_folds_.size(), " reference folds in common",
+                           epipolar_used ? ", epipolar motion" : ", 3D-3D motion");
+
+  const double common_fraction =
+      reference_folds_.empty() ? 0.0 : static_cast<double>(common) / reference_folds_.size();
+  std::vector<double> flow_px;
+  for (const auto& [label, ref] : reference_folds_)
+    for (const auto& px : ref.points_px) flow_px.push_back(FlowAt(*flow, px).norm());
+  double median_flow_px = 0.0;
+  if (!flow_px.empty()) {
+    std::nth_element(flow_px.begin(), flow_px.begin() + flow_px.size() / 2, flow_px.end());
+    median_flow_px = flow_px[flow_px.size() / 2];
+  }
+  const bool large_flow = median_flow_px > options_.max_reference_flow_fraction * min_side;
+  // Record before a possible switch (the observations are in the world frame either way).
+  Record(r, folds->lumen_ray);
+  if (common_fraction < options_.min_common_label_fraction || large_flow) {
+    const size_t previous_folds = reference_folds_.size();
+    MakeReference(*folds, &r);  // ref_from_frame becomes the identity; world_from_frame chains
+    r.message = absl::StrCat("new reference (", common, " of the previous reference's ",
+                             previous_folds, " folds left, median flow ", median_flow_px, " px)");
+  }
+  return finish();
+}
+
+ReconstructionModel BamReconstructor::Model() const {
+  ReconstructionModel m;
+  m.metric_scale = light_.known;
+  m.trajectory = trajectory_;
+  // Triangulated (motion-optimised) rings where there was enough parallax, else the fusion of
+  // the brightness observations.
+  std::map<int, std::vector<FoldObservation>> refined = refined_;
+  for (auto& [label, o] : RefinedObservations()) refined[label].push_back(std::move(o));
+  const size_t min_obs = std::max<size_t>(
+      options_.fusion.min_observations,
+      static_cast<size_t>(std::ceil(options_.fusion.min_observation_fraction * trajectory_.size())));
+  for (const auto& [label, obs] : observations_) {
+    if (obs.size() < std::min(min_obs, trajectory_.size())) continue;
+    const auto it = refined.find(label);
+    RegisteredFold f = FuseFold(label, it != refined.end() ? it->second : obs, options_.fusion);
+    if (it != refined.end()) {
+      // Span and count of the brightness observations the rings were refined with.
+      const RegisteredFold all = FuseFold(label, obs, options_.fusion);
+      f.first_frame = all.first_frame;
+      f.last_frame = all.last_frame;
+      f.observations = all.observations;
+    }
+    if (f.points_world_mm.size() >= 3) m.folds.push_back(std::move(f));
+  }
+  return m;
+}
+
+}  // namespace
+
+absl::StatusOr<std::unique_ptr<Reconstructor>> MakeBamReconstructor(const Camera& camera,
+                                                                    const LightCalibration& light,
+                                                                    const BamOptions& options) {
+  if (auto s = options.Validate(); !s.ok()) return s;
+  return std::unique_ptr<Reconstructor>(new BamReconstructor(camera, light, options));
+}
+
+}  // namespace haustra

@@ -1,1 +1,80 @@
-// placeholder: being written
+#include "core/pipeline/flow.h"
+
+#include <algorithm>
+#include <cmath>
+
+#include <opencv2/imgproc.hpp>
+#include <opencv2/video/tracking.hpp>
+
+namespace haustra {
+
+absl::Status FlowOptions::Validate() const {
+  if (dis_preset < 0 || dis_preset > 2) return absl::InvalidArgumentError("dis_preset must be 0, 1 or 2");
+  if (max_side_px < 32) return absl::InvalidArgumentError("max_side_px must be >= 32");
+  if (patch_size_px < 4) return absl::InvalidArgumentError("patch_size_px must be >= 4");
+  if (patch_stride_px < 1 || patch_stride_px > patch_size_px)
+    return absl::InvalidArgumentError("patch_stride_px must be in [1, patch_size_px]");
+  if (gradient_descent_iterations < 1) return absl::InvalidArgumentError("gradient_descent_iterations < 1");
+  if (refinement_fixed_point_iterations < 0 || refinement_sor_iterations < 1)
+    return absl::InvalidArgumentError("refinement iterations out of range");
+  if (!(refinement_alpha >= 0.0f && refinement_delta >= 0.0f && refinement_gamma >= 0.0f))
+    return absl::InvalidArgumentError("refinement weights must be >= 0");
+  return absl::OkStatus();
+}
+
+absl::StatusOr<cv::Mat> ComputeFlow(const cv::Mat& reference_gray, const cv::Mat& target_gray,
+                                    const FlowOptions& options) {
+  if (auto s = options.Validate(); !s.ok()) return s;
+  if (reference_gray.empty() || reference_gray.type() != CV_8UC1 || target_gray.type() != CV_8UC1 ||
+      reference_gray.size() != target_gray.size()) {
+    return absl::InvalidArgumentError("ComputeFlow needs two CV_8UC1 images of the same size");
+  }
+  const int side = std::max(reference_gray.cols, reference_gray.rows);
+  const double factor = side > options.max_side_px ? static_cast<double>(options.max_side_px) / side : 1.0;
+  cv::Mat ref, tgt;
+  if (factor < 1.0) {
+    const cv::Size work(std::max(8, static_cast<int>(std::lround(reference_gray.cols * factor))),
+                        std::max(8, static_cast<int>(std::lround(reference_gray.rows * factor))));
+    cv::resize(reference_gray, ref, work, 0, 0, cv::INTER_AREA);
+    cv::resize(target_gray, tgt, work, 0, 0, cv::INTER_AREA);
+  } else {
+    ref = reference_gray;
+    tgt = target_gray;
+  }
+
+  auto dis = cv::DISOpticalFlow::create(options.dis_preset);
+  dis->setPatchSize(options.patch_size_px);
+  dis->setPatchStride(options.patch_stride_px);
+  dis->setGradientDescentIterations(options.gradient_descent_iterations);
+  dis->setVariationalRefinementIterations(0);  // refined explicitly below
+  dis->setUseMeanNormalization(true);          // robust to the global brightness change
+  dis->setUseSpatialPropagation(true);
+  cv::Mat flow;
+  dis->calc(ref, tgt, flow);
+
+  if (options.refinement_fixed_point_iterations > 0) {
+    auto refine = cv::VariationalRefinement::create();
+    refine->setFixedPointIterations(options.refinement_fixed_point_iterations);
+    refine->setSorIterations(options.refinement_sor_iterations);
+    refine->setAlpha(options.refinement_alpha);
+    refine->setDelta(options.refinement_delta);
+    refine->setGamma(options.refinement_gamma);
+    refine->calc(ref, tgt, flow);  // flow is the initial estimate and the output
+  }
+
+  if (factor < 1.0) {
+    cv::Mat full;
+    cv::resize(flow, full, reference_gray.size(), 0, 0, cv::INTER_LINEAR);
+    const double sx = static_cast<double>(reference_gray.cols) / ref.cols;
+    const double sy = static_cast<double>(reference_gray.rows) / ref.rows;
+    std::vector<cv::Mat> ch;
+    cv::split(full, ch);
+    ch[0] *= sx;
+    ch[1] *= sy;
+    cv::merge(ch, full);
+    return full;
+  }
+  return flow;
+}
+
+}  // namespace haustra

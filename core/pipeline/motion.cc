@@ -1,1 +1,262 @@
-// placeholder: being written
+#include "core/pipeline/motion.h"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+
+#include <Eigen/Geometry>
+#include <opencv2/calib3d.hpp>
+#include <opencv2/core/eigen.hpp>
+
+#include "core/pipeline/registry.h"
+
+namespace haustra {
+namespace {
+
+Eigen::Isometry3d Fit(const Points3d& q, const Points3d& p, const std::vector<int>& idx) {
+  Eigen::Matrix3Xd src(3, idx.size()), dst(3, idx.size());
+  for (size_t k = 0; k < idx.size(); ++k) {
+    src.col(k) = p[idx[k]];
+    dst.col(k) = q[idx[k]];
+  }
+  // Rigid (no scaling): dst ~ T * src, i.e. ref_from_target.
+  const Eigen::Matrix4d t = Eigen::umeyama(src, dst, false);
+  Eigen::Isometry3d out = Eigen::Isometry3d::Identity();
+  out.linear() = t.topLeftCorner<3, 3>();
+  out.translation() = t.topRightCorner<3, 1>();
+  return out;
+}
+
+}  // namespace
+
+absl::Status MotionOptions::Validate() const {
+  if (ransac_iterations < 1) return absl::InvalidArgumentError("ransac_iterations must be >= 1");
+  if (!(inlier_fraction_of_depth > 0.0)) return absl::InvalidArgumentError("inlier_fraction_of_depth must be > 0");
+  if (refit_rounds < 0) return absl::InvalidArgumentError("refit_rounds must be >= 0");
+  if (min_correspondences < 3) return absl::InvalidArgumentError("min_correspondences must be >= 3");
+  return absl::OkStatus();
+}
+
+absl::StatusOr<MotionEstimate> EstimateMotion(const Points3d& q, const Points3d& p,
+                                              const MotionOptions& options, std::mt19937& rng,
+                                              const Points3d* target_rays) {
+  if (auto s = options.Validate(); !s.ok()) return s;
+  if (q.size() != p.size()) return absl::InvalidArgumentError("q_ref and p_target differ in size");
+  if (target_rays && target_rays->size() != q.size())
+    return absl::InvalidArgumentError("target_rays and q_ref differ in size");
+  const int n = static_cast<int>(q.size());
+  if (n < options.min_correspondences) {
+    return absl::FailedPreconditionError("too few correspondences for the motion");
+  }
+  std::vector<double> depths(n);
+  for (int i = 0; i < n; ++i) depths[i] = q[i].norm();
+  std::nth_element(depths.begin(), depths.begin() + n / 2, depths.end());
+  const double threshold = options.inlier_fraction_of_depth * depths[n / 2];
+  const double threshold2 = threshold * threshold;
+
+  auto inliers_of = [&](const Eigen::Isometry3d& t, std::vector<int>* idx, double* cost) {
+    idx->clear();
+    *cost = 0.0;
+    for (int i = 0; i < n; ++i) {
+      const double r2 = (q[i] - t * p[i]).squaredNorm();
+      if (r2 < threshold2) { idx->push_back(i); *cost += r2; } else { *cost += threshold2; }
+    }
+  };
+
+  std::uniform_int_distribution<int> pick(0, n - 1);
+  Eigen::Isometry3d best = Fit(q, p, [&] { std::vector<int> all(n); for (int i = 0; i < n; ++i) all[i] = i; return all; }());
+  std::vector<int> best_idx, idx;
+  double best_cost;
+  inliers_of(best, &best_idx, &best_cost);
+  for (int it = 0; it < options.ransac_iterations; ++it) {
+    std::vector<int> sample{pick(rng), pick(rng), pick(rng)};
+    if (sample[0] == sample[1] || sample[1] == sample[2] || sample[0] == sample[2]) continue;
+    // Degenerate (collinear) minimal sets give no rotation.
+    const Eigen::Vector3d a = p[sample[1]] - p[sample[0]], b = p[sample[2]] - p[sample[0]];
+    if (a.cross(b).norm() < 1e-6 * a.norm() * b.norm() + 1e-12) continue;
+    const Eigen::Isometry3d t = Fit(q, p, sample);
+    double cost;
+    inliers_of(t, &idx, &cost);  // MSAC cost
+    if (cost < best_cost) { best_cost = cost; best = t; best_idx = idx; }
+  }
+  for (int round = 0; round < options.refit_rounds && static_cast<int>(best_idx.size()) >= 3; ++round) {
+    best = Fit(q, p, best_idx);
+    double cost;
+    inliers_of(best, &best_idx, &cost);
+  }
+  if (static_cast<int>(best_idx.size()) < options.min_correspondences) {
+    return absl::FailedPreconditionError("too few inliers for the motion");
+  }
+  if (options.refine_on_rays && target_rays) {
+    // Ray errors of the inliers under the 3D-3D estimate.
+    const Eigen::Isometry3d target_from_ref = best.inverse();
+    std::vector<double> errors;
+    for (int i : best_idx) {
+      const Eigen::Vector3d x = (target_from_ref * q[i]).normalized();
+      errors.push_back(std::acos(std::clamp(x.dot((*target_rays)[i]), -1.0, 1.0)));
+    }
+    std::vector<double> sorted = errors;
+    std::nth_element(sorted.begin(), sorted.begin() + sorted.size() / 2, sorted.end());
+    const double limit = options.ray_outlier_factor * std::max(sorted[sorted.size() / 2], 1e-4);
+    std::vector<cv::Point3d> object;
+    std::vector<cv::Point2d> image;
+    for (size_t k = 0; k < best_idx.size(); ++k) {
+      const Eigen::Vector3d& ray = (*target_rays)[best_idx[k]];
+      if (errors[k] > limit || ray.z() < 0.05) continue;
+      const Eigen::Vector3d& x = q[best_idx[k]];
+      object.emplace_back(x.x(), x.y(), x.z());
+      image.emplace_back(ray.x() / ray.z(), ray.y() / ray.z());
+    }
+    if (static_cast<int>(object.size()) >= options.min_correspondences) {
+      cv::Mat rvec, tvec;
+      cv::Mat rmat;
+      cv::eigen2cv(Eigen::Matrix3d(target_from_ref.linear()), rmat);
+      cv::Rodrigues(rmat, rvec);
+      tvec = (cv::Mat_<double>(3, 1) << target_from_ref.translation().x(),
+              target_from_ref.translation().y(), target_from_ref.translation().z());
+      cv::solvePnPRefineLM(object, image, cv::Matx33d::eye(), cv::noArray(), rvec, tvec);
+      cv::Rodrigues(rvec, rmat);
+      Eigen::Matrix3d r;
+      cv::cv2eigen(rmat, r);
+      Eigen::Isometry3d refined = Eigen::Isometry3d::Identity();
+      refined.linear() = r;
+      refined.translation() = Eigen::Vector3d(tvec.at<double>(0), tvec.at<double>(1), tvec.at<double>(2));
+      if (refined.matrix().allFinite()) best = refined.inverse();
+    }
+  }
+  MotionEstimate out;
+  out.ref_from_target = best;
+  out.correspondences = n;
+  out.inliers = static_cast<int>(best_idx.size());
+  out.inlier_mask.assign(n, false);
+  double sum = 0.0;
+  for (int i : best_idx) {
+    out.inlier_mask[i] = true;
+    sum += (q[i] - best * p[i]).squaredNorm();
+  }
+  out.rms_residual = std::sqrt(sum / best_idx.size());
+  return out;
+}
+
+void FoldCorrespondences(const std::vector<Eigen::Vector2d>& ref_px, const Points3d& ref_3d,
+                         const std::vector<bool>& ref_valid,
+                         const std::vector<Eigen::Vector2d>& target_px, const Points3d& target_3d,
+                         const std::vector<bool>& target_valid, const cv::Mat& flow,
+                         const CorrespondenceOptions& options, Points3d* q_ref, Points3d* p_target,
+                         const Camera* camera, Points3d* target_rays, std::vector<int>* ref_indices) {
+  if (target_px.size() < 2) return;
+  const int n = static_cast<int>(ref_px.size());
+  for (int i = 0; i < n; ++i) {
+    if (!ref_valid[i]) continue;
+    Eigen::Vector2d sample = ref_px[i];
+    if (options.flow_offset_px > 0.0 && n >= 3) {
+      const Eigen::Vector2d tangent = ref_px[std::min(n - 1, i + 1)] - ref_px[std::max(0, i - 1)];
+      Eigen::Vector2d normal(-tangent.y(), tangent.x());
+      if (normal.norm() > 1e-9) {
+        normal.normalize();
+        if (normal.dot(ref_px[i] - options.lumen_px) < 0.0) normal = -normal;
+        sample += options.flow_offset_px * normal;
+      }
+    }
+    const Eigen::Vector2d warped = ref_px[i] + FlowAt(flow, sample);
+    int j = -1;
+    const double d = DistanceToPolyline(warped, target_px, &j);
+    if (j < 0 || d > options.max_distance_px || !target_valid[j]) continue;
+    if (camera && target_rays) {
+      const auto ray = camera->Unproject(warped);
+      if (!ray) continue;
+      target_rays->push_back(*ray);
+    }
+    if (ref_indices) ref_indices->push_back(i);
+    q_ref->push_back(ref_3d[i]);
+    p_target->push_back(target_3d[j]);
+  }
+}
+
+bool BestOmega::Offer(int64_t index, const MotionEstimate& estimate) {
+  if (frame_index >= 0 && estimate.rms_residual >= rms_residual) return false;
+  frame_index = index;
+  ref_from_target = estimate.ref_from_target;
+  rms_residual = estimate.rms_residual;
+  return true;
+}
+
+}  // namespace haustra
+
+namespace haustra {
+
+absl::Status EpipolarOptions::Validate() const {
+  if (!(ransac_threshold > 0.0)) return absl::InvalidArgumentError("ransac_threshold must be > 0");
+  if (!(confidence > 0.0 && confidence < 1.0)) return absl::InvalidArgumentError("confidence must be in (0, 1)");
+  if (!(min_median_parallax_rad >= 0.0)) return absl::InvalidArgumentError("min_median_parallax_rad < 0");
+  if (!(min_ray_z > 0.0 && min_ray_z < 1.0)) return absl::InvalidArgumentError("min_ray_z must be in (0, 1)");
+  if (min_points < 5) return absl::InvalidArgumentError("min_points must be >= 5");
+  return absl::OkStatus();
+}
+
+double TriangulateAlongReferenceRay(const Eigen::Vector3d& a, const Eigen::Vector3d& b_target,
+                                    const Eigen::Isometry3d& ref_from_target, double* parallax_rad) {
+  const Eigen::Vector3d b = ref_from_target.linear() * b_target;
+  const Eigen::Vector3d c = ref_from_target.translation();
+  const double ab = std::clamp(a.dot(b), -1.0, 1.0);
+  if (parallax_rad) *parallax_rad = std::acos(ab);
+  const double denom = 1.0 - ab * ab;
+  if (denom < 1e-12) return 0.0;
+  // min |l a - (c + m b)|^2: l = (a.c - (a.b)(b.c)) / (1 - (a.b)^2), m = ((a.b)(a.c) - b.c) / (1 - (a.b)^2)
+  const double l = (a.dot(c) - ab * b.dot(c)) / denom;
+  const double m = (ab * a.dot(c) - b.dot(c)) / denom;
+  if (m <= 0.0) return 0.0;
+  return l;
+}
+
+absl::StatusOr<EpipolarMotion> EstimateEpipolarMotion(const Points3d& ref_rays,
+                                                      const Points3d& target_rays,
+                                                      const EpipolarOptions& options) {
+  if (auto s = options.Validate(); !s.ok()) return s;
+  if (ref_rays.size() != target_rays.size()) return absl::InvalidArgumentError("ray lists differ in size");
+  std::vector<cv::Point2d> p1, p2;
+  std::vector<int> index;
+  for (size_t i = 0; i < ref_rays.size(); ++i) {
+    const auto& a = ref_rays[i];
+    const auto& b = target_rays[i];
+    if (a.z() < options.min_ray_z || b.z() < options.min_ray_z) continue;
+    p1.emplace_back(a.x() / a.z(), a.y() / a.z());
+    p2.emplace_back(b.x() / b.z(), b.y() / b.z());
+    index.push_back(static_cast<int>(i));
+  }
+  if (static_cast<int>(p1.size()) < options.min_points)
+    return absl::FailedPreconditionError("too few rays for the epipolar motion");
+  cv::Mat mask;
+  // OpenCV's RANSAC here seeds its own local generator (not cv::theRNG): deterministic.
+  const cv::Mat e = cv::findEssentialMat(p1, p2, cv::Mat::eye(3, 3, CV_64F), cv::RANSAC,
+                                         options.confidence, options.ransac_threshold, mask);
+  if (e.rows != 3 || e.cols != 3) return absl::FailedPreconditionError("no essential matrix");
+  cv::Mat r, t;
+  const int good = cv::recoverPose(e, p1, p2, cv::Mat::eye(3, 3, CV_64F), r, t, mask);
+  if (good < options.min_points) return absl::FailedPreconditionError("too few points in front");
+  Eigen::Matrix3d rot;
+  cv::cv2eigen(r, rot);
+  Eigen::Vector3d trans(t.at<double>(0), t.at<double>(1), t.at<double>(2));
+  Eigen::Isometry3d target_from_ref = Eigen::Isometry3d::Identity();
+  target_from_ref.linear() = rot;
+  target_from_ref.translation() = trans.normalized();
+  EpipolarMotion out;
+  out.ref_from_target_unit = target_from_ref.inverse();
+  out.inlier_mask.assign(ref_rays.size(), false);
+  std::vector<double> parallax;
+  for (size_t k = 0; k < index.size(); ++k) {
+    if (!mask.at<uint8_t>(static_cast<int>(k))) continue;
+    out.inlier_mask[index[k]] = true;
+    ++out.inliers;
+    const Eigen::Vector3d b = out.ref_from_target_unit.linear() * target_rays[index[k]];
+    parallax.push_back(std::acos(std::clamp(ref_rays[index[k]].dot(b), -1.0, 1.0)));
+  }
+  if (parallax.empty()) return absl::FailedPreconditionError("no epipolar inlier");
+  std::nth_element(parallax.begin(), parallax.begin() + parallax.size() / 2, parallax.end());
+  out.median_parallax_rad = parallax[parallax.size() / 2];
+  if (out.median_parallax_rad < options.min_median_parallax_rad)
+    return absl::FailedPreconditionError("parallax too small for the translation direction");
+  return out;
+}
+
+}  // namespace haustra

@@ -1,1 +1,190 @@
-// placeholder: being written
+#include "core/pipeline/registry.h"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <tuple>
+
+namespace haustra {
+namespace {
+
+constexpr int kMaxProbePoints = 64;  // warped points probed per contour pair
+
+}  // namespace
+
+absl::Status RegistryOptions::Validate() const {
+  if (!(max_mean_distance_fraction > 0.0)) return absl::InvalidArgumentError("max_mean_distance_fraction must be > 0");
+  if (!(overlap_distance_factor >= 1.0)) return absl::InvalidArgumentError("overlap_distance_factor must be >= 1");
+  if (!(min_overlap_fraction > 0.0 && min_overlap_fraction <= 1.0))
+    return absl::InvalidArgumentError("min_overlap_fraction must be in (0, 1]");
+  if (!(previous_frame_distance_factor >= 1.0)) return absl::InvalidArgumentError("previous_frame_distance_factor must be >= 1");
+  if (retire_after_frames < 1) return absl::InvalidArgumentError("retire_after_frames must be >= 1");
+  return absl::OkStatus();
+}
+
+Eigen::Vector2d FlowAt(const cv::Mat& flow, const Eigen::Vector2d& p) {
+  if (flow.empty()) return Eigen::Vector2d::Zero();
+  const double x = std::clamp(p.x(), 0.0, flow.cols - 1.0), y = std::clamp(p.y(), 0.0, flow.rows - 1.0);
+  const int x0 = std::min(static_cast<int>(x), std::max(0, flow.cols - 2));
+  const int y0 = std::min(static_cast<int>(y), std::max(0, flow.rows - 2));
+  const int x1 = std::min(x0 + 1, flow.cols - 1), y1 = std::min(y0 + 1, flow.rows - 1);
+  const double ax = x - x0, ay = y - y0;
+  const auto& f00 = flow.at<cv::Vec2f>(y0, x0);
+  const auto& f01 = flow.at<cv::Vec2f>(y0, x1);
+  const auto& f10 = flow.at<cv::Vec2f>(y1, x0);
+  const auto& f11 = flow.at<cv::Vec2f>(y1, x1);
+  Eigen::Vector2d out;
+  for (int c = 0; c < 2; ++c)
+    out[c] = (1 - ay) * ((1 - ax) * f00[c] + ax * f01[c]) + ay * ((1 - ax) * f10[c] + ax * f11[c]);
+  return out;
+}
+
+double DistanceToPolyline(const Eigen::Vector2d& p, const std::vector<Eigen::Vector2d>& line,
+                          int* nearest_vertex) {
+  double best = std::numeric_limits<double>::infinity();
+  int best_vertex = -1;
+  if (line.size() == 1) {
+    best = (p - line[0]).norm();
+    best_vertex = 0;
+  }
+  for (size_t i = 0; i + 1 < line.size(); ++i) {
+    const Eigen::Vector2d ab = line[i + 1] - line[i];
+    const double len2 = ab.squaredNorm();
+    const double t = len2 > 0 ? std::clamp((p - line[i]).dot(ab) / len2, 0.0, 1.0) : 0.0;
+    const double d = (line[i] + t * ab - p).norm();
+    if (d < best) {
+      best = d;
+      best_vertex = static_cast<int>(t < 0.5 ? i : i + 1);
+    }
+  }
+  if (nearest_vertex) *nearest_vertex = best_vertex;
+  return best;
+}
+
+bool ContourMatchCost(const std::vector<Eigen::Vector2d>& warped_reference,
+                      const std::vector<Eigen::Vector2d>& target, double overlap_distance_px,
+                      double* mean_distance_px, double* overlap_fraction) {
+  if (warped_reference.empty() || target.size() < 2) return false;
+  // Bounding-box rejection.
+  Eigen::Vector2d lo = target[0], hi = target[0];
+  for (const auto& q : target) { lo = lo.cwiseMin(q); hi = hi.cwiseMax(q); }
+  lo.array() -= overlap_distance_px;
+  hi.array() += overlap_distance_px;
+  const int n = static_cast<int>(warped_reference.size());
+  const int step = std::max(1, n / kMaxProbePoints);
+  int probes = 0, overlapping = 0;
+  double sum = 0.0;
+  for (int i = 0; i < n; i += step) {
+    ++probes;
+    const auto& p = warped_reference[i];
+    if ((p.array() < lo.array()).any() || (p.array() > hi.array()).any()) continue;
+    const double d = DistanceToPolyline(p, target);
+    if (d <= overlap_distance_px) { ++overlapping; sum += d; }
+  }
+  if (overlapping == 0) return false;
+  // Coverage relative to the shorter contour (a partial target covers only part of a ring).
+  const double ref_len_points = n, tgt_len_points = static_cast<double>(target.size());
+  const double covered_points = static_cast<double>(overlapping) / probes * ref_len_points;
+  *overlap_fraction = std::min(1.0, covered_points / std::min(ref_len_points, tgt_len_points));
+  *mean_distance_px = sum / overlapping;
+  return true;
+}
+
+std::vector<int> MatchContours(const std::vector<std::vector<Eigen::Vector2d>>& reference,
+                               const std::vector<std::vector<Eigen::Vector2d>>& target,
+                               const cv::Mat& flow, double max_mean_distance_px,
+                               const RegistryOptions& options) {
+  std::vector<int> match(target.size(), -1);
+  std::vector<std::tuple<double, int, int>> candidates;  // cost, ref, target
+  const double overlap_px = max_mean_distance_px * options.overlap_distance_factor;
+  for (size_t r = 0; r < reference.size(); ++r) {
+    std::vector<Eigen::Vector2d> warped;
+    warped.reserve(reference[r].size());
+    for (const auto& p : reference[r]) warped.push_back(p + FlowAt(flow, p));
+    for (size_t t = 0; t < target.size(); ++t) {
+      double cost, overlap;
+      if (!ContourMatchCost(warped, target[t], overlap_px, &cost, &overlap)) continue;
+      if (overlap < options.min_overlap_fraction || cost > max_mean_distance_px) continue;
+      // Prefer good overlap: cost grows as coverage falls.
+      candidates.emplace_back(cost / overlap, static_cast<int>(r), static_cast<int>(t));
+    }
+  }
+  std::sort(candidates.begin(), candidates.end());
+  std::vector<bool> ref_used(reference.size(), false);
+  for (const auto& [cost, r, t] : candidates) {
+    if (ref_used[r] || match[t] >= 0) continue;
+    ref_used[r] = true;
+    match[t] = r;
+  }
+  return match;
+}
+
+int LabelRegistry::NewLabel(int64_t frame_index) {
+  const int label = next_label_++;
+  last_seen_[label] = frame_index;
+  return label;
+}
+
+std::vector<int> LabelRegistry::SetReference(int64_t frame_index, std::vector<LabelledContour2d> contours) {
+  std::vector<int> labels;
+  for (auto& c : contours) {
+    if (c.label < 0) c.label = NewLabel(frame_index);
+    last_seen_[c.label] = frame_index;
+    labels.push_back(c.label);
+  }
+  reference_ = std::move(contours);
+  previous_ = reference_;
+  reference_index_ = frame_index;
+  return labels;
+}
+
+std::vector<int> LabelRegistry::Assign(int64_t frame_index,
+                                       const std::vector<std::vector<Eigen::Vector2d>>& target,
+                                       const cv::Mat& flow, int image_min_side_px) {
+  const double threshold_px = options_.max_mean_distance_fraction * image_min_side_px;
+  std::vector<int> labels(target.size(), -1);
+  std::vector<bool> used_label;
+  std::vector<std::vector<Eigen::Vector2d>> ref_points;
+  for (const auto& c : reference_) ref_points.push_back(c.points_px);
+  if (!flow.empty()) {
+    const auto match = MatchContours(ref_points, target, flow, threshold_px, options_);
+    for (size_t t = 0; t < target.size(); ++t)
+      if (match[t] >= 0) labels[t] = reference_[match[t]].label;
+  }
+  // Unmatched: try the previous frame's contours (no flow: small frame-to-frame motion).
+  std::vector<int> remaining_targets;
+  std::vector<std::vector<Eigen::Vector2d>> remaining_target_points;
+  for (size_t t = 0; t < target.size(); ++t) {
+    if (labels[t] < 0) { remaining_targets.push_back(static_cast<int>(t)); remaining_target_points.push_back(target[t]); }
+  }
+  if (!remaining_targets.empty()) {
+    std::vector<std::vector<Eigen::Vector2d>> prev_points;
+    std::vector<int> prev_labels;
+    for (const auto& c : previous_) {
+      if (std::find(labels.begin(), labels.end(), c.label) != labels.end()) continue;
+      prev_points.push_back(c.points_px);
+      prev_labels.push_back(c.label);
+    }
+    const auto match = MatchContours(prev_points, remaining_target_points, cv::Mat(),
+                                     threshold_px * options_.previous_frame_distance_factor, options_);
+    for (size_t k = 0; k < remaining_targets.size(); ++k) {
+      if (match[k] >= 0) labels[remaining_targets[k]] = prev_labels[match[k]];
+    }
+  }
+  for (auto& l : labels) {
+    if (l < 0) l = NewLabel(frame_index);
+    last_seen_[l] = frame_index;
+  }
+  previous_.clear();
+  for (size_t t = 0; t < target.size(); ++t) previous_.push_back({labels[t], target[t]});
+  return labels;
+}
+
+std::vector<int> LabelRegistry::ActiveLabels(int64_t frame_index) const {
+  std::vector<int> out;
+  for (const auto& [label, seen] : last_seen_)
+    if (frame_index - seen <= options_.retire_after_frames) out.push_back(label);
+  return out;
+}
+
+}  // namespace haustra

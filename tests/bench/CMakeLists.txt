@@ -1,1 +1,11 @@
-# tests for bench
+# Benchmarks and development tools (built as targets, not run by ctest).
+# bam_tune: accuracy loop over rendered phantom sequences (see its header comment).
+add_executable(bam_tune bam_tune.cc)
+haustra_target_defaults(bam_tune)
+target_link_libraries(bam_tune PRIVATE haustra::pipeline haustra::synth haustra::io opencv_imgcodecs absl::strings absl::str_format)
+
+# pipeline_bench: Google Benchmark of the stages and whole frames (a build target; run by hand).
+find_package(benchmark REQUIRED)
+add_executable(pipeline_bench pipeline_bench.cc)
+haustra_target_defaults(pipeline_bench)
+target_link_libraries(pipeline_bench PRIVATE haustra::pipeline haustra::synth benchmark::benchmark)

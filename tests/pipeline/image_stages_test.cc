@@ -1,2 +1,711 @@
+// Image stages of BAM: lumen detection (Eq. 1-2) and fold contour extraction (Eq. 3), on
+// drawn images with known geometry and on rendered phantom frames.
 #include <gtest/gtest.h>
-// placeholder: being written
+
+#include <algorithm>
+#include <cmath>
+#include <cstdlib>
+#include <ctime>
+#include <filesystem>
+#include <iostream>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+#include <string>
+#include <vector>
+
+#include "core/pipeline/contours.h"
+#include "core/pipeline/lumen.h"
+#include "core/synth/phantom.h"
+#include "core/synth/sequence_writer.h"
+#include "core/synth/trajectory.h"
+
+namespace haustra {
+namespace {
+
+constexpr double kPi = 3.14159265358979323846;
+
+// A fold ring drawn around the scene centre: radius(phi) = radius + amp sin(lobes phi + phase),
+// with an optional missing sector [gap_start, gap_start + gap] (deg, image azimuth).
+struct Ring {
+  double radius_px;
+  double amp_px = 0.0;
+  int lobes = 3;
+  double phase = 0.0;
+  double gap_start_deg = 0.0;
+  double gap_deg = 0.0;
+
+  double RadiusAt(double phi) const { return radius_px + amp_px * std::sin(lobes * phi + phase); }
+  bool InGap(double phi) const {
+    if (gap_deg <= 0.0) return false;
+    double a = phi * 180.0 / kPi - gap_start_deg;
+    a = std::fmod(a, 360.0);
+    if (a < 0) a += 360.0;
+    return a < gap_deg;
+  }
+};
+
+struct Scene {
+  int width = 320;
+  int height = 320;
+  Eigen::Vector2d centre_px{170.0, 152.0};
+  double lumen_radius_px = 18.0;
+  std::vector<Ring> rings;
+  double noise_gray = 4.0;
+  bool specular = true;
+  bool fisheye_mask = true;
+  uint64_t seed = 7;
+};
+
+// Draws a colon-like frame: dark lumen at centre_px, brightness rising away from it, each fold
+// a bright ridge just outside its radius against a dark shadow band just inside (toward the
+// lumen), blur, Gaussian noise, a saturated specular blob, black corners outside the image
+// circle. The ridge edge of a fold lies at Ring::RadiusAt.
+cv::Mat DrawScene(const Scene& s, cv::Mat* mask) {
+  const double unit = std::min(s.width, s.height) / 320.0;
+  const double ridge_w = 7.0 * unit, shadow_w = 9.0 * unit, falloff = 80.0 * unit;
+  cv::Mat img(s.height, s.width, CV_32F);
+  for (int y = 0; y < s.height; ++y) {
+    for (int x = 0; x < s.width; ++x) {
+      const double dx = x - s.centre_px.x(), dy = y - s.centre_px.y();
+      const double r = std::hypot(dx, dy), phi = std::atan2(dy, dx);
+      double v = 14.0 + 190.0 * (1.0 - std::exp(-std::max(0.0, r - s.lumen_radius_px) / falloff));
+      for (const Ring& ring : s.rings) {
+        if (ring.InGap(phi)) continue;
+        const double rr = ring.RadiusAt(phi);
+        if (r >= rr && r < rr + ridge_w) v *= 1.35;
+        if (r < rr && r >= rr - shadow_w) v *= 0.45;
+      }
+      img.at<float>(y, x) = static_cast<float>(v);
+    }
+  }
+  cv::GaussianBlur(img, img, cv::Size(0, 0), 1.0 * unit);
+  if (s.specular) {
+    const cv::Point c(static_cast<int>(s.centre_px.x() + 55 * unit),
+                      static_cast<int>(s.centre_px.y() - 40 * unit));
+    cv::ellipse(img, c, cv::Size(static_cast<int>(7 * unit), static_cast<int>(4 * unit)), 30, 0,
+                360, cv::Scalar(255), cv::FILLED);
+  }
+  cv::RNG rng(s.seed);
+  cv::Mat noise(img.size(), CV_32F);
+  rng.fill(noise, cv::RNG::NORMAL, 0.0, s.noise_gray);
+  img += noise;
+  cv::Mat out;
+  img.convertTo(out, CV_8U);
+  cv::Mat m(img.size(), CV_8UC1, cv::Scalar(255));
+  if (s.fisheye_mask) {
+    m.setTo(0);
+    cv::circle(m, cv::Point(s.width / 2, s.height / 2),
+               static_cast<int>(0.52 * std::min(s.width, s.height)), cv::Scalar(255), cv::FILLED);
+    out.setTo(0, m == 0);
+  }
+  if (mask != nullptr) *mask = m;
+  return out;
+}
+
+Scene DefaultScene(int width, int height) {
+  Scene s;
+  s.width = width;
+  s.height = height;
+  const double unit = std::min(width, height) / 320.0;
+  s.centre_px = Eigen::Vector2d(width / 2.0 + 10 * unit, height / 2.0 - 8 * unit);
+  s.lumen_radius_px = 18 * unit;
+  // Ring 1 and 2: small gaps (to be bridged); ring 3: a 120 deg missing sector (partial).
+  s.rings = {
+      Ring{36 * unit, 1.5 * unit, 3, 0.3, 200, 20}, Ring{64 * unit, 3.0 * unit, 4, 1.0, 30, 25},
+      Ring{96 * unit, 3.0 * unit, 3, 2.0, 100, 120}, Ring{128 * unit, 2.0 * unit, 5, 0.5, 0, 0}};
+  return s;
+}
+
+// Mean |r - R(phi)| of a contour against a ring, around the scene centre, px.
+double MeanRadialError(const FoldContour2d& c, const Ring& ring, const Eigen::Vector2d& centre) {
+  double e = 0.0;
+  for (const Eigen::Vector2d& p : c.points_px) {
+    const Eigen::Vector2d d = p - centre;
+    e += std::abs(d.norm() - ring.RadiusAt(std::atan2(d.y(), d.x())));
+  }
+  return e / std::max<size_t>(1, c.points_px.size());
+}
+
+// Azimuth covered by a contour around centre, deg (360 - the largest gap between points).
+double CoverageDeg(const FoldContour2d& c, const Eigen::Vector2d& centre) {
+  std::vector<double> a;
+  for (const Eigen::Vector2d& p : c.points_px) {
+    a.push_back(std::atan2(p.y() - centre.y(), p.x() - centre.x()));
+  }
+  if (a.size() < 2) return 0.0;
+  std::sort(a.begin(), a.end());
+  double largest = a.front() + 2 * kPi - a.back();
+  for (size_t i = 1; i < a.size(); ++i) largest = std::max(largest, a[i] - a[i - 1]);
+  return (2 * kPi - largest) * 180.0 / kPi;
+}
+
+// Index of the contour closest to a ring (least mean radial error), -1 if none.
+int BestMatch(const std::vector<FoldContour2d>& cs, const Ring& ring, const Eigen::Vector2d& o,
+              double* error) {
+  int best = -1;
+  *error = 1e9;
+  for (size_t i = 0; i < cs.size(); ++i) {
+    const double e = MeanRadialError(cs[i], ring, o);
+    if (e < *error) {
+      *error = e;
+      best = static_cast<int>(i);
+    }
+  }
+  return best;
+}
+
+// Thread CPU time, ms: the machine running the tests may be shared, wall time would count
+// waits for the CPU.
+
+TEST(LumenOptions, ValidateRejectsBadValues) {
+  EXPECT_TRUE(LumenOptions().Validate().ok());
+  auto bad = [](auto mutate) {
+    LumenOptions o;
+    mutate(o);
+    return !o.Validate().ok();
+  };
+  EXPECT_TRUE(bad([](LumenOptions& o) { o.cell_px = -1; }));
+  EXPECT_TRUE(bad([](LumenOptions& o) { o.cell_px = 1; }));
+  EXPECT_TRUE(bad([](LumenOptions& o) { o.eps_gray = -1; }));
+  EXPECT_TRUE(bad([](LumenOptions& o) { o.f_th = 0; }));
+  EXPECT_TRUE(bad([](LumenOptions& o) { o.f_th = std::nan(""); }));
+  EXPECT_TRUE(bad([](LumenOptions& o) { o.min_area_fraction = 0.5; }));
+  EXPECT_TRUE(bad([](LumenOptions& o) { o.max_area_fraction = 1.5; }));
+  EXPECT_TRUE(bad([](LumenOptions& o) { o.max_open_outline_fraction = 2; }));
+  EXPECT_TRUE(bad([](LumenOptions& o) { o.gaussian_sigma_px = -2; }));
+  EXPECT_TRUE(bad([](LumenOptions& o) { o.max_lumen_gray = 0; }));
+}
+
+TEST(ContourOptions, ValidateRejectsBadValues) {
+  EXPECT_TRUE(ContourOptions().Validate().ok());
+  auto bad = [](auto mutate) {
+    ContourOptions o;
+    mutate(o);
+    return !o.Validate().ok();
+  };
+  EXPECT_TRUE(bad([](ContourOptions& o) { o.canny_high_quantile = 1.0; }));
+  EXPECT_TRUE(bad([](ContourOptions& o) { o.canny_low_ratio = 0.0; }));
+  EXPECT_TRUE(bad([](ContourOptions& o) { o.canny_low = 50, o.canny_high = 20; }));
+  EXPECT_TRUE(bad([](ContourOptions& o) { o.theta_m_deg = 0; }));
+  EXPECT_TRUE(bad([](ContourOptions& o) { o.theta_m_deg = 200; }));
+  EXPECT_TRUE(bad([](ContourOptions& o) { o.p_weight = 1.5; }));
+  EXPECT_TRUE(bad([](ContourOptions& o) { o.lambda_px = -3; }));
+  EXPECT_TRUE(bad([](ContourOptions& o) { o.resample_step_px = 0; }));
+  EXPECT_TRUE(bad([](ContourOptions& o) { o.min_partial_coverage_deg = 400; }));
+  EXPECT_TRUE(bad([](ContourOptions& o) { o.max_edge_radial_angle_deg = 0; }));
+  EXPECT_TRUE(bad([](ContourOptions& o) { o.max_join_radius_dev = -0.1; }));
+  EXPECT_TRUE(bad([](ContourOptions& o) { o.max_partial_roughness = 2; }));
+}
+
+TEST(DetectLumen, RejectsUnusableInput) {
+  EXPECT_FALSE(DetectLumen(cv::Mat(), cv::Mat(), LumenOptions()).ok());
+  EXPECT_FALSE(
+      DetectLumen(cv::Mat(64, 64, CV_8UC3, cv::Scalar(0)), cv::Mat(), LumenOptions()).ok());
+  EXPECT_FALSE(DetectLumen(cv::Mat(64, 64, CV_8UC1, cv::Scalar(0)),
+                           cv::Mat(32, 32, CV_8UC1, cv::Scalar(255)), LumenOptions())
+                   .ok());
+  LumenOptions bad;
+  bad.f_th = -1;
+  EXPECT_FALSE(DetectLumen(cv::Mat(64, 64, CV_8UC1, cv::Scalar(0)), cv::Mat(), bad).ok());
+  Lumen lumen;
+  lumen.found = true;
+  lumen.centre_px = {32, 32};
+  EXPECT_FALSE(
+      ExtractFoldContours(cv::Mat(64, 64, CV_32F), cv::Mat(), lumen, ContourOptions()).ok());
+}
+
+TEST(DetectLumen, NoLumenInBlackSaturatedUniformNoiseOrWallFrames) {
+  cv::Mat mask;
+  DrawScene(DefaultScene(320, 320), &mask);
+  cv::Mat noise(320, 320, CV_8UC1);
+  cv::RNG rng(3);
+  rng.fill(noise, cv::RNG::NORMAL, 120, 10);
+  cv::Mat wall(320, 320, CV_8UC1);  // facing the wall: a brightness ramp, dark at one side
+  for (int y = 0; y < 320; ++y) {
+    for (int x = 0; x < 320; ++x) wall.at<uint8_t>(y, x) = static_cast<uint8_t>(30 + 0.6 * x);
+  }
+  const std::vector<cv::Mat> frames = {cv::Mat(320, 320, CV_8UC1, cv::Scalar(0)),
+                                       cv::Mat(320, 320, CV_8UC1, cv::Scalar(255)),
+                                       cv::Mat(320, 320, CV_8UC1, cv::Scalar(128)), noise, wall};
+  for (size_t i = 0; i < frames.size(); ++i) {
+    for (const cv::Mat& m : {cv::Mat(), mask}) {
+      auto lumen = DetectLumen(frames[i], m, LumenOptions());
+      ASSERT_TRUE(lumen.ok()) << lumen.status();
+      EXPECT_FALSE(lumen->found) << "frame " << i << " at " << lumen->centre_px.transpose();
+      auto contours = ExtractFoldContours(frames[i], m, *lumen, ContourOptions());
+      ASSERT_TRUE(contours.ok());
+      EXPECT_TRUE(contours->empty());
+    }
+  }
+}
+
+class DrawnScene : public ::testing::TestWithParam<cv::Size> {};
+
+TEST_P(DrawnScene, LumenCentreFound) {
+  const Scene s = DefaultScene(GetParam().width, GetParam().height);
+  cv::Mat mask;
+  const cv::Mat img = DrawScene(s, &mask);
+  LumenSummary summary;
+  auto lumen = DetectLumen(img, mask, LumenOptions(), &summary);
+  ASSERT_TRUE(lumen.ok()) << lumen.status();
+  ASSERT_TRUE(lumen->found);
+  const double unit = std::min(s.width, s.height) / 320.0;
+  EXPECT_LT((lumen->centre_px - s.centre_px).norm(), 3.0 * unit) << lumen->centre_px.transpose();
+  EXPECT_LT(lumen->mean_gray, 40.0);
+  // The dark region is the lumen proper out to the first fold's crest.
+  const double r_eq = std::sqrt(lumen->area_px / kPi);
+  EXPECT_GT(r_eq, s.lumen_radius_px * 0.8);
+  EXPECT_LT(r_eq, s.rings[0].radius_px + 3 * unit);
+  EXPECT_GT(lumen->outline_px.size(), 20u);
+}
+
+TEST_P(DrawnScene, FoldRingsRecovered) {
+  const Scene s = DefaultScene(GetParam().width, GetParam().height);
+  cv::Mat mask;
+  const cv::Mat img = DrawScene(s, &mask);
+  auto lumen = DetectLumen(img, mask, LumenOptions());
+  ASSERT_TRUE(lumen.ok() && lumen->found);
+  ContourSummary summary;
+  auto contours = ExtractFoldContours(img, mask, *lumen, ContourOptions(), &summary);
+  ASSERT_TRUE(contours.ok()) << contours.status();
+  std::vector<int> matched;
+  for (size_t k = 0; k < s.rings.size(); ++k) {
+    const Ring& ring = s.rings[k];
+    double err = 0;
+    const int i = BestMatch(*contours, ring, s.centre_px, &err);
+    ASSERT_GE(i, 0) << "ring " << k;
+    const FoldContour2d& c = (*contours)[i];
+    EXPECT_LT(err, 2.0) << "ring " << k;
+    const double cov = CoverageDeg(c, s.centre_px);
+    if (ring.gap_deg < 60) {
+      EXPECT_TRUE(c.closed) << "ring " << k << " coverage " << cov;
+      EXPECT_GT(cov, 355.0) << "ring " << k;
+    } else {
+      EXPECT_FALSE(c.closed) << "ring " << k << " has a " << ring.gap_deg << " deg gap";
+      EXPECT_GT(cov, 360.0 - ring.gap_deg - 25.0) << "ring " << k;
+      EXPECT_LT(cov, 360.0 - ring.gap_deg + 15.0) << "ring " << k;
+    }
+    matched.push_back(i);
+  }
+  // One contour per ring, no spurious extra fold, sorted innermost first.
+  EXPECT_EQ(contours->size(), s.rings.size());
+  for (size_t k = 1; k < matched.size(); ++k) EXPECT_LT(matched[k - 1], matched[k]);
+  // Points ordered by azimuth and regularly spaced.
+  for (const FoldContour2d& c : *contours) {
+    for (size_t i = 1; i < c.points_px.size(); ++i) {
+      const double step = (c.points_px[i] - c.points_px[i - 1]).norm();
+      EXPECT_LT(step, 2.0 * ContourOptions().resample_step_px);
+      const Eigen::Vector2d a = c.points_px[i - 1] - lumen->centre_px;
+      const Eigen::Vector2d b = c.points_px[i] - lumen->centre_px;
+      EXPECT_GT(a.x() * b.y() - a.y() * b.x(), 0.0) << "azimuth must increase";
+    }
+  }
+}
+
+TEST_P(DrawnScene, Deterministic) {
+  const Scene s = DefaultScene(GetParam().width, GetParam().height);
+  cv::Mat mask;
+  const cv::Mat img = DrawScene(s, &mask);
+  auto l1 = DetectLumen(img, mask, LumenOptions());
+  auto l2 = DetectLumen(img, mask, LumenOptions());
+  ASSERT_TRUE(l1.ok() && l2.ok());
+  EXPECT_EQ(l1->centre_px, l2->centre_px);
+  EXPECT_EQ(l1->area_px, l2->area_px);
+  auto c1 = ExtractFoldContours(img, mask, *l1, ContourOptions());
+  auto c2 = ExtractFoldContours(img, mask, *l2, ContourOptions());
+  ASSERT_TRUE(c1.ok() && c2.ok());
+  ASSERT_EQ(c1->size(), c2->size());
+  for (size_t i = 0; i < c1->size(); ++i) {
+    EXPECT_EQ((*c1)[i].closed, (*c2)[i].closed);
+    EXPECT_EQ((*c1)[i].points_px, (*c2)[i].points_px);
+  }
+}
+
+// Speed is measured by tests/bench (pipeline_bench), not asserted here.
+
+INSTANTIATE_TEST_SUITE_P(Resolutions, DrawnScene,
+                         ::testing::Values(cv::Size(320, 320), cv::Size(960, 720)),
+                         [](const auto& info) {
+                           return std::to_string(info.param.width) + "x" +
+                                  std::to_string(info.param.height);
+                         });
+
+// ---------------------------------------------------------------------------------------------
+// Rendered phantom frames.
+namespace phantom_frames {
+
+struct VisibleRing {
+  int id = 0;
+  std::vector<Eigen::Vector2d> px;  // projected ridge points that the camera sees
+  int total = 0;                    // points of the ring
+};
+
+// Projects each GT ridge ring; a point counts as visible when it projects into the valid image
+// and the rendered depth at its pixel is not much nearer than the point (not hidden by a fold).
+std::vector<VisibleRing> VisibleRings(const synth::Phantom& phantom, const Camera& camera,
+                                      const Eigen::Isometry3d& world_from_cam,
+                                      const cv::Mat& depth_mm) {
+  std::vector<VisibleRing> out;
+  const Eigen::Isometry3d cam_from_world = world_from_cam.inverse();
+  for (const io::Fold& fold : phantom.FoldRings(360).folds) {
+    VisibleRing ring;
+    ring.id = fold.id;
+    ring.total = static_cast<int>(fold.points_world_mm.size());
+    for (const Eigen::Vector3d& pw : fold.points_world_mm) {
+      const Eigen::Vector3d pc = cam_from_world * pw;
+      const auto px = camera.Project(pc);
+      if (!px || !camera.IsValidPixel(*px)) continue;
+      const int u = static_cast<int>(std::lround(px->x())),
+                v = static_cast<int>(std::lround(px->y()));
+      double nearest = 1e9;
+      for (int dv = -1; dv <= 1; ++dv) {
+        for (int du = -1; du <= 1; ++du) {
+          const int uu = std::clamp(u + du, 0, depth_mm.cols - 1);
+          const int vv = std::clamp(v + dv, 0, depth_mm.rows - 1);
+          const double d = depth_mm.at<float>(vv, uu);
+          if (d > 0) nearest = std::min(nearest, d);
+        }
+      }
+      if (nearest < 0.9 * pc.norm()) continue;  // hidden
+      ring.px.push_back(*px);
+    }
+    out.push_back(std::move(ring));
+  }
+  return out;
+}
+
+// Mean distance from the ring's points to the contour's polyline, px.
+double MeanDistanceToContour(const std::vector<Eigen::Vector2d>& ring, const FoldContour2d& c) {
+  double sum = 0.0;
+  for (const Eigen::Vector2d& p : ring) {
+    double best = 1e18;
+    const size_t n = c.points_px.size();
+    for (size_t i = 0; i + 1 < n + (c.closed ? 1 : 0); ++i) {
+      const Eigen::Vector2d a = c.points_px[i], b = c.points_px[(i + 1) % n];
+      const Eigen::Vector2d ab = b - a;
+      const double t = std::clamp((p - a).dot(ab) / std::max(1e-12, ab.squaredNorm()), 0.0, 1.0);
+      best = std::min(best, (a + t * ab - p).squaredNorm());
+    }
+    sum += std::sqrt(best);
+  }
+  return sum / std::max<size_t>(1, ring.size());
+}
+
+}  // namespace phantom_frames
+
+// Distance from a point to a polyline, px.
+double DistanceToPolyline(const Eigen::Vector2d& p, const std::vector<Eigen::Vector2d>& line) {
+  double best = 1e18;
+  for (size_t i = 0; i + 1 < line.size(); ++i) {
+    const Eigen::Vector2d ab = line[i + 1] - line[i];
+    const double t =
+        std::clamp((p - line[i]).dot(ab) / std::max(1e-12, ab.squaredNorm()), 0.0, 1.0);
+    best = std::min(best, (line[i] + t * ab - p).norm());
+  }
+  if (line.size() == 1) best = (p - line[0]).norm();
+  return best;
+}
+
+// Draws the lumen outline (blue), closed folds (green) and partial folds (red) into a PNG under
+// $HAUSTRA_DEBUG_PNG_DIR when that is set (for looking at results; nothing is asserted).
+void MaybeDumpPng(const std::string& name, const cv::Mat& gray, const Lumen& lumen,
+                  const std::vector<FoldContour2d>& contours) {
+  const char* dir = std::getenv("HAUSTRA_DEBUG_PNG_DIR");
+  if (dir == nullptr || *dir == 0) return;
+  cv::Mat bgr;
+  cv::cvtColor(gray, bgr, cv::COLOR_GRAY2BGR);
+  const int thick = std::max(1, std::min(gray.cols, gray.rows) / 320);
+  if (lumen.found) {
+    std::vector<cv::Point> poly;
+    for (const Eigen::Vector2d& p : lumen.outline_px) poly.emplace_back(p.x(), p.y());
+    if (!poly.empty()) cv::polylines(bgr, poly, true, cv::Scalar(255, 0, 0), thick);
+    cv::circle(bgr, cv::Point(lumen.centre_px.x(), lumen.centre_px.y()), 3 * thick,
+               cv::Scalar(255, 255, 0), cv::FILLED);
+  }
+  for (const FoldContour2d& c : contours) {
+    std::vector<cv::Point> poly;
+    for (const Eigen::Vector2d& p : c.points_px) poly.emplace_back(p.x(), p.y());
+    cv::polylines(bgr, poly, c.closed, c.closed ? cv::Scalar(0, 255, 0) : cv::Scalar(0, 0, 255),
+                  thick);
+  }
+  cv::imwrite(std::string(dir) + "/" + name + ".png", bgr);
+}
+
+// Re-encodes a gray frame as JPEG (the compression of real endoscopy video).
+cv::Mat JpegRoundTrip(const cv::Mat& gray, int quality) {
+  std::vector<uint8_t> buf;
+  cv::imencode(".jpg", gray, buf, {cv::IMWRITE_JPEG_QUALITY, quality});
+  return cv::imdecode(buf, cv::IMREAD_GRAYSCALE);
+}
+
+// Frames of the default phantom along the default trajectory (motion "1"), rendered with the
+// default camera of each size: noise (read + shot), texture, specular highlights, a bent tube,
+// tilted and uneven folds; optionally JPEG-compressed (quality 80) as real video is.
+struct PhantomCase {
+  cv::Size size;
+  bool jpeg = false;
+};
+class PhantomFrames : public ::testing::TestWithParam<PhantomCase> {};
+
+TEST_P(PhantomFrames, LumenOnTheFarAxisAndFoldRingsMatched) {
+  using namespace phantom_frames;
+  const bool jpeg = GetParam().jpeg;
+  synth::PhantomOptions po;
+  po.color = false;
+  po.parallel = true;  // same frames as serial rendering, sooner
+  auto phantom = synth::Phantom::Create(po);
+  ASSERT_TRUE(phantom.ok()) << phantom.status();
+  auto camera = synth::DefaultCamera(GetParam().size.width, GetParam().size.height);
+  ASSERT_TRUE(camera.ok()) << camera.status();
+  auto rays = synth::CameraRays::Create(*camera);
+  ASSERT_TRUE(rays.ok()) << rays.status();
+  auto traj = synth::MakeTrajectory(synth::TrajectoryOptions(), phantom->centreline());
+  ASSERT_TRUE(traj.ok()) << traj.status();
+  const cv::Mat mask = camera->ValidMask();
+  const double min_side = std::min(camera->width_px(), camera->height_px());
+  // The radial checks (max_join_radius_dev, max_partial_roughness) off: printed for comparison.
+  ContourOptions plain;
+  plain.max_join_radius_dev = 0.0;
+  plain.max_partial_roughness = 0.0;
+  int rings_tested = 0, rings_matched = 0, plain_matched = 0;
+  int contours_total = 0, contours_spurious = 0, plain_total = 0, plain_spurious = 0;
+  for (int f : {0, 20, 45}) {
+    const Eigen::Isometry3d world_from_cam = traj->world_from_cam[f];
+    const Eigen::Isometry3d cam_from_world = world_from_cam.inverse();
+    auto frame = phantom->Render(*rays, world_from_cam, f);
+    ASSERT_TRUE(frame.ok()) << frame.status();
+    const cv::Mat image = jpeg ? JpegRoundTrip(frame->image, 80) : frame->image;
+    ASSERT_EQ(image.size(), frame->image.size());
+    auto lumen = DetectLumen(image, mask, LumenOptions());
+    ASSERT_TRUE(lumen.ok()) << lumen.status();
+    ASSERT_TRUE(lumen->found) << "frame " << f;
+
+    // The lumen centre lies on the projection of the tube's axis far ahead (80 .. 200 mm).
+    const double s_cam = phantom->centreline().ToTube(world_from_cam.translation()).s_mm;
+    std::vector<Eigen::Vector2d> axis;
+    for (double ahead = 80.0; ahead <= 200.0; ahead += 10.0) {
+      const auto px =
+          camera->Project(cam_from_world * phantom->centreline().PointAt(s_cam + ahead));
+      if (px) axis.push_back(*px);
+    }
+    ASSERT_FALSE(axis.empty());
+    EXPECT_LT(DistanceToPolyline(lumen->centre_px, axis), 0.04 * min_side)
+        << "frame " << f << " lumen at " << lumen->centre_px.transpose() << ", axis from "
+        << axis.front().transpose() << " to " << axis.back().transpose();
+
+    auto contours = ExtractFoldContours(image, mask, *lumen, ContourOptions());
+    ASSERT_TRUE(contours.ok()) << contours.status();
+    auto plain_contours = ExtractFoldContours(image, mask, *lumen, plain);
+    ASSERT_TRUE(plain_contours.ok()) << plain_contours.status();
+    MaybeDumpPng("phantom_" + std::to_string(camera->width_px()) + (jpeg ? "_jpeg_" : "_") +
+                     std::to_string(f),
+                 image, *lumen, *contours);
+    const std::vector<VisibleRing> visible =
+        VisibleRings(*phantom, *camera, world_from_cam, frame->depth_mm);
+    // Spurious: a contour whose points lie on average more than 3 px from every visible GT
+    // ridge (printed, not asserted: a fold's other, shadow edge counts as spurious too).
+    auto count_spurious = [&](const std::vector<FoldContour2d>& cs) {
+      int n = 0;
+      for (const FoldContour2d& c : cs) {
+        double best = 1e9;
+        for (const VisibleRing& ring : visible) {
+          if (ring.px.size() < 2) continue;
+          double d = 0.0;
+          for (const Eigen::Vector2d& p : c.points_px) d += DistanceToPolyline(p, ring.px);
+          best = std::min(best, d / std::max<size_t>(1, c.points_px.size()));
+        }
+        n += best > 3.0;
+      }
+      return n;
+    };
+    contours_total += static_cast<int>(contours->size());
+    contours_spurious += count_spurious(*contours);
+    plain_total += static_cast<int>(plain_contours->size());
+    plain_spurious += count_spurious(*plain_contours);
+    // Every GT ridge ring that is fully in view and not tiny (mean radius around the lumen of
+    // at least 5 % of the image) should be matched by a contour within 2 px on average.
+    bool nearest_fold_checked = false;
+    for (const VisibleRing& ring : visible) {
+      if (ring.px.size() < 0.95 * ring.total) continue;
+      double radius = 0.0;
+      for (const Eigen::Vector2d& q : ring.px) radius += (q - lumen->centre_px).norm();
+      radius /= ring.px.size();
+      if (radius < 0.05 * min_side) continue;
+      ++rings_tested;
+      double best = 1e9;
+      int best_i = -1;
+      for (size_t i = 0; i < contours->size(); ++i) {
+        const double d = MeanDistanceToContour(ring.px, (*contours)[i]);
+        if (d < best) best = d, best_i = static_cast<int>(i);
+      }
+      double plain_best = 1e9;
+      for (const FoldContour2d& c : *plain_contours) {
+        plain_best = std::min(plain_best, MeanDistanceToContour(ring.px, c));
+      }
+      plain_matched += plain_best < 2.0;
+      const bool matched = best_i >= 0 && best < 2.0;
+      rings_matched += matched;
+      std::cout << "[phantom] " << camera->width_px() << "x" << camera->height_px()
+                << (jpeg ? " jpeg" : "") << " frame " << f << " fold " << ring.id << " radius "
+                << radius << " px: "
+                << (best_i < 0 ? std::string("no contour")
+                               : std::to_string(best) + " px" +
+                                     ((*contours)[best_i].closed ? " closed" : " partial"))
+                << "\n";
+      if (!nearest_fold_checked) {
+        // The nearest fold (the first in view, the largest ring) is always found, closed.
+        nearest_fold_checked = true;
+        ASSERT_GE(best_i, 0);
+        EXPECT_LT(best, 2.0) << "frame " << f << " fold " << ring.id;
+        EXPECT_TRUE((*contours)[best_i].closed) << "frame " << f << " fold " << ring.id;
+      }
+    }
+    EXPECT_TRUE(nearest_fold_checked) << "frame " << f;
+  }
+  const double fraction = static_cast<double>(rings_matched) / std::max(1, rings_tested);
+  std::cout << "[phantom] " << camera->width_px() << "x" << camera->height_px()
+            << (jpeg ? " jpeg" : "") << ": matched " << rings_matched << " of " << rings_tested
+            << " rings, " << contours_spurious << " of " << contours_total
+            << " contours spurious; radial checks off: matched " << plain_matched << ", "
+            << plain_spurious << " of " << plain_total << " spurious\n";
+  // Far folds are small and dim, and the smallest folds are shadowed by their neighbours: not
+  // every ring is found. Measured (same with the radial checks off; they remove spurious
+  // contours: 20 -> 19 contours, 7 spurious at 320; 15 -> 12, 8 -> 5 spurious at 960; 15 -> 13,
+  // 9 -> 7 spurious at 960 JPEG): 9 of 12 at 320 x 320 (with or without JPEG), 7 of 12 at
+  // 960 x 720, 5 of 12 at 960 x 720 JPEG (the far, dim folds' edges break up). Each bound
+  // fails when one more ring is lost.
+  const double bound = min_side <= 320 ? 0.7 : (jpeg ? 0.4 : 0.5);
+  EXPECT_GE(fraction, bound);
+}
+
+INSTANTIATE_TEST_SUITE_P(Resolutions, PhantomFrames,
+                         ::testing::Values(PhantomCase{cv::Size(320, 320), false},
+                                           PhantomCase{cv::Size(960, 720), false},
+                                           PhantomCase{cv::Size(320, 320), true},
+                                           PhantomCase{cv::Size(960, 720), true}),
+                         [](const auto& info) {
+                           return std::to_string(info.param.size.width) + "x" +
+                                  std::to_string(info.param.size.height) +
+                                  (info.param.jpeg ? "Jpeg" : "");
+                         });
+
+// ---------------------------------------------------------------------------------------------
+// Real frames from /work/shared/data (skipped when absent). Nothing is known about the true
+// folds here: only what must hold for any input is asserted (no error, results inside the
+// image and the valid mask, contour points ordered by azimuth around the lumen centre).
+namespace real_frames {
+
+struct RealSet {
+  std::string name;
+  std::string dir;                 // folder of frames, relative to the shared data folder
+  std::string prefix, extension;   // files taken: prefix*extension
+  std::string mask;                // valid mask file relative to the data folder; "" = all valid
+  std::vector<std::string> skip;   // file names that are not frames
+  int max_frames = 6;
+};
+
+std::vector<std::string> ListFrames(const std::filesystem::path& dir, const RealSet& set) {
+  std::vector<std::string> files;
+  std::error_code ec;
+  for (const auto& e : std::filesystem::directory_iterator(dir, ec)) {
+    const std::string n = e.path().filename().string();
+    if (n.rfind(set.prefix, 0) != 0 || n.size() < set.extension.size() ||
+        n.compare(n.size() - set.extension.size(), set.extension.size(), set.extension) != 0) {
+      continue;
+    }
+    if (std::find(set.skip.begin(), set.skip.end(), n) != set.skip.end()) continue;
+    files.push_back(n);
+  }
+  std::sort(files.begin(), files.end());
+  // Spread the frames taken over the sequence.
+  if (static_cast<int>(files.size()) > set.max_frames) {
+    std::vector<std::string> picked;
+    for (int i = 0; i < set.max_frames; ++i) {
+      picked.push_back(files[i * files.size() / set.max_frames]);
+    }
+    files = picked;
+  }
+  return files;
+}
+
+}  // namespace real_frames
+
+class RealFrames : public ::testing::TestWithParam<real_frames::RealSet> {};
+
+TEST_P(RealFrames, StagesRunAndStayInsideTheValidImage) {
+  using namespace real_frames;
+  const RealSet& set = GetParam();
+  const std::filesystem::path root(HAUSTRA_SHARED_DATA_DIR);
+  const std::filesystem::path dir = root / set.dir;
+  if (!std::filesystem::is_directory(dir)) {
+    GTEST_SKIP() << "real frames not available: " << dir << " is absent";
+  }
+  const std::vector<std::string> files = ListFrames(dir, set);
+  if (files.empty()) GTEST_SKIP() << "no frames in " << dir;
+  cv::Mat set_mask;
+  if (!set.mask.empty()) {
+    set_mask = cv::imread((root / set.mask).string(), cv::IMREAD_GRAYSCALE);
+    ASSERT_FALSE(set_mask.empty()) << "cannot read " << (root / set.mask);
+  }
+  int lumens = 0, closed = 0, partial = 0;
+  for (const std::string& name : files) {
+    const cv::Mat gray = cv::imread((dir / name).string(), cv::IMREAD_GRAYSCALE);
+    ASSERT_FALSE(gray.empty()) << "cannot read " << (dir / name);
+    cv::Mat mask;
+    if (!set_mask.empty()) {
+      ASSERT_EQ(set_mask.size(), gray.size()) << name;
+      cv::compare(set_mask, 127, mask, cv::CMP_GT);
+    }
+    auto lumen = DetectLumen(gray, mask, LumenOptions());
+    ASSERT_TRUE(lumen.ok()) << name << ": " << lumen.status();
+    auto contours = ExtractFoldContours(gray, mask, *lumen, ContourOptions());
+    ASSERT_TRUE(contours.ok()) << name << ": " << contours.status();
+    MaybeDumpPng("real_" + set.name + "_" + name.substr(0, name.rfind('.')), gray, *lumen,
+                 *contours);
+    auto inside_valid = [&](const Eigen::Vector2d& p) {
+      const int x = static_cast<int>(std::lround(p.x())), y = static_cast<int>(std::lround(p.y()));
+      if (x < 0 || y < 0 || x >= gray.cols || y >= gray.rows) return false;
+      return mask.empty() || mask.at<uint8_t>(y, x) != 0;
+    };
+    if (lumen->found) {
+      ++lumens;
+      EXPECT_TRUE(lumen->centre_px.allFinite()) << name;
+      EXPECT_GE(lumen->centre_px.x(), 0.0) << name;
+      EXPECT_GE(lumen->centre_px.y(), 0.0) << name;
+      EXPECT_LT(lumen->centre_px.x(), gray.cols) << name;
+      EXPECT_LT(lumen->centre_px.y(), gray.rows) << name;
+      EXPECT_GT(lumen->area_px, 0.0) << name;
+    } else {
+      EXPECT_TRUE(contours->empty()) << name << ": contours without a lumen";
+    }
+    for (const FoldContour2d& c : *contours) {
+      EXPECT_GE(c.points_px.size(), 3u) << name;
+      int outside = 0;
+      for (const Eigen::Vector2d& p : c.points_px) outside += !inside_valid(p);
+      // Bridged gaps are interpolated, but the edges they join are inside the eroded valid
+      // area: a ring may not leave the image.
+      EXPECT_EQ(outside, 0) << name << ": contour points outside the valid mask";
+      for (size_t i = 1; i < c.points_px.size(); ++i) {
+        const Eigen::Vector2d a = c.points_px[i - 1] - lumen->centre_px;
+        const Eigen::Vector2d b = c.points_px[i] - lumen->centre_px;
+        EXPECT_GT(a.x() * b.y() - a.y() * b.x(), 0.0) << name << ": azimuth must increase";
+      }
+      (c.closed ? closed : partial) += 1;
+    }
+  }
+  std::cout << "[real] " << set.name << ": " << files.size() << " frames, lumen in " << lumens
+            << ", " << closed << " closed and " << partial << " partial folds\n";
+}
+
+INSTANTIATE_TEST_SUITE_P(
+    Sets, RealFrames,
+    ::testing::Values(
+        real_frames::RealSet{"sinus", "real/sinus-endoscopy-35/frames", "", ".jpg",
+                             "real/sinus-endoscopy-35/mask.png", {"000035.jpg"}, 6},
+        real_frames::RealSet{"simcol", "real/simcol3d-10/frames", "", ".png", "", {}, 5},
+        real_frames::RealSet{"capsule", "calibration/endoslam-capsule/PillCam/Cam1", "frameId_",
+                             ".png", "", {}, 3}),
+    [](const auto& info) { return info.param.name; });
+
+}  // namespace
+}  // namespace haustra

@@ -1,2 +1,508 @@
+// Geometric stages (back-projection, brightness depth, flow, label registry, motion) on synthetic
+// geometry with known truth, and the assembled pipelines on rendered phantom sequences.
+#include <cmath>
+#include <random>
+#include <vector>
+
+#include <gmock/gmock.h>
 #include <gtest/gtest.h>
-// placeholder: being written
+#include <opencv2/imgproc.hpp>
+
+#include "core/common/camera.h"
+#include "core/common/geometry.h"
+#include "core/pipeline/depth.h"
+#include "core/pipeline/flow.h"
+#include "core/pipeline/motion.h"
+#include "core/pipeline/registry.h"
+#include "core/pipeline/reconstructor.h"
+#include "core/eval/metrics.h"
+#include "core/io/sequence.h"
+#include "core/synth/phantom.h"
+#include "core/synth/sequence_writer.h"
+#include "core/synth/trajectory.h"
+
+namespace haustra {
+namespace {
+
+constexpr double kPi = 3.14159265358979323846;
+
+std::vector<Eigen::Vector2d> Circle(const Eigen::Vector2d& c, double r, double spacing_px = 2.0,
+                                    double start_rad = 0.0, double span_rad = 2 * kPi) {
+  std::vector<Eigen::Vector2d> pts;
+  const int n = std::max(8, static_cast<int>(span_rad * r / spacing_px));
+  for (int i = 0; i < n; ++i) {
+    const double a = start_rad + span_rad * i / n;
+    pts.emplace_back(c.x() + r * std::cos(a), c.y() + r * std::sin(a));
+  }
+  return pts;
+}
+
+Camera EquidistantCamera(int w, int h) {
+  return *Camera::Equidistant(w, h, 156.0, std::min(w, h) / 2.0);
+}
+
+// ---------------------------------------------------------------- BackProject (Eq. 4-6)
+
+TEST(BackProjectTest, EquidistantRayAngleIsRadiusOverFocalLength) {
+  const Camera cam = EquidistantCamera(320, 320);
+  const double f = cam.fx_px();
+  // f = 2 R0 / psi (Eq. 6).
+  EXPECT_NEAR(f, 2 * 160.0 / (156.0 * kPi / 180.0), 1e-9);
+  const double cx = cam.cx_px(), cy = cam.cy_px();
+  const std::vector<Eigen::Vector2d> px{{cx, cy}, {cx + 50, cy}, {cx, cy - 120}, {1000, 1000}};
+  const ContourRays rays = BackProject(cam, px);
+  ASSERT_EQ(rays.rays.size(), 4u);
+  EXPECT_TRUE(rays.valid[0] && rays.valid[1] && rays.valid[2]);
+  EXPECT_FALSE(rays.valid[3]);  // beyond the field of view
+  EXPECT_NEAR(Camera::RayAngle(rays.rays[1]), 50.0 / f, 1e-9);
+  EXPECT_NEAR(Camera::RayAngle(rays.rays[2]), 120.0 / f, 1e-9);
+  EXPECT_NEAR(rays.rays[1].norm(), 1.0, 1e-12);
+  EXPECT_GT(rays.rays[1].x(), 0.0);
+  EXPECT_LT(rays.rays[2].y(), 0.0);  // image up = camera -y
+}
+
+// ---------------------------------------------------------------- EstimateDepth (Eq. 7 / near light)
+
+// A fold seen head-on: a dark lumen inside radius r_px, a bright flank band outside it whose gray
+// encodes I = C albedo / d^2 through the sensor gamma, then a darker wall.
+cv::Mat FoldImage(int size, double r_px, double flank_gray, double inside_gray, double wall_gray,
+                  double band_px) {
+  cv::Mat img(size, size, CV_8UC1, cv::Scalar(wall_gray));
+  cv::circle(img, {size / 2, size / 2}, static_cast<int>(r_px + band_px), cv::Scalar(flank_gray), -1, cv::LINE_AA);
+  cv::circle(img, {size / 2, size / 2}, static_cast<int>(r_px), cv::Scalar(inside_gray), -1, cv::LINE_AA);
+  return img;
+}
+
+TEST(EstimateDepthTest, NearLightInvertsInverseSquareWithGamma) {
+  const Camera cam = EquidistantCamera(320, 320);
+  LightCalibration light;
+  light.known = true;
+  light.c = 400.0;  // mm^2
+  light.gamma = 2.2;
+  const double d_true_mm = 30.0;
+  const double intensity = light.c / (d_true_mm * d_true_mm);
+  const double gray = 255.0 * std::pow(intensity, 1.0 / light.gamma);
+  const cv::Mat img = FoldImage(320, 40, gray, 20, gray * 0.5, 8);
+  const auto pts = Circle({160, 160}, 40);
+  const ContourRays rays = BackProject(cam, pts);
+  DepthOptions opt;
+  const auto depth = EstimateDepth(img, cam.ValidMask(), pts, rays, {160, 160}, true, light, opt);
+  ASSERT_TRUE(depth.ok()) << depth.status();
+  ASSERT_EQ(depth->num_valid(), static_cast<int>(pts.size()));
+  // Gray quantisation (0.5 / 255 in g -> gamma * 0.5 / g relative in I -> half of it in d).
+  const double tol = d_true_mm * (0.5 * light.gamma * 0.5 / gray + 0.005);
+  for (double d : depth->distance) EXPECT_NEAR(d, d_true_mm, tol);
+}
+
+TEST(EstimateDepthTest, NearLightIgnoresSpecularHighlights) {
+  const Camera cam = EquidistantCamera(320, 320);
+  LightCalibration light;
+  light.known = true;
+  light.c = 400.0;
+  light.gamma = 1.0;
+  const double d_true_mm = 40.0;
+  const double gray = 255.0 * light.c / (d_true_mm * d_true_mm);
+  cv::Mat img = FoldImage(320, 50, gray, 10, gray * 0.4, 8);
+  // Two saturated highlights on the flank.
+  cv::circle(img, {160 + 54, 160}, 3, cv::Scalar(255), -1);
+  cv::circle(img, {160, 160 - 54}, 3, cv::Scalar(255), -1);
+  const auto pts = Circle({160, 160}, 50);
+  const auto depth = EstimateDepth(img, cv::Mat(), pts, BackProject(cam, pts), {160, 160}, true, light, DepthOptions{});
+  ASSERT_TRUE(depth.ok());
+  std::vector<double> d = depth->distance;
+  for (double v : d) EXPECT_NEAR(v, d_true_mm, 0.02 * d_true_mm);
+}
+
+TEST(EstimateDepthTest, NearLightRelativeDepthFollowsInverseSquare) {
+  // Uncalibrated: C = 1, but two folds at different distances keep their ratio.
+  const Camera cam = EquidistantCamera(320, 320);
+  DepthOptions opt;
+  opt.uncalibrated_gamma = 1.0;
+  LightCalibration unknown;  // known = false
+  const double g_near = 200, g_far = 50;  // I ratio 4 -> distance ratio 2
+  cv::Mat img(320, 320, CV_8UC1, cv::Scalar(30));
+  cv::circle(img, {160, 160}, 98, cv::Scalar(g_near), -1);
+  cv::circle(img, {160, 160}, 90, cv::Scalar(30), -1);
+  cv::circle(img, {160, 160}, 38, cv::Scalar(g_far), -1);
+  cv::circle(img, {160, 160}, 30, cv::Scalar(5), -1);
+  const auto near_pts = Circle({160, 160}, 90), far_pts = Circle({160, 160}, 30);
+  const auto dn = EstimateDepth(img, cv::Mat(), near_pts, BackProject(cam, near_pts), {160, 160}, true, unknown, opt);
+  const auto df = EstimateDepth(img, cv::Mat(), far_pts, BackProject(cam, far_pts), {160, 160}, true, unknown, opt);
+  ASSERT_TRUE(dn.ok() && df.ok());
+  EXPECT_NEAR(df->distance[5] / dn->distance[5], 2.0, 0.02);
+}
+
+TEST(EstimateDepthTest, PaperModelIsEquation7AsWritten) {
+  PaperTerms t{.w = 0.3, .h = 0.2, .i = 0.5};
+  const double delta = 0.6;
+  EXPECT_NEAR(PaperDistance(t, delta, 2.0),
+              2.0 * (1 - 0.3 + 0.3 * std::cos(std::asin(0.6) * 0.8)) / 0.5, 1e-12);
+  // Beyond the arcsin's domain the angle is clamped to 1 rad.
+  EXPECT_NEAR(PaperDistance(t, 1.3, 1.0), (1 - 0.3 + 0.3 * std::cos(kPi / 2 * 0.8)) / 0.5, 1e-12);
+  // Brighter is nearer.
+  PaperTerms brighter = t;
+  brighter.i = 0.8;
+  EXPECT_LT(PaperDistance(brighter, delta, 1.0), PaperDistance(t, delta, 1.0));
+}
+
+TEST(EstimateDepthTest, PaperTermsComeFromTheImage) {
+  const Camera cam = EquidistantCamera(320, 320);
+  // Inside (towards the lumen) gray 40, outside 140; brightest spot on the outside.
+  cv::Mat img = FoldImage(320, 60, 140, 40, 140, 30);
+  const auto pts = Circle({160, 160}, 60);
+  DepthOptions opt;
+  opt.model = DepthModel::kPaper;
+  opt.smoothing_sigma_px = 0.0;
+  std::vector<PaperTerms> terms;
+  const auto depth = EstimateDepth(img, cv::Mat(), pts, BackProject(cam, pts), {160, 160}, true, LightCalibration{}, opt, &terms);
+  ASSERT_TRUE(depth.ok());
+  ASSERT_EQ(terms.size(), pts.size());
+  const auto& t = terms[pts.size() / 3];
+  EXPECT_NEAR(t.h, 100.0 / 255.0, 0.06);  // |40 - 140| / 255 (the edge pixel is in between)
+  EXPECT_GE(t.w, 0.0);
+  EXPECT_LE(t.w, 0.35);  // the flank starts right at the contour
+  EXPECT_GT(t.i, 40.0 / 255.0 - 1e-9);
+  EXPECT_LT(t.i, 140.0 / 255.0 + 1e-9);
+}
+
+TEST(EstimateDepthTest, RejectsBadInput) {
+  const Camera cam = EquidistantCamera(64, 64);
+  const auto pts = Circle({32, 32}, 10);
+  cv::Mat color(64, 64, CV_8UC3, cv::Scalar::all(100));
+  EXPECT_FALSE(EstimateDepth(color, cv::Mat(), pts, BackProject(cam, pts), {32, 32}, true, {}, {}).ok());
+  DepthOptions bad;
+  bad.normal_search_px = 0;
+  cv::Mat gray(64, 64, CV_8UC1, cv::Scalar(100));
+  EXPECT_FALSE(EstimateDepth(gray, cv::Mat(), pts, BackProject(cam, pts), {32, 32}, true, {}, bad).ok());
+  EXPECT_TRUE(ParseDepthModel("paper").ok());
+  EXPECT_FALSE(ParseDepthModel("sfs").ok());
+}
+
+// ---------------------------------------------------------------- ComputeFlow (Eq. 8-9)
+
+cv::Mat Texture(int w, int h, uint32_t seed) {
+  cv::Mat noise(h / 4, w / 4, CV_8UC1);
+  cv::RNG rng(seed);
+  rng.fill(noise, cv::RNG::UNIFORM, 0, 255);
+  cv::Mat img;
+  cv::resize(noise, img, {w, h}, 0, 0, cv::INTER_CUBIC);
+  cv::GaussianBlur(img, img, {0, 0}, 1.5);
+  return img;
+}
+
+cv::Mat Shift(const cv::Mat& img, double dx, double dy) {
+  cv::Mat m = (cv::Mat_<double>(2, 3) << 1, 0, dx, 0, 1, dy);
+  cv::Mat out;
+  cv::warpAffine(img, out, m, img.size(), cv::INTER_CUBIC, cv::BORDER_REFLECT);
+  return out;
+}
+
+class FlowTest : public ::testing::TestWithParam<cv::Size> {};
+
+TEST_P(FlowTest, RecoversASubpixelShift) {
+  const cv::Size size = GetParam();
+  const cv::Mat ref = Texture(size.width, size.height, 7);
+  const int side = std::max(size.width, size.height);
+  const double scale = static_cast<double>(side) / std::min(side, FlowOptions{}.max_side_px);
+  const double dx = 3.4 * scale, dy = -2.3 * scale;
+  const cv::Mat tgt = Shift(ref, dx, dy);
+  const auto flow = ComputeFlow(ref, tgt, FlowOptions{});
+  ASSERT_TRUE(flow.ok()) << flow.status();
+  ASSERT_EQ(flow->size(), ref.size());
+  ASSERT_EQ(flow->type(), CV_32FC2);
+  // Interior, away from the borders that the shift uncovers. Error budget: 0.25 px at the
+  // working resolution (FlowOptions::max_side_px), scaled back.
+  const cv::Rect inner(size.width / 5, size.height / 5, size.width * 3 / 5, size.height * 3 / 5);
+  const cv::Scalar mean = cv::mean((*flow)(inner));
+  EXPECT_NEAR(mean[0], dx, 0.25 * scale);
+  EXPECT_NEAR(mean[1], dy, 0.25 * scale);
+  std::vector<cv::Mat> ch;
+  cv::split((*flow)(inner), ch);
+  cv::Mat err;
+  cv::magnitude(ch[0] - dx, ch[1] - dy, err);
+  cv::Mat sorted = err.reshape(1, 1).clone();
+  cv::sort(sorted, sorted, cv::SORT_ASCENDING);
+  EXPECT_LT(sorted.at<float>(0, sorted.cols * 9 / 10), 0.6 * scale);  // 90th percentile
+}
+
+INSTANTIATE_TEST_SUITE_P(Sizes, FlowTest, ::testing::Values(cv::Size(320, 320), cv::Size(960, 720)));
+
+TEST(FlowTest, RejectsMismatchedImages) {
+  cv::Mat a(32, 32, CV_8UC1), b(32, 40, CV_8UC1), c(32, 32, CV_8UC3);
+  EXPECT_FALSE(ComputeFlow(a, b, {}).ok());
+  EXPECT_FALSE(ComputeFlow(a, c, {}).ok());
+}
+
+// ---------------------------------------------------------------- Label registry
+
+cv::Mat ConstantFlow(cv::Size size, double dx, double dy) {
+  return cv::Mat(size, CV_32FC2, cv::Scalar(dx, dy));
+}
+
+TEST(RegistryTest, FlowCarriesLabelsOneToOneAndNewFoldsGetNewLabels) {
+  LabelRegistry registry;
+  const Eigen::Vector2d c(160, 160);
+  const auto labels0 = registry.SetReference(0, {{-1, Circle(c, 30)}, {-1, Circle(c, 60)}, {-1, Circle(c, 100)}});
+  EXPECT_THAT(labels0, ::testing::ElementsAre(0, 1, 2));
+  // Target: camera moved: everything shifted by (6, -4) px; the inner ring is lost; a new fold
+  // appears at radius 15. Contours are given in a different order.
+  const Eigen::Vector2d c1 = c + Eigen::Vector2d(6, -4);
+  const cv::Mat flow = ConstantFlow({320, 320}, 6, -4);
+  const auto labels1 = registry.Assign(1, {Circle(c1, 100), Circle(c1, 15), Circle(c1, 60)}, flow, 320);
+  EXPECT_THAT(labels1, ::testing::ElementsAre(2, 3, 1));
+  // Without the flow, the shift (7 px) exceeds the 4 px threshold for the reference, but the
+  // previous-frame match keeps the new fold's label 3 when it moves a little.
+  const Eigen::Vector2d c2 = c1 + Eigen::Vector2d(1, 1);
+  const auto labels2 = registry.Assign(2, {Circle(c2, 15.5)}, ConstantFlow({320, 320}, 7, -3), 320);
+  EXPECT_THAT(labels2, ::testing::ElementsAre(3));
+}
+
+TEST(RegistryTest, PartialContourMatchesItsRing) {
+  LabelRegistry registry;
+  const Eigen::Vector2d c(160, 160);
+  registry.SetReference(0, {{-1, Circle(c, 50)}, {-1, Circle(c, 80)}});
+  // Half of the outer ring, slightly displaced (within tolerance), matches label 1.
+  const auto labels = registry.Assign(1, {Circle(c + Eigen::Vector2d(2, 0), 80, 2.0, 0.2, kPi)}, cv::Mat(), 320);
+  EXPECT_THAT(labels, ::testing::ElementsAre(1));
+}
+
+TEST(RegistryTest, TooFarIsNotAMatch) {
+  LabelRegistry registry;
+  const Eigen::Vector2d c(160, 160);
+  registry.SetReference(0, {{-1, Circle(c, 50)}});
+  // 12 px off with a zero flow: no match (threshold 4 px at 320 px), new label.
+  const auto labels = registry.Assign(1, {Circle(c, 62)}, ConstantFlow({320, 320}, 0, 0), 320);
+  EXPECT_THAT(labels, ::testing::ElementsAre(1));
+}
+
+// ---------------------------------------------------------------- EstimateMotion (Eq. 10-12)
+
+Points3d Ring(const Eigen::Vector3d& centre, double radius, int n, double wobble = 0.0) {
+  Points3d pts;
+  for (int i = 0; i < n; ++i) {
+    const double a = 2 * kPi * i / n;
+    const double r = radius * (1.0 + wobble * std::sin(3 * a));
+    pts.emplace_back(centre.x() + r * std::cos(a), centre.y() + r * std::sin(a), centre.z() + 2.0 * std::cos(2 * a));
+  }
+  return pts;
+}
+
+TEST(MotionTest, RecoversAKnownRigidMotionDespiteNoiseAndOutliers) {
+  // Three folds ahead of the camera (mm), target camera moved 5 mm forward, 1 mm sideways, and
+  // rotated 3 degrees about y and 1 about x.
+  Points3d q;
+  for (const auto& ring : {Ring({2, 1, 40}, 14, 120, 0.1), Ring({3, 0, 60}, 12, 120, 0.15), Ring({4, -1, 85}, 10, 120, 0.1)})
+    q.insert(q.end(), ring.begin(), ring.end());
+  const Eigen::Isometry3d ref_from_target =
+      MakeIsometry(Eigen::Vector3d(1.0, 3.0, 0.0) * kPi / 180.0, Eigen::Vector3d(1.0, 0.0, 5.0));
+  std::mt19937 noise_rng(3);
+  std::normal_distribution<double> noise(0.0, 0.3);
+  Points3d p;
+  for (const auto& x : q) p.push_back(ref_from_target.inverse() * x + Eigen::Vector3d(noise(noise_rng), noise(noise_rng), noise(noise_rng)));
+  // 20 % gross outliers (wrong correspondences).
+  std::uniform_int_distribution<int> any(0, static_cast<int>(q.size()) - 1);
+  for (size_t i = 0; i < p.size(); i += 5) p[i] = p[any(noise_rng)] + Eigen::Vector3d(0, 0, 8);
+  std::mt19937 rng(1);
+  const auto est = EstimateMotion(q, p, MotionOptions{}, rng);
+  ASSERT_TRUE(est.ok()) << est.status();
+  const Eigen::Isometry3d err = ref_from_target.inverse() * est->ref_from_target;
+  EXPECT_LT(err.translation().norm(), 0.25);         // mm; 0.3 mm noise over 288 inliers
+  EXPECT_LT(RotationAngleDeg(err.linear()), 0.25);   // deg
+  EXPECT_NEAR(est->inliers, static_cast<int>(q.size() * 4 / 5), q.size() / 20);
+  EXPECT_LT(est->rms_residual, 0.3 * std::sqrt(3.0) * 1.2);
+  // Same seed, same result.
+  std::mt19937 rng2(1);
+  const auto again = EstimateMotion(q, p, MotionOptions{}, rng2);
+  EXPECT_TRUE(again->ref_from_target.isApprox(est->ref_from_target));
+}
+
+TEST(MotionTest, TooFewPointsIsAnError) {
+  std::mt19937 rng(1);
+  Points3d q = Ring({0, 0, 50}, 10, 5);
+  EXPECT_FALSE(EstimateMotion(q, q, MotionOptions{}, rng).ok());
+  EXPECT_FALSE(EstimateMotion(q, Points3d(3), MotionOptions{}, rng).ok());
+}
+
+TEST(MotionTest, FlowGivesThePointCorrespondence) {
+  // A ring and its image; target = same ring shifted 5 px in the image, reordered (starts elsewhere).
+  const auto ref_px = Circle({160, 160}, 50);
+  Points3d ref_3d;
+  for (size_t i = 0; i < ref_px.size(); ++i) ref_3d.emplace_back(static_cast<double>(i), 0, 0);
+  std::vector<Eigen::Vector2d> tgt_px;
+  Points3d tgt_3d;
+  const size_t n = ref_px.size();
+  for (size_t k = 0; k < n; ++k) {
+    const size_t i = (k + 17) % n;
+    tgt_px.push_back(ref_px[i] + Eigen::Vector2d(5, 0));
+    tgt_3d.emplace_back(static_cast<double>(i), 0, 0);
+  }
+  Points3d q, p;
+  FoldCorrespondences(ref_px, ref_3d, std::vector<bool>(n, true), tgt_px, tgt_3d,
+                      std::vector<bool>(n, true), ConstantFlow({320, 320}, 5, 0),
+                      CorrespondenceOptions{.max_distance_px = 2.0, .flow_offset_px = 2.0, .lumen_px = {160, 160}}, &q, &p);
+  ASSERT_EQ(q.size(), n);
+  for (size_t i = 0; i < n; ++i) EXPECT_NEAR(q[i].x(), p[i].x(), 1e-9);
+}
+
+TEST(MotionTest, BestOmegaKeepsTheLeastResidual) {
+  BestOmega best;
+  MotionEstimate a, b, c;
+  a.rms_residual = 2.0;
+  b.rms_residual = 1.0;
+  b.ref_from_target.translation() = Eigen::Vector3d(1, 2, 3);
+  c.rms_residual = 1.5;
+  EXPECT_TRUE(best.Offer(1, a));
+  EXPECT_TRUE(best.Offer(2, b));
+  EXPECT_FALSE(best.Offer(3, c));
+  EXPECT_EQ(best.frame_index, 2);
+  EXPECT_TRUE(best.ref_from_target.translation().isApprox(Eigen::Vector3d(1, 2, 3)));
+}
+
+
+// ---------------------------------------------------------------- Reconstructor API
+
+Camera PhantomCamera() { return *synth::DefaultCamera(320, 320); }
+
+TEST(ReconstructorTest, KnowsItsPipelinesAndRejectsOthers) {
+  EXPECT_THAT(PipelineNames(), ::testing::UnorderedElementsAre("bam", "single-frame"));
+  for (const auto& name : PipelineNames()) {
+    auto rec = MakeReconstructor(name, PhantomCamera(), LightCalibration{}, PipelineOptions{});
+    ASSERT_TRUE(rec.ok()) << name << ": " << rec.status();
+    EXPECT_EQ((*rec)->pipeline_name(), name);
+  }
+  auto bad = MakeReconstructor("sfm", PhantomCamera(), LightCalibration{}, PipelineOptions{});
+  EXPECT_EQ(bad.status().code(), absl::StatusCode::kInvalidArgument);
+  PipelineOptions wrong_depth;
+  wrong_depth.depth_model = "shading";
+  EXPECT_EQ(MakeReconstructor("bam", PhantomCamera(), {}, wrong_depth).status().code(),
+            absl::StatusCode::kInvalidArgument);
+}
+
+TEST(ReconstructorTest, BadFramesGiveAStatusAndTheSessionGoesOn) {
+  for (const auto& name : PipelineNames()) {
+    auto rec = *MakeReconstructor(name, PhantomCamera(), LightCalibration{}, PipelineOptions{});
+    // Wrong size or type: an error, not a result.
+    EXPECT_EQ(rec->ProcessFrame({cv::Mat(100, 100, CV_8UC1, cv::Scalar(80)), 0, 0.0}).status().code(),
+              absl::StatusCode::kInvalidArgument);
+    EXPECT_EQ(rec->ProcessFrame({cv::Mat(320, 320, CV_16UC1, cv::Scalar(80)), 0, 0.0}).status().code(),
+              absl::StatusCode::kInvalidArgument);
+    // Black, saturated and featureless frames: a result that says so.
+    int64_t index = 0;
+    for (const cv::Scalar value : {cv::Scalar(0), cv::Scalar(255), cv::Scalar(90)}) {
+      auto r = rec->ProcessFrame({cv::Mat(320, 320, CV_8UC1, value), index, index * 0.2});
+      ASSERT_TRUE(r.ok()) << r.status();
+      EXPECT_TRUE(r->status == FrameStatus::kBadImage || r->status == FrameStatus::kNoLumen) << FrameStatusName(r->status);
+      EXPECT_FALSE(r->has_pose);
+      EXPECT_TRUE(r->contours.empty());
+      ++index;
+    }
+    // Noise without structure.
+    cv::Mat noise(320, 320, CV_8UC3);
+    cv::randu(noise, 0, 255);
+    auto r = rec->ProcessFrame({noise, index++, 1.0});
+    ASSERT_TRUE(r.ok());
+    EXPECT_NE(r->status, FrameStatus::kOk);
+    // Out of order.
+    EXPECT_EQ(rec->ProcessFrame({noise, 0, 0.0}).status().code(), absl::StatusCode::kInvalidArgument);
+    EXPECT_TRUE(rec->Model().trajectory.empty());
+  }
+}
+
+// ---------------------------------------------------------------- Pipelines on the phantom
+
+// A small version of the evaluation suite (tests/eval_suite.sh): 320 x 320, Xu et al.'s motion 1
+// (5 mm forward, 2 deg yaw) over 20 frames, noise and JPEG on, scored by core/eval with the
+// scale fitted on fold 0#. The bounds are the suite's targets with room for the variance of
+// a short run. They sit just above what the pipeline reaches today (depth ~28 %, 0.7 mm,
+// 0.5 deg: short of the suite's targets, see the report), so that a real regression (lost
+// registration: ~2 mm / 0.8 deg; broken depth; lost folds) fails.
+class PhantomSessionTest : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    synth::PhantomOptions po;
+    po.parallel = true;
+    auto phantom = synth::Phantom::Create(po);
+    ASSERT_TRUE(phantom.ok());
+    synth::TrajectoryOptions to;
+    to.motion = "1";
+    to.num_frames = 20;
+    auto traj = synth::MakeTrajectory(to, phantom->centreline());
+    ASSERT_TRUE(traj.ok());
+    seq_ = new io::Sequence();
+    seq_->camera = PhantomCamera();
+    seq_->info.name = "phantom-m1-320";
+    const auto rays = synth::CameraRays::Create(seq_->camera);
+    seq_->gt_poses.emplace();
+    frames_ = new std::vector<cv::Mat>();
+    for (int i = 0; i < to.num_frames; ++i) {
+      auto f = phantom->Render(*rays, traj->world_from_cam[i], 1000 + i);
+      ASSERT_TRUE(f.ok());
+      frames_->push_back(synth::JpegRoundTrip(f->image, 85));
+      seq_->frames.push_back({i, traj->timestamps_s[i], ""});
+      seq_->gt_poses->push_back({traj->timestamps_s[i], traj->world_from_cam[i]});
+    }
+    seq_->gt_folds = phantom->FoldRings(360);
+  }
+  static void TearDownTestSuite() {
+    delete seq_;
+    delete frames_;
+  }
+  static eval::EvalReport Run(const std::string& pipeline, const std::string& depth_model) {
+    PipelineOptions options;
+    options.depth_model = depth_model;
+    auto rec = *MakeReconstructor(pipeline, seq_->camera, LightCalibration{}, options);
+    for (size_t i = 0; i < frames_->size(); ++i) {
+      auto r = rec->ProcessFrame({(*frames_)[i], static_cast<int64_t>(i), seq_->frames[i].timestamp_s});
+      EXPECT_TRUE(r.ok()) << r.status();
+    }
+    const ReconstructionModel model = rec->Model();
+    eval::Reconstruction out;
+    out.metric_scale = model.metric_scale;
+    for (const auto& p : model.trajectory) out.trajectory.push_back({p.timestamp_s, p.world_from_frame});
+    out.folds.scale = "relative";
+    for (const auto& f : model.folds) {
+      io::Fold fold;
+      fold.id = f.label;
+      fold.points_world_mm = f.points_world_mm;
+      fold.closed = f.closed;
+      out.folds.folds.push_back(fold);
+    }
+    auto report = eval::Evaluate(*seq_, out);
+    EXPECT_TRUE(report.ok()) << report.status();
+    return report.ok() ? *report : eval::EvalReport{};
+  }
+  static io::Sequence* seq_;
+  static std::vector<cv::Mat>* frames_;
+};
+io::Sequence* PhantomSessionTest::seq_ = nullptr;
+std::vector<cv::Mat>* PhantomSessionTest::frames_ = nullptr;
+
+TEST_F(PhantomSessionTest, BamRegistersEveryFrameAndMeasuresFoldsAndMotion) {
+  const eval::EvalReport report = Run("bam", "near_light");
+  EXPECT_EQ(report.trajectory.frames_reconstructed, 20);
+  // The near folds are found (the far ones crowd within the matching angle near the lumen).
+  EXPECT_GE(report.folds.matched, 4);
+  EXPECT_GE(report.folds.scored_depth, 3);
+  EXPECT_LT(report.folds.depth_error_pct_mean, 40.0);
+  // Motion: 2 mm forward and 0.8 deg yaw over the 20 frames; absolute bounds.
+  ASSERT_TRUE(report.motion.available);
+  EXPECT_LT(report.motion.translation_error_mm, 1.0);
+  EXPECT_LT(report.motion.rotation_error_deg, 0.7);
+  EXPECT_GT(report.motion.t_est_mm.z(), 1.0);  // forward
+}
+
+TEST_F(PhantomSessionTest, SingleFrameModelIsTheReferenceFrame) {
+  const eval::EvalReport report = Run("single-frame", "near_light");
+  EXPECT_EQ(report.trajectory.frames_reconstructed, 1);
+  EXPECT_GE(report.folds.matched, 3);
+  EXPECT_LT(report.folds.depth_error_pct_mean, 30.0);
+}
+
+TEST_F(PhantomSessionTest, PaperDepthModelRuns) {
+  const eval::EvalReport report = Run("bam", "paper");
+  EXPECT_EQ(report.trajectory.frames_reconstructed, 20);
+  EXPECT_GE(report.folds.matched, 3);
+}
+
+}  // namespace
+}  // namespace haustra

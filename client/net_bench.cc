@@ -1,0 +1,184 @@
+// haustra bench (N concurrent sessions replaying a phantom sequence at a capsule's pace) and
+// haustra health (gRPC health check for containers).
+#include <unistd.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <map>
+#include <mutex>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "absl/strings/str_cat.h"
+#include "client/net_client.h"
+#include "client/net_commands.h"
+#include "core/io/sequence.h"
+#include "core/synth/sequence_writer.h"
+
+namespace haustra::client {
+namespace {
+
+double Percentile(std::vector<double> v, double p) {
+  if (v.empty()) return 0.0;
+  std::sort(v.begin(), v.end());
+  const double rank = std::ceil(p / 100.0 * static_cast<double>(v.size()));
+  const size_t k = static_cast<size_t>(std::clamp(rank, 1.0, static_cast<double>(v.size()))) - 1;
+  return v[k];
+}
+
+absl::StatusOr<std::string> ReadBytes(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return absl::NotFoundError(absl::StrCat(path, ": cannot read"));
+  std::ostringstream bytes;
+  bytes << in.rdbuf();
+  return bytes.str();
+}
+
+}  // namespace
+
+int RunBench(const BenchArgs& args) {
+  if (args.sessions < 1 || args.frames < 1 || args.fps < 0) {
+    std::cerr << "haustra bench: --sessions and --frames must be >= 1, --fps >= 0\n";
+    return 2;
+  }
+  std::string dir = args.sequence;
+  std::string temp_dir;
+  if (dir.empty()) {
+    char pattern[] = "/tmp/haustra-bench-XXXXXX";
+    if (mkdtemp(pattern) == nullptr) {
+      std::cerr << "haustra bench: cannot create a temporary folder\n";
+      return 1;
+    }
+    temp_dir = pattern;
+    dir = temp_dir + "/phantom";
+    synth::SynthOptions options;
+    options.width_px = args.width_px;
+    options.height_px = args.height_px;
+    options.trajectory.num_frames = args.frames;
+    options.write_depth = false;
+    std::fprintf(stderr, "rendering a %d x %d phantom sequence of %d frames...\n", args.width_px,
+                 args.height_px, args.frames);
+    absl::StatusOr<synth::SynthSummary> summary = synth::WriteSequence(options, dir);
+    if (!summary.ok()) {
+      std::cerr << "haustra bench: rendering the phantom: " << summary.status().message() << "\n";
+      return 1;
+    }
+  }
+  absl::StatusOr<io::Sequence> seq = io::ReadSequence(dir);
+  if (!seq.ok()) {
+    std::cerr << "haustra bench: " << seq.status().message() << "\n";
+    return 2;
+  }
+  const int frames = std::min<int>(args.frames, static_cast<int>(seq->frames.size()));
+  std::vector<EncodedFrame> encoded;
+  for (int i = 0; i < frames; ++i) {
+    absl::StatusOr<std::string> bytes = ReadBytes(seq->dir + "/" + seq->frames[i].file);
+    if (!bytes.ok()) {
+      std::cerr << "haustra bench: " << bytes.status().message() << "\n";
+      return 1;
+    }
+    encoded.push_back({*std::move(bytes), i, seq->frames[i].timestamp_s});
+  }
+  if (!temp_dir.empty()) std::filesystem::remove_all(temp_dir);
+
+  grpc::ChannelArguments channel_args;
+  channel_args.SetMaxReceiveMessageSize(-1);
+  absl::StatusOr<std::shared_ptr<grpc::Channel>> channel =
+      CreateChannel(args.server, WithEnvironmentFallbacks(args.security), channel_args);
+  if (!channel.ok()) {
+    std::cerr << "haustra bench: " << channel.status().message() << "\n";
+    return 2;
+  }
+  auto stub = v1::Reconstruction::NewStub(*channel);
+  absl::StatusOr<v1::SessionConfig> config =
+      MakeSessionConfig(seq->camera, seq->light, args.pipeline, "", "bench");
+  if (!config.ok()) {
+    std::cerr << "haustra bench: " << config.status().message() << "\n";
+    return 2;
+  }
+
+  std::vector<StreamResult> results(args.sessions);
+  std::vector<std::thread> threads;
+  const auto start = std::chrono::steady_clock::now();
+  StreamOptions options;
+  options.fps = args.fps;
+  for (int s = 0; s < args.sessions; ++s) {
+    threads.emplace_back([&, s] {
+      results[s] = StreamSession(
+          stub.get(), *config, frames,
+          [&](int i) -> absl::StatusOr<EncodedFrame> { return encoded[i]; }, options);
+      CloseSession(stub.get(), results[s].session_id).IgnoreError();
+    });
+  }
+  for (std::thread& t : threads) t.join();
+  const double elapsed_s =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+
+  std::vector<double> latencies;
+  int64_t updates = 0, failed = 0, missing = 0, stream_errors = 0;
+  std::map<std::string, double> stage_ms;
+  for (int s = 0; s < args.sessions; ++s) {
+    const StreamResult& r = results[s];
+    if (!r.status.ok()) {
+      ++stream_errors;
+      std::fprintf(stderr, "session %d (%s): stream ended with %d: %s\n", s, r.session_id.c_str(),
+                   static_cast<int>(r.status.error_code()), r.status.error_message().c_str());
+    }
+    latencies.insert(latencies.end(), r.latency_ms.begin(), r.latency_ms.end());
+    updates += static_cast<int64_t>(r.updates.size());
+    std::vector<bool> seen(frames, false);
+    for (const v1::FrameUpdate& u : r.updates) {
+      if (u.status() == v1::FRAME_STATUS_ERROR) ++failed;
+      if (u.index() >= 0 && u.index() < frames) seen[u.index()] = true;
+      for (const v1::StageTiming& t : u.timings()) stage_ms[t.stage()] += t.ms();
+    }
+    missing += std::count(seen.begin(), seen.end(), false);
+  }
+  std::printf("bench: %d sessions x %d frames (%d x %d) at %s via %s\n", args.sessions, frames,
+              seq->camera.width_px(), seq->camera.height_px(),
+              args.fps > 0 ? absl::StrCat(args.fps, " fps").c_str() : "full speed",
+              args.server.c_str());
+  std::printf("latency ms: p50 %.1f  p95 %.1f  p99 %.1f  max %.1f\n", Percentile(latencies, 50),
+              Percentile(latencies, 95), Percentile(latencies, 99),
+              latencies.empty() ? 0.0 : *std::max_element(latencies.begin(), latencies.end()));
+  std::printf("server ms per frame:");
+  for (const auto& [stage, ms] : stage_ms) {
+    std::printf(" %s %.2f", stage.c_str(), updates > 0 ? ms / updates : 0.0);
+  }
+  std::printf("\nthroughput: %.1f frames/s over %.1f s\n", elapsed_s > 0 ? updates / elapsed_s : 0.0,
+              elapsed_s);
+  const bool ok = failed == 0 && missing == 0 && stream_errors == 0;
+  std::printf("bench %s: sessions=%d fps=%g frames=%d updates=%lld p50_ms=%.1f p95_ms=%.1f "
+              "p99_ms=%.1f frames_per_s=%.1f failed=%lld missing=%lld stream_errors=%lld\n",
+              ok ? "OK" : "FAILED", args.sessions, args.fps, frames,
+              static_cast<long long>(updates), Percentile(latencies, 50),
+              Percentile(latencies, 95), Percentile(latencies, 99),
+              elapsed_s > 0 ? updates / elapsed_s : 0.0, static_cast<long long>(failed),
+              static_cast<long long>(missing), static_cast<long long>(stream_errors));
+  return ok ? 0 : 1;
+}
+
+int RunHealth(const HealthArgs& args) {
+  absl::StatusOr<std::shared_ptr<grpc::Channel>> channel =
+      CreateChannel(args.server, WithEnvironmentFallbacks(args.security));
+  if (!channel.ok()) {
+    std::cerr << "haustra health: " << channel.status().message() << "\n";
+    return 2;
+  }
+  absl::StatusOr<bool> serving = IsServing(*channel, args.service, args.timeout_s);
+  if (!serving.ok()) {
+    std::cerr << "haustra health: " << args.server << ": " << serving.status().message() << "\n";
+    return 2;
+  }
+  std::printf("%s\n", *serving ? "SERVING" : "NOT_SERVING");
+  return *serving ? 0 : 1;
+}
+
+}  // namespace haustra::client

@@ -1,0 +1,50 @@
+#!/usr/bin/env python3
+"""Streams a sequence folder through a Haustra server and prints each frame's update.
+
+    PYTHONPATH=<build>/python:client/python /usr/bin/python3 \
+        client/python/examples/stream_sequence.py SEQ --server 127.0.0.1:50051
+Over TLS add --tls-ca CA.crt (mutual TLS: --tls-cert C.crt --tls-key C.key; token: --token @FILE
+or HAUSTRA_TOKEN), as for the `haustra` CLI.
+"""
+import argparse
+import os
+import sys
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+
+from haustra.v1 import haustra_pb2 as pb  # noqa: E402
+from haustra_client import Client, read_sequence  # noqa: E402
+import haustra_security  # noqa: E402
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("sequence", help="sequence folder (camera.yaml, frames/)")
+    parser.add_argument("--server", default="127.0.0.1:50051")
+    parser.add_argument("--pipeline", default="")
+    haustra_security.add_arguments(parser)  # --tls-ca --tls-cert --tls-key --token ...
+    args = parser.parse_args()
+
+    seq = read_sequence(args.sequence)
+    with Client(args.server, security=haustra_security.options_from_arguments(args)) as client:
+        info = client.server_info()
+        print(f"server {info.version}, pipelines {', '.join(info.pipelines)}")
+        count = 0
+        for update in client.stream(seq.session_config(pipeline=args.pipeline), seq.frames()):
+            status = pb.FrameStatus.Name(update.status)
+            pose = ""
+            if update.has_pose:
+                t = update.world_from_frame.m
+                pose = f" world t = ({t[3]:.2f}, {t[7]:.2f}, {t[11]:.2f})"
+            print(f"frame {update.index}: {status} contours={len(update.contours)}{pose}")
+            count += 1
+        session_id = client.last_session_id
+        header, folds, trajectory = client.model(session_id)
+        print(f"session {session_id}: {count} updates, {len(folds)} folds, "
+              f"{len(trajectory)} poses")
+        client.close_session(session_id)
+    return 0 if count == len(seq.entries) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,120 @@
+// The `bam` pipeline (Xu et al., "brightness and motion"): per frame the single-frame stages
+// (lumen, contours, back-projection, brightness depth), then against the session's reference
+// frame the optical flow (Eq. 8-9), the label registry, the rigid motion Omega = ref_from_frame
+// (Eq. 10-11), the best Omega (Eq. 12) and the registered model (Eq. 13 read as fusion: every
+// observation of a label mapped into the world frame with its frame's pose, combined per azimuth
+// around the lumen axis by a median, so that single-frame depth errors average out).
+//
+// Long sessions: when fewer than PipelineOptions::min_common_label_fraction of the reference's
+// labels are found in a registered frame, that frame becomes the next reference; poses chain into
+// the world frame (the first reference camera) and labels persist across the switch. A frame
+// that shares no label with the reference is kTrackingLost (no pose); the reference stays.
+#pragma once
+
+#include <cstdint>
+#include <memory>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "core/common/camera.h"
+#include "core/common/geometry.h"
+#include "core/common/light.h"
+#include "core/pipeline/flow.h"
+#include "core/pipeline/motion.h"
+#include "core/pipeline/reconstructor.h"
+#include "core/pipeline/registry.h"
+#include "core/pipeline/single_frame.h"
+
+namespace haustra {
+
+// One frame's view of a fold, in the world frame.
+struct FoldObservation {
+  int64_t frame_index = 0;
+  Points3d points_world_mm;
+  Eigen::Vector3d lumen_axis_world = Eigen::Vector3d::UnitZ();  // unit direction
+  Eigen::Vector3d camera_centre_world = Eigen::Vector3d::Zero();
+  bool closed = false;
+};
+
+struct FusionOptions {
+  // Azimuth bins around the lumen axis (per bin and observation: the mean of its points; across
+  // observations: the component-wise median).
+  int azimuth_bins = 90;
+  // A fused ring is closed when at least this fraction of the bins is covered and some
+  // observation was closed.
+  double closed_coverage = 0.9;
+  // Bins seen by fewer observations than this fraction of the fold's observations (at least 1)
+  // are left out.
+  double min_bin_observation_fraction = 0.25;
+  // The fused points are then averaged over this many neighbouring bins on each side (covered
+  // bins only; wraps around when the ring is closed): a ridge is smooth at this scale.
+  int smoothing_half_bins = 2;
+  // The model keeps a fold seen in at least max(min_observations, min_observation_fraction x the
+  // session's registered frames) frames: a contour seen in a few frames only is more likely an
+  // edge of texture or a specular streak than a fold.
+  int min_observations = 3;
+  // The model keeps a ring that covers at least this fraction of the azimuth bins (a short arc
+  // is as often a piece of texture or a doubled edge of a neighbouring fold as a fold).
+  double min_coverage = 0.5;
+  double min_observation_fraction = 0.2;
+  absl::Status Validate() const;
+};
+
+// Fuses the observations of one label into a registered fold (points ordered by azimuth).
+RegisteredFold FuseFold(int label, const std::vector<FoldObservation>& observations,
+                        const FusionOptions& options);
+
+struct BamOptions {
+  FrameStageOptions frame;
+  FlowOptions flow;
+  RegistryOptions registry;
+  MotionOptions motion;
+  EpipolarOptions epipolar;
+  FusionOptions fusion;
+  // Motion from the epipolar geometry of the flow (rotation and translation direction), scaled
+  // by the brightness depth; the 3D-3D registration (Eq. 10) is the fallback when the parallax
+  // is too small. false = Eq. 10 (with the ray refinement) only.
+  bool use_epipolar_motion = false;
+  // Grid of flow samples (besides the contour points) for the epipolar geometry: spacing as a
+  // fraction of min(width, height).
+  double epipolar_grid_fraction = 0.03;
+  // Depth optimisation from motion (Sec. 3): each reference contour point's distance is also
+  // triangulated from every registered target (flow rays, estimated pose); the registered model
+  // of a reference's fold uses the parallax-weighted median of these distances where their
+  // total weight (sum of parallax^2, rad^2) reaches this, else the brightness distance.
+  bool triangulate_depth = false;
+  double min_triangulation_weight = 2e-4;
+  // Triangulations with a parallax below this (radians) are not used.
+  double min_triangulation_parallax_rad = 0.01;
+  // Smoothing of the triangulated distances along the contour (as DepthOptions).
+  double triangulation_smoothing_fraction = 0.06;
+  // Flow correspondence: largest distance from a flow-displaced reference point to the target
+  // contour, fraction of min(width, height) (0.0125 = 4 px at 320 x 320).
+  double correspondence_distance_fraction = 0.0125;
+  // The flow of a ridge point is read this far outwards on the fold's flank, fraction of
+  // min(width, height) (0 = on the ridge: measured better on the phantom); see CorrespondenceOptions.
+  double flow_offset_fraction = 0.0;
+  double min_common_label_fraction = 0.5;
+  // Motion prior: the pose of a frame is the value at its timestamp of a straight-line fit (least
+  // squares, rotation vector and translation against time) over the Omegas of the last this many
+  // registered frames of the same reference, its own included: per-frame registration noise
+  // averages out over a locally smooth motion. 1 = the frame's own Omega (no prior).
+  int pose_smoothing_frames = 8;
+  // A registered frame also becomes the next reference when the median flow of the reference's
+  // contour points exceeds this fraction of min(width, height): large displacements are where
+  // the flow is least reliable, so poses chain over moderate steps instead.
+  double max_reference_flow_fraction = 1.0;
+  uint64_t seed = 1;
+  absl::Status Validate() const;
+};
+
+absl::StatusOr<BamOptions> BamOptionsFrom(const PipelineOptions& options);
+
+absl::StatusOr<std::unique_ptr<Reconstructor>> MakeBamReconstructor(const Camera& camera,
+                                                                    const LightCalibration& light,
+                                                                    const BamOptions& options);
+
+}  // namespace haustra

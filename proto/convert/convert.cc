@@ -1,0 +1,425 @@
+#include "proto/convert/convert.h"
+
+#include <algorithm>
+#include <utility>
+
+#include <google/protobuf/util/json_util.h>
+#include <opencv2/imgcodecs.hpp>
+
+#include "absl/strings/str_cat.h"
+
+namespace haustra::convert {
+namespace {
+
+v1::Vec2 ToVec2(const Eigen::Vector2d& p) {
+  v1::Vec2 out;
+  out.set_x(p.x());
+  out.set_y(p.y());
+  return out;
+}
+
+void SetVec3(const Eigen::Vector3d& p, v1::Vec3* out) {
+  out->set_x(p.x());
+  out->set_y(p.y());
+  out->set_z(p.z());
+}
+
+Eigen::Vector2d FromVec2(const v1::Vec2& p) { return {p.x(), p.y()}; }
+Eigen::Vector3d FromVec3(const v1::Vec3& p) { return {p.x(), p.y(), p.z()}; }
+
+template <typename Repeated>
+void AddPoints3(const Points3d& points, Repeated* out) {
+  out->Reserve(static_cast<int>(points.size()));
+  for (const Eigen::Vector3d& p : points) SetVec3(p, out->Add());
+}
+
+template <typename Repeated>
+Points3d Points3From(const Repeated& in) {
+  Points3d out;
+  out.reserve(in.size());
+  for (const v1::Vec3& p : in) out.push_back(FromVec3(p));
+  return out;
+}
+
+v1::Scale ScaleOf(bool metric) { return metric ? v1::SCALE_METRIC : v1::SCALE_RELATIVE; }
+
+absl::StatusOr<Eigen::Isometry3d> OptionalTransform(const v1::Transform& t, bool present) {
+  if (!present) return Eigen::Isometry3d::Identity();
+  return FromProto(t);
+}
+
+}  // namespace
+
+v1::Transform ToProto(const Eigen::Isometry3d& a_from_b) {
+  v1::Transform out;
+  const Eigen::Matrix4d& m = a_from_b.matrix();
+  out.mutable_m()->Reserve(16);
+  for (int row = 0; row < 4; ++row) {
+    for (int col = 0; col < 4; ++col) out.add_m(m(row, col));
+  }
+  return out;
+}
+
+absl::StatusOr<Eigen::Isometry3d> FromProto(const v1::Transform& transform) {
+  if (transform.m_size() != 16) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("a Transform needs 16 values (4 x 4 row-major), got ", transform.m_size()));
+  }
+  const auto& m = transform.m();
+  if (m[12] != 0.0 || m[13] != 0.0 || m[14] != 0.0 || m[15] != 1.0) {
+    return absl::InvalidArgumentError("a Transform's last row must be 0 0 0 1");
+  }
+  Eigen::Isometry3d out = Eigen::Isometry3d::Identity();
+  for (int row = 0; row < 3; ++row) {
+    for (int col = 0; col < 4; ++col) out.matrix()(row, col) = m[4 * row + col];
+  }
+  return out;
+}
+
+absl::StatusOr<v1::Camera> ToProto(const Camera& camera) {
+  v1::Camera out;
+  out.set_model(camera.model() == CameraModel::kKannalaBrandt ? v1::Camera::MODEL_KANNALA_BRANDT
+                                                              : v1::Camera::MODEL_PINHOLE);
+  out.set_width_px(camera.width_px());
+  out.set_height_px(camera.height_px());
+  out.set_fx_px(camera.fx_px());
+  out.set_fy_px(camera.fy_px());
+  out.set_cx_px(camera.cx_px());
+  out.set_cy_px(camera.cy_px());
+  for (double d : camera.distortion()) out.add_distortion(d);
+  out.set_fov_deg(camera.has_explicit_fov() ? camera.fov_deg() : 0.0);
+  if (!camera.mask().empty()) {
+    std::vector<uchar> png;
+    if (!cv::imencode(".png", camera.mask(), png)) {
+      return absl::InternalError("cannot encode the camera mask as PNG");
+    }
+    out.set_mask_png(std::string(png.begin(), png.end()));
+  }
+  return out;
+}
+
+absl::StatusOr<Camera> FromProto(const v1::Camera& camera) {
+  CameraModel model;
+  switch (camera.model()) {
+    case v1::Camera::MODEL_KANNALA_BRANDT: model = CameraModel::kKannalaBrandt; break;
+    case v1::Camera::MODEL_PINHOLE: model = CameraModel::kPinhole; break;
+    default:
+      return absl::InvalidArgumentError(
+          "camera.model must be MODEL_KANNALA_BRANDT or MODEL_PINHOLE");
+  }
+  cv::Mat mask;
+  if (!camera.mask_png().empty()) {
+    const std::string& bytes = camera.mask_png();
+    cv::Mat raw(1, static_cast<int>(bytes.size()), CV_8UC1,
+                const_cast<char*>(bytes.data()));
+    mask = cv::imdecode(raw, cv::IMREAD_GRAYSCALE | cv::IMREAD_IGNORE_ORIENTATION);
+    if (mask.empty()) {
+      return absl::InvalidArgumentError("camera.mask_png is not a decodable 8-bit PNG");
+    }
+    if (mask.cols != camera.width_px() || mask.rows != camera.height_px()) {
+      return absl::InvalidArgumentError(absl::StrCat(
+          "camera.mask_png is ", mask.cols, " x ", mask.rows, " px but the camera is ",
+          camera.width_px(), " x ", camera.height_px()));
+    }
+  }
+  std::vector<double> distortion(camera.distortion().begin(), camera.distortion().end());
+  absl::StatusOr<Camera> out =
+      Camera::Create(model, camera.width_px(), camera.height_px(), camera.fx_px(),
+                     camera.fy_px(), camera.cx_px(), camera.cy_px(), std::move(distortion),
+                     camera.fov_deg(), mask);
+  if (!out.ok()) {
+    return absl::InvalidArgumentError(absl::StrCat("camera: ", out.status().message()));
+  }
+  return out;
+}
+
+v1::LightCalibration ToProto(const LightCalibration& light) {
+  v1::LightCalibration out;
+  out.set_c(light.c);
+  out.set_gamma(light.gamma);
+  SetVec3(light.light_offset_mm, out.mutable_light_offset_mm());
+  out.set_albedo(light.albedo);
+  return out;
+}
+
+LightCalibration FromProto(const v1::LightCalibration& light) {
+  LightCalibration out;
+  out.known = true;
+  out.c = light.c();
+  out.gamma = light.gamma() == 0.0 ? 1.0 : light.gamma();
+  out.light_offset_mm = FromVec3(light.light_offset_mm());
+  out.albedo = light.albedo() == 0.0 ? 1.0 : light.albedo();
+  return out;
+}
+
+v1::PipelineOptions ToProto(const PipelineOptions& options) {
+  v1::PipelineOptions out;
+  out.set_depth_model(options.depth_model);
+  out.set_seed(options.seed);
+  out.set_min_common_label_fraction(options.min_common_label_fraction);
+  out.set_dense_depth(options.dense_depth);
+  return out;
+}
+
+absl::StatusOr<PipelineOptions> FromProto(const v1::PipelineOptions& options) {
+  PipelineOptions out;
+  if (!options.depth_model().empty()) out.depth_model = options.depth_model();
+  if (options.has_seed()) out.seed = options.seed();
+  if (options.has_min_common_label_fraction()) {
+    out.min_common_label_fraction = options.min_common_label_fraction();
+  }
+  out.dense_depth = options.dense_depth();
+  if (absl::Status s = out.Validate(); !s.ok()) {
+    return absl::InvalidArgumentError(absl::StrCat("options: ", s.message()));
+  }
+  return out;
+}
+
+v1::FrameStatus ToProto(FrameStatus status) {
+  switch (status) {
+    case FrameStatus::kOk: return v1::FRAME_STATUS_OK;
+    case FrameStatus::kReference: return v1::FRAME_STATUS_REFERENCE;
+    case FrameStatus::kNoLumen: return v1::FRAME_STATUS_NO_LUMEN;
+    case FrameStatus::kNoContours: return v1::FRAME_STATUS_NO_CONTOURS;
+    case FrameStatus::kTrackingLost: return v1::FRAME_STATUS_TRACKING_LOST;
+    case FrameStatus::kBadImage: return v1::FRAME_STATUS_BAD_IMAGE;
+  }
+  return v1::FRAME_STATUS_UNSPECIFIED;
+}
+
+v1::FrameUpdate ToProto(const FrameResult& r) {
+  v1::FrameUpdate out;
+  out.set_index(r.index);
+  out.set_timestamp_s(r.timestamp_s);
+  out.set_status(ToProto(r.status));
+  out.set_message(r.message);
+
+  v1::Lumen* lumen = out.mutable_lumen();
+  lumen->set_found(r.lumen.found);
+  *lumen->mutable_centre_px() = ToVec2(r.lumen.centre_px);
+  lumen->set_area_px(r.lumen.area_px);
+  lumen->set_mean_gray(r.lumen.mean_gray);
+  lumen->mutable_outline_px()->Reserve(static_cast<int>(r.lumen.outline_px.size()));
+  for (const Eigen::Vector2d& p : r.lumen.outline_px) *lumen->add_outline_px() = ToVec2(p);
+
+  out.mutable_contours()->Reserve(static_cast<int>(r.contours.size()));
+  for (const FoldContour& c : r.contours) {
+    v1::FoldContour* pc = out.add_contours();
+    pc->set_label(c.label);
+    pc->set_closed(c.closed);
+    pc->mutable_points_px()->Reserve(static_cast<int>(c.points_px.size()));
+    for (const Eigen::Vector2d& p : c.points_px) *pc->add_points_px() = ToVec2(p);
+    AddPoints3(c.points_ref_mm, pc->mutable_points_ref_mm());
+    AddPoints3(c.points_world_mm, pc->mutable_points_world_mm());
+    AddPoints3(c.points_cam_mm, pc->mutable_points_cam_mm());
+  }
+
+  out.set_has_pose(r.has_pose);
+  out.set_reference_index(r.reference_index);
+  *out.mutable_ref_from_frame() = ToProto(r.ref_from_frame);
+  *out.mutable_world_from_frame() = ToProto(r.world_from_frame);
+  out.set_omega_residual_mm(r.omega_residual_mm);
+  out.set_omega_inliers(r.omega_inliers);
+  out.set_best_omega_index(r.best_omega_index);
+  *out.mutable_best_ref_from_frame() = ToProto(r.best_ref_from_frame);
+  out.set_best_omega_residual_mm(r.best_omega_residual_mm);
+  out.set_scale(ScaleOf(r.metric_scale));
+  for (const StageTiming& t : r.timings) {
+    v1::StageTiming* pt = out.add_timings();
+    pt->set_stage(t.stage);
+    pt->set_ms(t.ms);
+  }
+  if (!r.depth_mm.empty() && r.depth_mm.type() == CV_32FC1) {
+    v1::DepthMap* depth = out.mutable_depth();
+    depth->set_width_px(r.depth_mm.cols);
+    depth->set_height_px(r.depth_mm.rows);
+    depth->mutable_ray_distance_mm()->Reserve(static_cast<int>(r.depth_mm.total()));
+    for (int y = 0; y < r.depth_mm.rows; ++y) {
+      const float* row = r.depth_mm.ptr<float>(y);
+      for (int x = 0; x < r.depth_mm.cols; ++x) depth->add_ray_distance_mm(row[x]);
+    }
+  }
+  return out;
+}
+
+v1::FrameUpdate ErrorUpdate(int64_t index, double timestamp_s, const absl::Status& error) {
+  v1::FrameUpdate out;
+  out.set_index(index);
+  out.set_timestamp_s(timestamp_s);
+  out.set_status(v1::FRAME_STATUS_ERROR);
+  out.set_message(std::string(error.message()));
+  out.mutable_error()->set_code(static_cast<int32_t>(error.code()));
+  out.mutable_error()->set_message(std::string(error.message()));
+  out.set_best_omega_index(-1);
+  return out;
+}
+
+absl::StatusOr<FrameResult> FromProto(const v1::FrameUpdate& u) {
+  FrameResult r;
+  r.index = u.index();
+  r.timestamp_s = u.timestamp_s();
+  switch (u.status()) {
+    case v1::FRAME_STATUS_OK: r.status = FrameStatus::kOk; break;
+    case v1::FRAME_STATUS_REFERENCE: r.status = FrameStatus::kReference; break;
+    case v1::FRAME_STATUS_NO_LUMEN: r.status = FrameStatus::kNoLumen; break;
+    case v1::FRAME_STATUS_NO_CONTOURS: r.status = FrameStatus::kNoContours; break;
+    case v1::FRAME_STATUS_TRACKING_LOST: r.status = FrameStatus::kTrackingLost; break;
+    case v1::FRAME_STATUS_BAD_IMAGE: r.status = FrameStatus::kBadImage; break;
+    case v1::FRAME_STATUS_ERROR: r.status = FrameStatus::kBadImage; break;
+    default:
+      return absl::InvalidArgumentError(
+          absl::StrCat("frame ", u.index(), ": unknown status ", static_cast<int>(u.status())));
+  }
+  r.message = u.message();
+  r.lumen.found = u.lumen().found();
+  r.lumen.centre_px = FromVec2(u.lumen().centre_px());
+  r.lumen.area_px = u.lumen().area_px();
+  r.lumen.mean_gray = u.lumen().mean_gray();
+  for (const v1::Vec2& p : u.lumen().outline_px()) r.lumen.outline_px.push_back(FromVec2(p));
+  r.contours.reserve(u.contours_size());
+  for (const v1::FoldContour& pc : u.contours()) {
+    FoldContour c;
+    c.label = pc.label();
+    c.closed = pc.closed();
+    for (const v1::Vec2& p : pc.points_px()) c.points_px.push_back(FromVec2(p));
+    c.points_ref_mm = Points3From(pc.points_ref_mm());
+    c.points_world_mm = Points3From(pc.points_world_mm());
+    c.points_cam_mm = Points3From(pc.points_cam_mm());
+    r.contours.push_back(std::move(c));
+  }
+  r.has_pose = u.has_pose();
+  r.reference_index = u.reference_index();
+  absl::StatusOr<Eigen::Isometry3d> t = OptionalTransform(u.ref_from_frame(), u.has_ref_from_frame());
+  if (!t.ok()) return t.status();
+  r.ref_from_frame = *t;
+  t = OptionalTransform(u.world_from_frame(), u.has_world_from_frame());
+  if (!t.ok()) return t.status();
+  r.world_from_frame = *t;
+  r.omega_residual_mm = u.omega_residual_mm();
+  r.omega_inliers = u.omega_inliers();
+  r.best_omega_index = u.best_omega_index();
+  t = OptionalTransform(u.best_ref_from_frame(), u.has_best_ref_from_frame());
+  if (!t.ok()) return t.status();
+  r.best_ref_from_frame = *t;
+  r.best_omega_residual_mm = u.best_omega_residual_mm();
+  r.metric_scale = u.scale() == v1::SCALE_METRIC;
+  for (const v1::StageTiming& pt : u.timings()) r.timings.push_back({pt.stage(), pt.ms()});
+  if (u.has_depth()) {
+    const v1::DepthMap& d = u.depth();
+    if (static_cast<int64_t>(d.width_px()) * d.height_px() != d.ray_distance_mm_size()) {
+      return absl::InvalidArgumentError(absl::StrCat("frame ", u.index(), ": depth map has ",
+                                                     d.ray_distance_mm_size(), " values for ",
+                                                     d.width_px(), " x ", d.height_px()));
+    }
+    r.depth_mm = cv::Mat(d.height_px(), d.width_px(), CV_32FC1);
+    std::copy(d.ray_distance_mm().begin(), d.ray_distance_mm().end(), r.depth_mm.ptr<float>());
+  }
+  return r;
+}
+
+std::string ToJsonLine(const v1::FrameUpdate& update) {
+  google::protobuf::util::JsonPrintOptions options;
+  options.add_whitespace = false;
+  options.always_print_primitive_fields = true;
+  options.preserve_proto_field_names = true;
+  std::string out;
+  // Printing a well-formed message cannot fail.
+  (void)google::protobuf::util::MessageToJsonString(update, &out, options);
+  return out;
+}
+
+v1::RegisteredFold ToProto(const RegisteredFold& fold) {
+  v1::RegisteredFold out;
+  out.set_label(fold.label);
+  AddPoints3(fold.points_world_mm, out.mutable_points_world_mm());
+  out.set_circumference_mm(fold.circumference_mm);
+  out.set_closed(fold.closed);
+  out.set_first_frame(fold.first_frame);
+  out.set_last_frame(fold.last_frame);
+  out.set_observations(fold.observations);
+  return out;
+}
+
+v1::TrajectoryPoint ToProto(const TrajectoryPoint& point) {
+  v1::TrajectoryPoint out;
+  out.set_index(point.index);
+  out.set_timestamp_s(point.timestamp_s);
+  *out.mutable_world_from_frame() = ToProto(point.world_from_frame);
+  return out;
+}
+
+std::vector<v1::ModelChunk> ToChunks(const ReconstructionModel& model,
+                                     const std::string& session_id, int64_t next_frame_index,
+                                     int64_t max_chunk_bytes) {
+  std::vector<v1::ModelChunk> chunks(1);
+  v1::ModelHeader* header = chunks[0].mutable_header();
+  header->set_session_id(session_id);
+  header->set_scale(ScaleOf(model.metric_scale));
+  header->set_fold_count(static_cast<int64_t>(model.folds.size()));
+  header->set_trajectory_count(static_cast<int64_t>(model.trajectory.size()));
+  header->set_next_frame_index(next_frame_index);
+  int64_t bytes = static_cast<int64_t>(chunks[0].ByteSizeLong());
+  bool chunk_has_item = false;
+  auto make_room = [&](int64_t item_bytes) {
+    // A few bytes of field tag and length per item on top of its own size.
+    if (chunk_has_item && bytes + item_bytes + 8 > max_chunk_bytes) {
+      chunks.emplace_back();
+      bytes = 0;
+      chunk_has_item = false;
+    }
+    bytes += item_bytes + 8;
+    chunk_has_item = true;
+  };
+  for (const RegisteredFold& fold : model.folds) {
+    v1::RegisteredFold p = ToProto(fold);
+    make_room(static_cast<int64_t>(p.ByteSizeLong()));
+    *chunks.back().add_folds() = std::move(p);
+  }
+  for (const TrajectoryPoint& point : model.trajectory) {
+    v1::TrajectoryPoint p = ToProto(point);
+    make_room(static_cast<int64_t>(p.ByteSizeLong()));
+    *chunks.back().add_trajectory() = std::move(p);
+  }
+  return chunks;
+}
+
+absl::StatusOr<ReconstructionModel> FromChunks(const std::vector<v1::ModelChunk>& chunks) {
+  if (chunks.empty() || !chunks[0].has_header()) {
+    return absl::InvalidArgumentError("the model's first chunk must carry the header");
+  }
+  const v1::ModelHeader& header = chunks[0].header();
+  ReconstructionModel model;
+  model.metric_scale = header.scale() == v1::SCALE_METRIC;
+  for (const v1::ModelChunk& chunk : chunks) {
+    for (const v1::RegisteredFold& pf : chunk.folds()) {
+      RegisteredFold f;
+      f.label = pf.label();
+      f.points_world_mm = Points3From(pf.points_world_mm());
+      f.circumference_mm = pf.circumference_mm();
+      f.closed = pf.closed();
+      f.first_frame = pf.first_frame();
+      f.last_frame = pf.last_frame();
+      f.observations = pf.observations();
+      model.folds.push_back(std::move(f));
+    }
+    for (const v1::TrajectoryPoint& pp : chunk.trajectory()) {
+      TrajectoryPoint p;
+      p.index = pp.index();
+      p.timestamp_s = pp.timestamp_s();
+      absl::StatusOr<Eigen::Isometry3d> t = FromProto(pp.world_from_frame());
+      if (!t.ok()) return t.status();
+      p.world_from_frame = *t;
+      model.trajectory.push_back(p);
+    }
+  }
+  if (static_cast<int64_t>(model.folds.size()) != header.fold_count() ||
+      static_cast<int64_t>(model.trajectory.size()) != header.trajectory_count()) {
+    return absl::DataLossError(absl::StrCat(
+        "model chunks hold ", model.folds.size(), " folds and ", model.trajectory.size(),
+        " trajectory points; the header announced ", header.fold_count(), " and ",
+        header.trajectory_count()));
+  }
+  return model;
+}
+
+}  // namespace haustra::convert

@@ -1,0 +1,63 @@
+// The one place where haustra.v1 messages meet core types. Conversions are lossless for every
+// field both sides have (doubles copied bit for bit), so that a FrameResult sent through the
+// server and converted back equals the one the core produced.
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include <Eigen/Geometry>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "core/common/camera.h"
+#include "core/common/light.h"
+#include "core/pipeline/reconstructor.h"
+#include "haustra/v1/haustra.pb.h"
+
+namespace haustra::convert {
+
+// Transforms: 4 x 4 row-major.
+v1::Transform ToProto(const Eigen::Isometry3d& a_from_b);
+// INVALID_ARGUMENT unless exactly 16 values with a last row of 0 0 0 1.
+absl::StatusOr<Eigen::Isometry3d> FromProto(const v1::Transform& transform);
+
+// Camera, with its mask as PNG bytes.
+absl::StatusOr<v1::Camera> ToProto(const Camera& camera);
+absl::StatusOr<Camera> FromProto(const v1::Camera& camera);
+
+v1::LightCalibration ToProto(const LightCalibration& light);
+// Always known = true (absence of the message means unknown).
+LightCalibration FromProto(const v1::LightCalibration& light);
+
+v1::PipelineOptions ToProto(const PipelineOptions& options);
+// Unset fields take PipelineOptions' defaults; validated.
+absl::StatusOr<PipelineOptions> FromProto(const v1::PipelineOptions& options);
+
+v1::FrameStatus ToProto(FrameStatus status);
+
+// A core FrameResult as the update the server sends.
+v1::FrameUpdate ToProto(const FrameResult& result);
+// The update of a frame that could not be processed (FRAME_STATUS_ERROR).
+v1::FrameUpdate ErrorUpdate(int64_t index, double timestamp_s, const absl::Status& error);
+// Back to core types. FRAME_STATUS_ERROR has no core equivalent: it becomes kBadImage with the
+// error's message.
+absl::StatusOr<FrameResult> FromProto(const v1::FrameUpdate& update);
+
+// proto3 JSON of an update on one line (snake_case field names, default values printed): the
+// format of frames.jsonl for both `haustra eval` and `haustra replay`.
+std::string ToJsonLine(const v1::FrameUpdate& update);
+inline std::string ToJsonLine(const FrameResult& result) { return ToJsonLine(ToProto(result)); }
+
+// The accumulated model in chunks of about max_chunk_bytes each (at least one fold or
+// trajectory point per chunk); the first chunk carries the header.
+std::vector<v1::ModelChunk> ToChunks(const ReconstructionModel& model, const std::string& session_id,
+                                     int64_t next_frame_index, int64_t max_chunk_bytes);
+// Concatenates chunks back into a model; checks the header's totals.
+absl::StatusOr<ReconstructionModel> FromChunks(const std::vector<v1::ModelChunk>& chunks);
+
+v1::RegisteredFold ToProto(const RegisteredFold& fold);
+v1::TrajectoryPoint ToProto(const TrajectoryPoint& point);
+
+}  // namespace haustra::convert

@@ -1,0 +1,49 @@
+// The server's whole configuration in one struct: defaults here, values from flags and
+// HAUSTRA_* environment variables (server/flags.cc), checked once at start by Validate().
+#pragma once
+
+#include <cstdint>
+#include <string>
+
+#include "absl/status/status.h"
+#include "server/security.h"
+
+namespace haustra::server {
+
+struct Limits {
+  // Largest request message gRPC accepts (its receive limit), bytes. A frame message over it
+  // ends the stream with RESOURCE_EXHAUSTED. 16 MiB holds a 4K PNG.
+  int64_t max_message_bytes = 16 << 20;
+  // Largest image, read from the PNG IHDR / JPEG SOF header before decoding, px.
+  int max_image_width_px = 4096;
+  int max_image_height_px = 4096;
+  // Sessions held at once, all identities together.
+  int max_sessions = 64;
+  // Frames of one session between acceptance and delivery of their update. When reached, the
+  // server stops reading that stream, so HTTP/2 flow control slows the sender.
+  int max_frames_in_flight = 4;
+  // A session without a stream is closed and freed after this many seconds.
+  double idle_timeout_s = 300.0;
+  // Approximate largest GetModel chunk, bytes (well under gRPC's default 4 MiB client limit).
+  int64_t model_chunk_bytes = 1 << 20;
+  // Updates a session keeps after writing them, re-sent on a resume that says it did not
+  // receive them (ResumeSession.last_received_index).
+  int resume_window = 32;
+  absl::Status Validate() const;
+};
+
+struct ServerConfig {
+  // HOST:PORT to listen on. Port 0 picks a free port (logged and printed at start).
+  std::string listen_address = "127.0.0.1:50051";
+  SecurityConfig security;
+  Limits limits;
+  // Worker threads that run the pipelines; 0 = one per hardware thread.
+  int worker_threads = 0;
+  // On SIGTERM: seconds to finish the frames in flight before remaining streams are cancelled.
+  double shutdown_grace_s = 30.0;
+  // spdlog level: trace, debug, info, warn, error, critical, off.
+  std::string log_level = "info";
+  absl::Status Validate() const;
+};
+
+}  // namespace haustra::server

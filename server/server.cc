@@ -1,0 +1,109 @@
+#include "server/server.h"
+
+#include <algorithm>
+#include <utility>
+
+#include <grpcpp/ext/proto_server_reflection_plugin.h>
+#include <grpcpp/health_check_service_interface.h>
+
+#include "absl/strings/str_cat.h"
+
+namespace haustra::server {
+
+absl::StatusOr<std::unique_ptr<HaustraServer>> HaustraServer::Start(
+    const ServerConfig& config, std::shared_ptr<grpc::ServerCredentials> credentials,
+    ServiceDeps deps) {
+  if (absl::Status s = config.Validate(); !s.ok()) return s;
+  if (!deps.logger || !deps.factory || !deps.identify) {
+    return absl::InvalidArgumentError("server dependencies need a logger, a factory and identify");
+  }
+  std::unique_ptr<HaustraServer> server(new HaustraServer());
+  server->logger_ = deps.logger;
+  server->pool_ = std::make_unique<WorkerPool>(config.worker_threads);
+  server->service_ =
+      std::make_unique<ReconstructionService>(config.limits, std::move(deps), server->pool_.get());
+
+  // Both are process-wide switches of gRPC that every server built afterwards reads.
+  grpc::EnableDefaultHealthCheckService(true);
+  grpc::reflection::InitProtoReflectionServerBuilderPlugin();
+  grpc::ServerBuilder builder;
+  builder.AddListeningPort(config.listen_address, std::move(credentials), &server->port_);
+  builder.RegisterService(server->service_.get());
+  builder.SetMaxReceiveMessageSize(static_cast<int>(config.limits.max_message_bytes));
+  builder.SetMaxSendMessageSize(static_cast<int>(config.limits.max_message_bytes));
+  server->server_ = builder.BuildAndStart();
+  if (!server->server_ || server->port_ == 0) {
+    return absl::UnavailableError(
+        absl::StrCat("cannot listen on ", config.listen_address,
+                     " (address in use, or not an address of this machine?)"));
+  }
+  grpc::HealthCheckServiceInterface* health = server->server_->GetHealthCheckService();
+  if (health != nullptr) {
+    health->SetServingStatus("", true);
+    health->SetServingStatus(kServiceName, true);
+  }
+  const absl::Duration period =
+      std::clamp(absl::Seconds(config.limits.idle_timeout_s) / 4, absl::Milliseconds(100),
+                 absl::Seconds(10));
+  server->reaper_ = std::thread([raw = server.get(), period] { raw->ReaperLoop(period); });
+  server->logger_->info("event=server_started listen={} port={} workers={}",
+                        config.listen_address, server->port_, server->pool_->size());
+  return server;
+}
+
+HaustraServer::~HaustraServer() { Shutdown(absl::ZeroDuration()); }
+
+std::shared_ptr<grpc::Channel> HaustraServer::InProcessChannel() {
+  grpc::ChannelArguments args;
+  args.SetMaxReceiveMessageSize(-1);
+  return server_->InProcessChannel(args);
+}
+
+void HaustraServer::ReaperLoop(absl::Duration period) {
+  std::unique_lock<std::mutex> lock(mu_);
+  while (!stop_reaper_) {
+    cv_.wait_for(lock, absl::ToChronoMilliseconds(period), [this] { return stop_reaper_; });
+    if (stop_reaper_) break;
+    lock.unlock();
+    service_->ReapIdleSessions();
+    lock.lock();
+  }
+}
+
+void HaustraServer::Shutdown(absl::Duration grace) {
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    if (shutdown_started_) return;
+    shutdown_started_ = true;
+    stop_reaper_ = true;
+  }
+  cv_.notify_all();
+  if (reaper_.joinable()) reaper_.join();
+  logger_->info("event=shutdown_started grace_s={}", absl::ToDoubleSeconds(grace));
+  if (grpc::HealthCheckServiceInterface* health = server_->GetHealthCheckService()) {
+    health->SetServingStatus("", false);
+    health->SetServingStatus(kServiceName, false);
+  }
+  const absl::Time deadline = absl::Now() + grace;
+  service_->StartDrain();
+  // Streams finish once their accepted frames' updates are out; then gRPC waits for the other
+  // calls and, after the deadline, cancels what is left.
+  service_->WaitForStreams(deadline);
+  server_->Shutdown(absl::ToChronoTime(deadline));
+  server_->Wait();
+  service_->CloseAllSessions();
+  pool_.reset();  // runs what is queued (closed sessions skip their frames), joins the workers
+  logger_->info("event=shutdown_done");
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    shut_down_ = true;
+  }
+  cv_.notify_all();
+}
+
+void HaustraServer::Wait() {
+  std::unique_lock<std::mutex> lock(mu_);
+  cv_.wait(lock, [this] { return shut_down_; });
+}
+
+}  // namespace haustra::server

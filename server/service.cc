@@ -1,0 +1,647 @@
+#include "server/service.h"
+
+#include <algorithm>
+#include <optional>
+#include <utility>
+
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_join.h"
+#include "proto/convert/convert.h"
+#include "server/image_header.h"
+
+namespace haustra::server {
+namespace {
+
+constexpr size_t kMaxLabelBytes = 256;
+
+std::optional<std::string> MetadataSessionId(const grpc::ServerContextBase& context) {
+  const auto& metadata = context.client_metadata();
+  auto it = metadata.find(kSessionIdMetadataKey);
+  if (it == metadata.end()) return std::nullopt;
+  return std::string(it->second.data(), it->second.size());
+}
+
+absl::StatusOr<std::string> RequiredSessionId(const grpc::ServerContextBase& context) {
+  std::optional<std::string> id = MetadataSessionId(context);
+  if (!id) {
+    return absl::InvalidArgumentError(
+        "this call needs the session id in request metadata \"haustra-session-id\"");
+  }
+  if (absl::Status s = ValidateSessionId(*id); !s.ok()) return s;
+  return *id;
+}
+
+absl::Status Unavailable() {
+  return absl::UnavailableError(
+      "the server is shutting down and takes no new sessions or streams; reconnect");
+}
+
+}  // namespace
+
+// ---------------------------------------------------------------------------------------------
+// Stream: one reactor per call, kept alive by self_ until OnDone (the session and the workers
+// hold weak references, so a late notification never touches a freed reactor).
+
+class StreamReactor final : public grpc::ServerBidiReactor<v1::StreamRequest, v1::StreamResponse>,
+                            public StreamSink,
+                            public std::enable_shared_from_this<StreamReactor> {
+ public:
+  StreamReactor(ReconstructionService* service, grpc::CallbackServerContext* context)
+      : service_(service), context_(context) {}
+
+  void Start() {
+    self_ = shared_from_this();
+    service_->AddLive(this, self_);
+    absl::StatusOr<std::string> identity = service_->deps_.identify(*context_);
+    bool start_read = false;
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      if (!identity.ok()) {
+        finish_status_ = identity.status();
+      } else if (service_->draining_) {
+        finish_status_ = Unavailable();
+      } else {
+        identity_ = *identity;
+        reading_ = start_read = true;
+      }
+    }
+    if (start_read) {
+      StartRead(&request_);
+    } else {
+      Pump();
+    }
+  }
+
+  void OnReadDone(bool ok) override {
+    if (!ok) {
+      std::lock_guard<std::mutex> lock(mu_);
+      reading_ = false;
+      reads_done_ = true;
+      if (context_->IsCancelled()) cancelled_ = true;
+      if (!session_ && !finish_status_) {
+        finish_status_ = absl::InvalidArgumentError(
+            "the stream ended before its first request: send `open` or `resume` first");
+      }
+    } else {
+      absl::Status status = HandleRequest();
+      std::lock_guard<std::mutex> lock(mu_);
+      reading_ = false;
+      if (!status.ok() && !finish_status_) finish_status_ = status;
+    }
+    Pump();
+  }
+
+  void OnWriteDone(bool ok) override {
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      write_in_flight_ = false;
+      if (current_is_update_) {
+        if (ok) {
+          session_->Delivered(std::move(current_));
+        } else {
+          session_->ReturnUpdate(std::move(current_));
+        }
+      }
+      if (!ok) cancelled_ = true;
+    }
+    Pump();
+  }
+
+  void OnCancel() override {
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      cancelled_ = true;
+    }
+    Pump();
+  }
+
+  void OnDone() override {
+    std::shared_ptr<Session> session;
+    grpc::Status status;
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      session = session_;
+      status = final_status_;
+    }
+    if (session) {
+      session->Detach(this, service_->deps_.clock());
+      service_->deps_.logger->info(
+          "event=stream_done session={} identity={} code={} next_frame_index={}", session->id(),
+          identity_, static_cast<int>(status.error_code()), session->next_frame_index());
+    } else {
+      service_->deps_.logger->info("event=stream_done session=none identity={} code={} error=\"{}\"",
+                                   identity_, static_cast<int>(status.error_code()),
+                                   status.error_message());
+    }
+    service_->RemoveLive(this);
+    if (session && service_->deps_.on_stream_done) service_->deps_.on_stream_done(session->id());
+    std::shared_ptr<StreamReactor> self = std::move(self_);  // may free this on return
+  }
+
+  // StreamSink (from workers and other RPCs, no session lock held).
+  void OnUpdateReady() override { Pump(); }
+  void OnSessionClosed(const absl::Status& status) override {
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      if (!finish_status_) finish_status_ = status;
+    }
+    Pump();
+  }
+
+  void Drain() {
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      draining_ = true;
+    }
+    Pump();
+  }
+
+ private:
+  // Handles request_ (the read just completed). Returns the error that ends the stream.
+  absl::Status HandleRequest() {
+    std::shared_ptr<Session> session;
+    bool draining;
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      session = session_;
+      draining = draining_;
+    }
+    if (!session) return HandleFirst();
+    switch (request_.kind_case()) {
+      case v1::StreamRequest::kFrame: break;
+      case v1::StreamRequest::kOpen:
+      case v1::StreamRequest::kResume:
+        return absl::InvalidArgumentError(
+            "`open` / `resume` may only be the first request of a stream; later requests carry "
+            "frames");
+      default:
+        return absl::InvalidArgumentError("a request with no frame set");
+    }
+    if (draining) return absl::OkStatus();  // not accepted: next_frame_index tells the client
+    const v1::Frame& frame = request_.frame();
+    absl::StatusOr<ImageHeader> header = ReadImageHeader(frame.image());
+    const Limits& limits = service_->limits_;
+    if (header.ok() && (header->width_px > limits.max_image_width_px ||
+                        header->height_px > limits.max_image_height_px)) {
+      return absl::ResourceExhaustedError(absl::StrCat(
+          "frame ", frame.index(), ": image of ", header->width_px, " x ", header->height_px,
+          " px exceeds this server's limit of ", limits.max_image_width_px, " x ",
+          limits.max_image_height_px, " px (see GetServerInfo)"));
+    }
+    return session->AcceptFrame(std::move(*request_.mutable_frame()));
+  }
+
+  absl::Status HandleFirst() {
+    std::shared_ptr<Session> session;
+    bool resumed = false;
+    if (request_.kind_case() == v1::StreamRequest::kOpen) {
+      absl::StatusOr<std::shared_ptr<Session>> opened =
+          service_->OpenSession(*context_, identity_, request_.open().config());
+      if (!opened.ok()) return opened.status();
+      session = *std::move(opened);
+    } else if (request_.kind_case() == v1::StreamRequest::kResume) {
+      if (service_->draining_) return Unavailable();
+      absl::StatusOr<std::shared_ptr<Session>> found = service_->FindSession(*context_, identity_);
+      if (!found.ok()) return found.status();
+      session = *std::move(found);
+      resumed = true;
+      if (request_.resume().has_last_received_index()) {
+        // Only while no other stream is attached (checked again by Attach below).
+        if (absl::Status s = session->Attach(weak_from_this(), this); !s.ok()) return s;
+        session->Resend(request_.resume().last_received_index());
+      }
+    } else {
+      return absl::InvalidArgumentError(
+          "the first request of a stream must be `open` (a new session) or `resume` (session "
+          "id in metadata \"haustra-session-id\")");
+    }
+    const bool attached = resumed && request_.resume().has_last_received_index();
+    if (!attached) {
+      if (absl::Status s = session->Attach(weak_from_this(), this); !s.ok()) {
+        if (!resumed) service_->registry_.Remove(session->id(), identity_).IgnoreError();
+        return s;
+      }
+    }
+    v1::StreamResponse opened;
+    v1::SessionOpened* o = opened.mutable_opened();
+    o->set_session_id(session->id());
+    o->set_next_frame_index(session->next_frame_index());
+    o->set_resumed(resumed);
+    *o->mutable_session() = session->Info(service_->deps_.clock());
+    context_->AddInitialMetadata(kSessionIdMetadataKey, session->id());
+    service_->deps_.logger->info("event={} session={} identity={} next_frame_index={}",
+                                 resumed ? "stream_resumed" : "stream_opened", session->id(),
+                                 identity_, o->next_frame_index());
+    std::lock_guard<std::mutex> lock(mu_);
+    session_ = std::move(session);
+    pending_opened_ = std::move(opened);
+    return absl::OkStatus();
+  }
+
+  // Decides and starts the next operations. Never called with mu_ held; never blocks.
+  void Pump() {
+    bool do_write = false, do_read = false;
+    std::optional<grpc::Status> do_finish;
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      if (finished_) return;
+      const bool stopping = finish_status_.has_value() || cancelled_;
+      if (!write_in_flight_ && !stopping) {
+        if (pending_opened_) {
+          current_ = std::move(*pending_opened_);
+          pending_opened_.reset();
+          current_is_update_ = false;
+          write_in_flight_ = do_write = true;
+        } else if (session_) {
+          if (std::optional<v1::StreamResponse> update = session_->TakeUpdate()) {
+            current_ = std::move(*update);
+            current_is_update_ = true;
+            write_in_flight_ = do_write = true;
+          }
+        }
+      }
+      if (session_ && !reading_ && !reads_done_ && !stopping && !draining_ &&
+          session_->undelivered() < service_->limits_.max_frames_in_flight) {
+        reading_ = do_read = true;
+      }
+      if (!write_in_flight_) {
+        if (finish_status_) {
+          do_finish = ToGrpcStatus(*finish_status_);
+        } else if (cancelled_) {
+          do_finish = grpc::Status(grpc::StatusCode::CANCELLED, "the client cancelled the stream");
+        } else if (!session_ && draining_) {
+          do_finish = ToGrpcStatus(Unavailable());
+        } else if (session_ && !pending_opened_ && (reads_done_ || draining_) &&
+                   session_->undelivered() == 0) {
+          do_finish = reads_done_ ? grpc::Status::OK
+                                  : ToGrpcStatus(absl::UnavailableError(absl::StrCat(
+                                        "the server is shutting down; every accepted frame was "
+                                        "processed and its update sent (next_frame_index ",
+                                        session_->next_frame_index(), ")")));
+        }
+        if (do_finish) {
+          finished_ = true;
+          final_status_ = *do_finish;
+          do_read = false;
+        }
+      }
+    }
+    if (do_write) StartWrite(&current_);
+    if (do_read) StartRead(&request_);
+    if (do_finish) Finish(*do_finish);
+  }
+
+  ReconstructionService* const service_;
+  grpc::CallbackServerContext* const context_;
+  std::shared_ptr<StreamReactor> self_;
+  std::string identity_;  // set in Start, read-only after
+
+  v1::StreamRequest request_;  // owned by the one outstanding read
+
+  std::mutex mu_;
+  std::shared_ptr<Session> session_ ABSL_GUARDED_BY(mu_);
+  std::optional<v1::StreamResponse> pending_opened_ ABSL_GUARDED_BY(mu_);
+  v1::StreamResponse current_ ABSL_GUARDED_BY(mu_);  // the one write in flight
+  bool current_is_update_ ABSL_GUARDED_BY(mu_) = false;
+  bool write_in_flight_ ABSL_GUARDED_BY(mu_) = false;
+  bool reading_ ABSL_GUARDED_BY(mu_) = false;
+  bool reads_done_ ABSL_GUARDED_BY(mu_) = false;
+  bool cancelled_ ABSL_GUARDED_BY(mu_) = false;
+  bool draining_ ABSL_GUARDED_BY(mu_) = false;
+  bool finished_ ABSL_GUARDED_BY(mu_) = false;
+  std::optional<absl::Status> finish_status_ ABSL_GUARDED_BY(mu_);
+  grpc::Status final_status_ ABSL_GUARDED_BY(mu_);
+};
+
+// ---------------------------------------------------------------------------------------------
+// GetModel: the model is taken on the session's queue (after the frames accepted so far), then
+// written chunk by chunk, one write in flight.
+
+class ModelReactor final : public grpc::ServerWriteReactor<v1::ModelChunk>,
+                           public std::enable_shared_from_this<ModelReactor> {
+ public:
+  void Start(absl::StatusOr<std::shared_ptr<Session>> session, int64_t chunk_bytes) {
+    self_ = shared_from_this();
+    if (!session.ok()) {
+      {
+        std::lock_guard<std::mutex> lock(mu_);
+        finished_ = true;
+      }
+      Finish(ToGrpcStatus(session.status()));
+      return;
+    }
+    std::weak_ptr<ModelReactor> weak = self_;
+    const std::string id = (*session)->id();
+    (*session)->PostModel([weak, id, chunk_bytes](const ReconstructionModel& model,
+                                                  int64_t next_index) {
+      std::shared_ptr<ModelReactor> reactor = weak.lock();
+      if (!reactor) return;
+      reactor->Deliver(convert::ToChunks(model, id, next_index, chunk_bytes));
+    });
+  }
+
+  void Deliver(std::vector<v1::ModelChunk> chunks) {
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      chunks_ = std::move(chunks);
+      ready_ = true;
+    }
+    Pump();
+  }
+
+  void OnWriteDone(bool ok) override {
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      write_in_flight_ = false;
+      ++next_;
+      if (!ok) cancelled_ = true;
+    }
+    Pump();
+  }
+  void OnCancel() override {
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      cancelled_ = true;
+    }
+    Pump();
+  }
+  void OnDone() override { std::shared_ptr<ModelReactor> self = std::move(self_); }
+
+ private:
+  void Pump() {
+    const v1::ModelChunk* write = nullptr;
+    std::optional<grpc::Status> finish;
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      if (finished_ || write_in_flight_) return;
+      if (cancelled_) {
+        finish = grpc::Status(grpc::StatusCode::CANCELLED, "cancelled");
+      } else if (ready_ && next_ < chunks_.size()) {
+        write = &chunks_[next_];
+        write_in_flight_ = true;
+      } else if (ready_) {
+        finish = grpc::Status::OK;
+      }
+      if (finish) finished_ = true;
+    }
+    if (write) StartWrite(write);
+    if (finish) Finish(*finish);
+  }
+
+  std::shared_ptr<ModelReactor> self_;
+  std::mutex mu_;
+  std::vector<v1::ModelChunk> chunks_ ABSL_GUARDED_BY(mu_);
+  size_t next_ ABSL_GUARDED_BY(mu_) = 0;
+  bool ready_ ABSL_GUARDED_BY(mu_) = false;
+  bool write_in_flight_ ABSL_GUARDED_BY(mu_) = false;
+  bool cancelled_ ABSL_GUARDED_BY(mu_) = false;
+  bool finished_ ABSL_GUARDED_BY(mu_) = false;
+};
+
+// ---------------------------------------------------------------------------------------------
+
+ReconstructionService::ReconstructionService(const Limits& limits, ServiceDeps deps,
+                                             WorkerPool* pool)
+    : limits_(limits), deps_(std::move(deps)), pool_(pool), registry_(limits.max_sessions) {}
+
+ReconstructionService::~ReconstructionService() { CloseAllSessions(); }
+
+void ReconstructionService::AddLive(StreamReactor* raw, std::weak_ptr<StreamReactor> reactor) {
+  std::lock_guard<std::mutex> lock(live_mu_);
+  live_.emplace(raw, std::move(reactor));
+}
+
+void ReconstructionService::RemoveLive(StreamReactor* raw) {
+  {
+    std::lock_guard<std::mutex> lock(live_mu_);
+    live_.erase(raw);
+  }
+  live_cv_.notify_all();
+}
+
+bool ReconstructionService::WaitForStreams(absl::Time deadline) {
+  std::unique_lock<std::mutex> lock(live_mu_);
+  return live_cv_.wait_until(lock, absl::ToChronoTime(deadline), [this] { return live_.empty(); });
+}
+
+absl::StatusOr<std::shared_ptr<Session>> ReconstructionService::OpenSession(
+    const grpc::ServerContextBase& context, const std::string& identity,
+    const v1::SessionConfig& config) {
+  if (draining_) return Unavailable();
+  if (absl::Status s = registry_.CheckCapacity(); !s.ok()) return s;
+  std::string id;
+  if (std::optional<std::string> chosen = MetadataSessionId(context)) {
+    if (absl::Status s = ValidateSessionId(*chosen); !s.ok()) return s;
+    id = *std::move(chosen);
+  } else {
+    id = RandomSessionId();
+  }
+  if (!config.has_camera()) {
+    return absl::InvalidArgumentError("config.camera is required (the capsule's camera model)");
+  }
+  if (config.camera().width_px() > limits_.max_image_width_px ||
+      config.camera().height_px() > limits_.max_image_height_px) {
+    return absl::ResourceExhaustedError(absl::StrCat(
+        "config.camera is ", config.camera().width_px(), " x ", config.camera().height_px(),
+        " px, over this server's image limit of ", limits_.max_image_width_px, " x ",
+        limits_.max_image_height_px, " px"));
+  }
+  absl::StatusOr<Camera> camera = convert::FromProto(config.camera());
+  if (!camera.ok()) return camera.status();
+  LightCalibration light;  // known = false
+  if (config.has_light()) light = convert::FromProto(config.light());
+  absl::StatusOr<PipelineOptions> options = convert::FromProto(config.options());
+  if (!options.ok()) return options.status();
+  const std::string pipeline = config.pipeline().empty() ? deps_.default_pipeline : config.pipeline();
+  if (std::find(deps_.pipelines.begin(), deps_.pipelines.end(), pipeline) ==
+      deps_.pipelines.end()) {
+    return absl::InvalidArgumentError(absl::StrCat("config.pipeline \"", pipeline,
+                                                   "\" is unknown; this server has: ",
+                                                   absl::StrJoin(deps_.pipelines, ", ")));
+  }
+  if (config.label().size() > kMaxLabelBytes) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("config.label has ", config.label().size(), " bytes; at most ",
+                     kMaxLabelBytes));
+  }
+  absl::StatusOr<std::unique_ptr<Reconstructor>> reconstructor =
+      deps_.factory(pipeline, *camera, light, *options);
+  if (!reconstructor.ok()) {
+    return absl::Status(reconstructor.status().code(),
+                        absl::StrCat("pipeline \"", pipeline,
+                                     "\": ", reconstructor.status().message()));
+  }
+  v1::SessionConfig stored = config;
+  stored.set_pipeline(pipeline);
+  auto session =
+      std::make_shared<Session>(id, identity, std::move(stored), *std::move(reconstructor), pool_,
+                                deps_.clock(), limits_.resume_window);
+  if (absl::Status s = registry_.Add(session); !s.ok()) return s;
+  // The label may identify a patient: never logged.
+  deps_.logger->info(
+      "event=session_created session={} identity={} pipeline={} camera={}x{} metric_scale={} "
+      "sessions={}",
+      id, identity, pipeline, camera->width_px(), camera->height_px(), light.known,
+      registry_.size());
+  return session;
+}
+
+absl::StatusOr<std::shared_ptr<Session>> ReconstructionService::FindSession(
+    const grpc::ServerContextBase& context, const std::string& identity) const {
+  absl::StatusOr<std::string> id = RequiredSessionId(context);
+  if (!id.ok()) return id.status();
+  return registry_.Find(*id, identity);
+}
+
+grpc::ServerBidiReactor<v1::StreamRequest, v1::StreamResponse>* ReconstructionService::Stream(
+    grpc::CallbackServerContext* context) {
+  auto reactor = std::make_shared<StreamReactor>(this, context);
+  reactor->Start();
+  return reactor.get();
+}
+
+grpc::ServerUnaryReactor* ReconstructionService::CreateSession(
+    grpc::CallbackServerContext* context, const v1::CreateSessionRequest* request,
+    v1::SessionInfo* response) {
+  grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
+  absl::Status status = [&]() -> absl::Status {
+    absl::StatusOr<std::string> identity = deps_.identify(*context);
+    if (!identity.ok()) return identity.status();
+    absl::StatusOr<std::shared_ptr<Session>> session =
+        OpenSession(*context, *identity, request->config());
+    if (!session.ok()) return session.status();
+    *response = (*session)->Info(deps_.clock());
+    context->AddInitialMetadata(kSessionIdMetadataKey, (*session)->id());
+    return absl::OkStatus();
+  }();
+  reactor->Finish(ToGrpcStatus(status));
+  return reactor;
+}
+
+grpc::ServerUnaryReactor* ReconstructionService::GetSession(grpc::CallbackServerContext* context,
+                                                            const v1::GetSessionRequest* request,
+                                                            v1::SessionInfo* response) {
+  grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
+  absl::Status status = [&]() -> absl::Status {
+    absl::StatusOr<std::string> identity = deps_.identify(*context);
+    if (!identity.ok()) return identity.status();
+    absl::StatusOr<std::shared_ptr<Session>> session = FindSession(*context, *identity);
+    if (!session.ok()) return session.status();
+    *response = (*session)->Info(deps_.clock());
+    return absl::OkStatus();
+  }();
+  reactor->Finish(ToGrpcStatus(status));
+  return reactor;
+}
+
+grpc::ServerUnaryReactor* ReconstructionService::ListSessions(
+    grpc::CallbackServerContext* context, const v1::ListSessionsRequest* request,
+    v1::ListSessionsResponse* response) {
+  grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
+  absl::Status status = [&]() -> absl::Status {
+    absl::StatusOr<std::string> identity = deps_.identify(*context);
+    if (!identity.ok()) return identity.status();
+    const absl::Time now = deps_.clock();
+    for (const std::shared_ptr<Session>& session : registry_.OwnedBy(*identity)) {
+      *response->add_sessions() = session->Info(now);
+    }
+    return absl::OkStatus();
+  }();
+  reactor->Finish(ToGrpcStatus(status));
+  return reactor;
+}
+
+grpc::ServerUnaryReactor* ReconstructionService::CloseSession(
+    grpc::CallbackServerContext* context, const v1::CloseSessionRequest* request,
+    v1::CloseSessionResponse* response) {
+  grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
+  absl::Status status = [&]() -> absl::Status {
+    absl::StatusOr<std::string> identity = deps_.identify(*context);
+    if (!identity.ok()) return identity.status();
+    absl::StatusOr<std::string> id = RequiredSessionId(*context);
+    if (!id.ok()) return id.status();
+    absl::StatusOr<std::shared_ptr<Session>> session = registry_.Remove(*id, *identity);
+    if (!session.ok()) return session.status();
+    (*session)->Close(absl::AbortedError(
+        absl::StrCat("session ", *id, " was closed by CloseSession while this stream was live")));
+    *response->mutable_session() = (*session)->Info(deps_.clock());
+    deps_.logger->info("event=session_closed session={} identity={} reason=close_session frames={}",
+                       *id, *identity, response->session().frames_processed());
+    return absl::OkStatus();
+  }();
+  reactor->Finish(ToGrpcStatus(status));
+  return reactor;
+}
+
+grpc::ServerWriteReactor<v1::ModelChunk>* ReconstructionService::GetModel(
+    grpc::CallbackServerContext* context, const v1::GetModelRequest* request) {
+  auto reactor = std::make_shared<ModelReactor>();
+  absl::StatusOr<std::shared_ptr<Session>> session = [&]() -> absl::StatusOr<std::shared_ptr<Session>> {
+    absl::StatusOr<std::string> identity = deps_.identify(*context);
+    if (!identity.ok()) return identity.status();
+    return FindSession(*context, *identity);
+  }();
+  reactor->Start(std::move(session), limits_.model_chunk_bytes);
+  return reactor.get();
+}
+
+grpc::ServerUnaryReactor* ReconstructionService::GetServerInfo(
+    grpc::CallbackServerContext* context, const v1::GetServerInfoRequest* request,
+    v1::ServerInfo* response) {
+  grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
+  absl::StatusOr<std::string> identity = deps_.identify(*context);
+  if (!identity.ok()) {
+    reactor->Finish(ToGrpcStatus(identity.status()));
+    return reactor;
+  }
+  response->set_version(deps_.version);
+  for (const std::string& name : deps_.pipelines) response->add_pipelines(name);
+  response->set_default_pipeline(deps_.default_pipeline);
+  v1::Limits* limits = response->mutable_limits();
+  limits->set_max_message_bytes(limits_.max_message_bytes);
+  limits->set_max_image_width_px(limits_.max_image_width_px);
+  limits->set_max_image_height_px(limits_.max_image_height_px);
+  limits->set_max_sessions(limits_.max_sessions);
+  limits->set_max_frames_in_flight(limits_.max_frames_in_flight);
+  limits->set_idle_timeout_s(limits_.idle_timeout_s);
+  limits->set_model_chunk_bytes(limits_.model_chunk_bytes);
+  limits->set_resume_window(limits_.resume_window);
+  response->set_authentication_enabled(deps_.authentication_enabled);
+  response->set_identity(*identity);
+  response->set_session_count(registry_.size());
+  reactor->Finish(grpc::Status::OK);
+  return reactor;
+}
+
+void ReconstructionService::StartDrain() {
+  draining_ = true;
+  std::vector<std::shared_ptr<StreamReactor>> live;
+  {
+    std::lock_guard<std::mutex> lock(live_mu_);
+    for (auto& [raw, weak] : live_) {
+      if (std::shared_ptr<StreamReactor> reactor = weak.lock()) live.push_back(std::move(reactor));
+    }
+  }
+  deps_.logger->info("event=drain_started streams={} sessions={}", live.size(), registry_.size());
+  for (const std::shared_ptr<StreamReactor>& reactor : live) reactor->Drain();
+}
+
+int ReconstructionService::ReapIdleSessions() {
+  std::vector<std::shared_ptr<Session>> expired = registry_.RemoveIdle(
+      deps_.clock(), absl::Seconds(limits_.idle_timeout_s));
+  for (const std::shared_ptr<Session>& session : expired) {
+    session->Close(absl::AbortedError(absl::StrCat("session ", session->id(),
+                                                   " expired after the idle timeout")));
+    deps_.logger->info("event=session_closed session={} identity={} reason=idle_timeout",
+                       session->id(), session->owner());
+  }
+  return static_cast<int>(expired.size());
+}
+
+void ReconstructionService::CloseAllSessions() {
+  for (const std::shared_ptr<Session>& session : registry_.RemoveAll()) {
+    session->Close(absl::UnavailableError("the server shut down"));
+  }
+}
+
+}  // namespace haustra::server

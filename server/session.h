@@ -1,0 +1,108 @@
+// One capsule session: its configuration, its Reconstructor, the frames accepted and the
+// updates not yet delivered. Frames run on the session's SerialQueue (in order, on the shared
+// worker pool); the Reconstructor is touched only from there. A stream attaches as the
+// session's StreamSink; updates wait in the session's outbox, so a dropped stream loses none:
+// the next stream (resume) delivers them.
+#pragma once
+
+#include <cstdint>
+#include <deque>
+#include <functional>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <string>
+
+#include "absl/base/thread_annotations.h"
+#include "absl/status/status.h"
+#include "absl/time/time.h"
+#include "core/pipeline/reconstructor.h"
+#include "haustra/v1/haustra.pb.h"
+#include "server/worker_pool.h"
+
+namespace haustra::server {
+
+// What a session tells the stream attached to it. Called without any session lock held.
+class StreamSink {
+ public:
+  virtual ~StreamSink() = default;
+  // An update was added to the outbox.
+  virtual void OnUpdateReady() = 0;
+  // The session was closed (CloseSession, idle expiry, shutdown): finish with this status.
+  virtual void OnSessionClosed(const absl::Status& status) = 0;
+};
+
+class Session : public std::enable_shared_from_this<Session> {
+ public:
+  // resume_window: updates kept after writing, to re-send on resume.
+  Session(std::string id, std::string owner, v1::SessionConfig config,
+          std::unique_ptr<Reconstructor> reconstructor, WorkerPool* pool, absl::Time now,
+          int resume_window);
+
+  const std::string& id() const { return id_; }
+  const std::string& owner() const { return owner_; }
+  const v1::SessionConfig& config() const { return config_; }
+  int camera_width_px() const { return config_.camera().width_px(); }
+  int camera_height_px() const { return config_.camera().height_px(); }
+
+  // Attaches a stream. FAILED_PRECONDITION when another stream is live, NOT_FOUND when closed.
+  absl::Status Attach(std::weak_ptr<StreamSink> sink, const StreamSink* raw);
+  // Detaches that stream (no-op if another is attached); the idle clock starts at now.
+  void Detach(const StreamSink* raw, absl::Time now);
+
+  // Accepts a frame (index must be >= next_frame_index()) and queues it for processing.
+  absl::Status AcceptFrame(v1::Frame frame);
+  int64_t next_frame_index() const;
+  // Frames accepted whose update has not been delivered yet.
+  int64_t undelivered() const;
+
+  // Outbox: the next update to write (moved out), and what became of it.
+  std::optional<v1::StreamResponse> TakeUpdate();
+  void Delivered(v1::StreamResponse update);     // written successfully
+  // On resume: queues the kept updates with an index above last_received_index again, ahead
+  // of the ones not yet written.
+  void Resend(int64_t last_received_index);
+  void ReturnUpdate(v1::StreamResponse update);  // write failed: back to the front
+
+  // Runs `task` on the session's queue after every frame accepted so far, with the model.
+  void PostModel(std::function<void(const ReconstructionModel& model, int64_t next_index)> task);
+
+  // Marks the session closed, drops frames not yet started and tells the stream, if any.
+  void Close(const absl::Status& reason);
+  bool closed() const;
+
+  v1::SessionInfo Info(absl::Time now) const;
+  // No stream attached since before now - idle.
+  bool IdleLongerThan(absl::Time now, absl::Duration idle) const;
+
+ private:
+  void Process(const v1::Frame& frame);
+
+  const std::string id_;
+  const std::string owner_;
+  const v1::SessionConfig config_;
+  const absl::Time created_;
+  std::unique_ptr<Reconstructor> reconstructor_;  // only touched from queue_'s tasks
+  std::shared_ptr<SerialQueue> queue_;
+
+  mutable std::mutex mu_;
+  std::weak_ptr<StreamSink> sink_ ABSL_GUARDED_BY(mu_);
+  const StreamSink* sink_raw_ ABSL_GUARDED_BY(mu_) = nullptr;
+  absl::Time idle_since_ ABSL_GUARDED_BY(mu_);
+  bool closed_ ABSL_GUARDED_BY(mu_) = false;
+  int64_t next_index_ ABSL_GUARDED_BY(mu_) = 0;
+  int64_t accepted_ ABSL_GUARDED_BY(mu_) = 0;
+  int64_t processed_ ABSL_GUARDED_BY(mu_) = 0;
+  int64_t failed_ ABSL_GUARDED_BY(mu_) = 0;
+  int64_t delivered_ ABSL_GUARDED_BY(mu_) = 0;
+  std::deque<v1::StreamResponse> outbox_ ABSL_GUARDED_BY(mu_);
+  const size_t resume_window_;
+  std::deque<v1::StreamResponse> written_ ABSL_GUARDED_BY(mu_);  // last resume_window_ written
+};
+
+// Decodes one frame's bytes (after the header check) into an 8-bit gray or BGR image, as
+// io::ReadFrame would read the same file. INVALID_ARGUMENT naming the problem.
+absl::StatusOr<cv::Mat> DecodeFrame(const std::string& bytes, int expected_width_px,
+                                    int expected_height_px);
+
+}  // namespace haustra::server

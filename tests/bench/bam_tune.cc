@@ -1,0 +1,144 @@
+// Development loop for the pipelines' accuracy: renders (once, cached) the phantom sequences of
+// Xu et al.'s four motions, runs a pipeline and prints quick scores (tests/bench/quick_score.h).
+//   bam_tune CACHE_DIR [motions=1234] [sizes=320,960] [pipelines=bam,single-frame]
+//            [depth=near_light,paper] [frames=0] [verbose=0]
+#include <cstdio>
+#include <filesystem>
+#include <map>
+#include <string>
+#include <vector>
+
+#include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_split.h"
+#include "core/io/sequence.h"
+#include "core/pipeline/bam.h"
+#include "core/pipeline/reconstructor.h"
+#include "core/synth/sequence_writer.h"
+#include "tests/bench/quick_score.h"
+
+namespace {
+
+std::string Arg(int argc, char** argv, const std::string& key, const std::string& def) {
+  for (int i = 2; i < argc; ++i) {
+    const std::string a = argv[i];
+    if (a.rfind(key + "=", 0) == 0) return a.substr(key.size() + 1);
+  }
+  return def;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  using namespace haustra;
+  if (argc < 2) { std::fprintf(stderr, "usage: bam_tune CACHE_DIR [key=value...]\n"); return 2; }
+  const std::string cache = argv[1];
+  cv::setNumThreads(std::stoi(Arg(argc, argv, "threads", "1")));
+  const std::string motions = Arg(argc, argv, "motions", "1234");
+  const std::vector<std::string> sizes = absl::StrSplit(Arg(argc, argv, "sizes", "320,960"), ',');
+  const std::vector<std::string> pipelines = absl::StrSplit(Arg(argc, argv, "pipelines", "bam,single-frame"), ',');
+  const std::vector<std::string> depths = absl::StrSplit(Arg(argc, argv, "depth", "near_light,paper"), ',');
+  const int frames = std::stoi(Arg(argc, argv, "frames", "0"));
+  const bool verbose = Arg(argc, argv, "verbose", "0") == "1";
+  const bool use_light = Arg(argc, argv, "light", "0") == "1";
+  std::printf("%-14s %-12s %-10s %5s %5s %5s %8s %8s %8s %8s %6s\n", "sequence", "pipeline", "depth", "vis",
+              "match", "poses", "depth%", "circ%", "trans%", "rot%", "ms/f");
+  for (const std::string& size : sizes) {
+    const int w = size == "960" ? 960 : 320, h = size == "960" ? 720 : 320;
+    for (char m : motions) {
+      const std::string name = absl::StrCat("m", std::string(1, m), "_", w, "x", h);
+      const std::string dir = cache + "/" + name;
+      if (!std::filesystem::exists(dir + "/sequence.yaml")) {
+        synth::SynthOptions so;
+        so.trajectory.motion = std::string(1, m);
+        so.trajectory.num_frames = frames;
+        so.width_px = w;
+        so.height_px = h;
+        so.writer.frame_extension = ".jpg";
+        so.writer.jpeg_quality = 85;
+        so.write_depth = false;
+        so.phantom.parallel = true;
+        so.name = name;
+        auto sum = synth::WriteSequence(so, dir);
+        if (!sum.ok()) { std::fprintf(stderr, "%s: %s\n", name.c_str(), std::string(sum.status().message()).c_str()); return 1; }
+        std::fprintf(stderr, "rendered %s: %d frames, %.0f ms/frame\n", name.c_str(), sum->frames, sum->render_ms_per_frame);
+      }
+      if (pipelines.size() == 1 && pipelines[0] == "none") continue;  // render only
+      auto seq = io::ReadSequence(dir);
+      if (!seq.ok()) { std::fprintf(stderr, "%s\n", std::string(seq.status().message()).c_str()); return 1; }
+      std::vector<Eigen::Isometry3d> gt;
+      for (const auto& p : *seq->gt_poses) gt.push_back(p.world_from_cam);
+      std::vector<quick::GtRing> rings;
+      for (const auto& f : seq->gt_folds->folds) rings.push_back({f.points_world_mm, f.closed});
+      std::vector<cv::Mat> images;
+      for (size_t i = 0; i < seq->frames.size(); ++i) images.push_back(*io::ReadFrame(*seq, static_cast<int>(i)));
+      for (const std::string& pipe : pipelines) {
+        for (const std::string& dm : depths) {
+          PipelineOptions po;
+          po.depth_model = dm;
+          LightCalibration light = use_light && seq->light ? *seq->light : LightCalibration{};
+          auto rec = MakeReconstructor(pipe, seq->camera, light, po);
+          if (pipe == "bam") {
+            BamOptions bo = *BamOptionsFrom(po);
+            bo.use_epipolar_motion = Arg(argc, argv, "epi", "1") == "1";
+            bo.triangulate_depth = Arg(argc, argv, "tri", "1") == "1";
+            bo.motion.refine_on_rays = Arg(argc, argv, "rayref", "1") == "1";
+            bo.max_reference_flow_fraction = std::stod(Arg(argc, argv, "maxflow", "1.0"));
+            rec = MakeBamReconstructor(seq->camera, light, bo);
+          }
+          if (!rec.ok()) { std::fprintf(stderr, "%s\n", std::string(rec.status().message()).c_str()); return 1; }
+          double total_ms = 0;
+          std::map<std::string, double> stage_ms;
+          for (size_t i = 0; i < images.size(); ++i) {
+            auto r = (*rec)->ProcessFrame({images[i], static_cast<int64_t>(i), seq->frames[i].timestamp_s});
+            if (!r.ok()) { std::fprintf(stderr, "frame %zu: %s\n", i, std::string(r.status().message()).c_str()); return 1; }
+            for (const auto& t : r->timings) {
+              stage_ms[t.stage] += t.ms;
+              if (t.stage == "total") total_ms += t.ms;
+            }
+            if (i == 0 && Arg(argc, argv, "dump", "") != "") {
+              cv::Mat vis = images[0].clone();
+              if (vis.channels() == 1) cv::cvtColor(vis, vis, cv::COLOR_GRAY2BGR);
+              const Eigen::Isometry3d cam_from_world = gt[0].inverse();
+              for (const auto& ring : rings) {
+                for (const auto& p : ring.points_world) {
+                  const auto px = seq->camera.Project(cam_from_world * p);
+                  if (px && seq->camera.IsValidPixel(*px)) cv::circle(vis, cv::Point(std::lround(px->x()), std::lround(px->y())), 0, cv::Scalar(0, 255, 0), -1);
+                }
+              }
+              for (const auto& c : r->contours)
+                for (const auto& p : c.points_px) cv::circle(vis, cv::Point(std::lround(p.x()), std::lround(p.y())), 0, cv::Scalar(0, 0, 255), -1);
+              const cv::Rect crop(vis.cols / 4, vis.rows / 4, vis.cols / 2, vis.rows / 2);
+              cv::Mat big;
+              cv::resize(vis(crop), big, {}, 3, 3, cv::INTER_NEAREST);
+              cv::imwrite(Arg(argc, argv, "dump", ""), big);
+            }
+            if (verbose) {
+              std::string labels;
+              for (const auto& c : r->contours) labels += absl::StrCat(" ", c.label, c.closed ? "c" : "p", "(", c.points_px.size(), ")");
+              const Eigen::Isometry3d g = gt[0].inverse() * gt[i];
+              const Eigen::Vector3d rv = RotationVector(r->world_from_frame.linear()) * 57.2958, gv = RotationVector(g.linear()) * 57.2958;
+              std::printf("  f%zu %s%s inl=%d res=%.3f t=(%.2f %.2f %.2f) gt=(%.2f %.2f %.2f) r=(%.2f %.2f %.2f) gt=(%.2f %.2f %.2f) %s\n", i, std::string(FrameStatusName(r->status)).c_str(), labels.c_str(),
+                          r->omega_inliers, r->omega_residual_mm, r->world_from_frame.translation().x(),
+                          r->world_from_frame.translation().y(), r->world_from_frame.translation().z(),
+                          g.translation().x(), g.translation().y(), g.translation().z(), rv.x(), rv.y(), rv.z(), gv.x(), gv.y(), gv.z(), r->message.c_str());
+            }
+          }
+          const ReconstructionModel model = (*rec)->Model();
+          const quick::Score s = quick::ScoreModel(model, seq->camera, gt, {}, rings);
+          std::printf("%-14s %-12s %-10s %5d %5d %5d %8.1f %8.1f %8.1f %8.1f %6.1f %s\n", name.c_str(), pipe.c_str(), dm.c_str(),
+                      s.visible, s.matched, s.frames_with_pose, s.depth_err_pct, s.circ_err_pct, s.trans_err_pct, s.rot_err_pct,
+                      total_ms / images.size(), verbose ? s.detail.c_str() : "");
+          if (verbose) {
+            for (const auto& [k, v] : stage_ms) std::printf("   %s %.2f ms/frame\n", k.c_str(), v / images.size());
+          }
+          std::fflush(stdout);
+        }
+      }
+    }
+  }
+  return 0;
+}

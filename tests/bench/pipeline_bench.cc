@@ -1,0 +1,127 @@
+// Per-stage and whole-frame cost of the pipelines, one thread, at 320 x 320 and 960 x 720, on
+// rendered phantom frames (motion 1, frames 0 and 10; noise on, JPEG 85).
+//   pipeline_bench [--benchmark_min_time=0.01]   (a smoke run; not a ctest test)
+#include <map>
+#include <memory>
+#include <utility>
+
+#include <benchmark/benchmark.h>
+#include <opencv2/core.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "core/pipeline/bam.h"
+#include "core/pipeline/contours.h"
+#include "core/pipeline/depth.h"
+#include "core/pipeline/flow.h"
+#include "core/pipeline/lumen.h"
+#include "core/pipeline/reconstructor.h"
+#include "core/pipeline/single_frame.h"
+#include "core/synth/phantom.h"
+#include "core/synth/sequence_writer.h"
+#include "core/synth/trajectory.h"
+
+namespace haustra {
+namespace {
+
+struct Fixture {
+  Camera camera;
+  std::vector<cv::Mat> frames;  // BGR
+  std::vector<cv::Mat> gray;
+};
+
+// Renders (once per size) frames 0..kFrames-1 of motion 1.
+constexpr int kFrames = 12;
+const Fixture& GetFixture(int width, int height) {
+  static std::map<std::pair<int, int>, std::unique_ptr<Fixture>> cache;  // benchmark-local cache
+  auto& slot = cache[{width, height}];
+  if (slot) return *slot;
+  slot = std::make_unique<Fixture>();
+  slot->camera = *synth::DefaultCamera(width, height);
+  synth::PhantomOptions po;
+  po.parallel = true;
+  const auto phantom = synth::Phantom::Create(po);
+  synth::TrajectoryOptions to;
+  to.motion = "1";
+  const auto traj = synth::MakeTrajectory(to, phantom->centreline());
+  const auto rays = synth::CameraRays::Create(slot->camera);
+  for (int i = 0; i < kFrames; ++i) {
+    auto f = phantom->Render(*rays, traj->world_from_cam[i], 100 + i);
+    cv::Mat img = synth::JpegRoundTrip(f->image, 85);
+    cv::Mat g;
+    cv::cvtColor(img, g, cv::COLOR_BGR2GRAY);
+    slot->frames.push_back(img);
+    slot->gray.push_back(g);
+  }
+  return *slot;
+}
+
+void SingleThread() { cv::setNumThreads(1); }
+
+void BM_Lumen(benchmark::State& state) {
+  SingleThread();
+  const Fixture& fx = GetFixture(state.range(0), state.range(1));
+  const cv::Mat mask = fx.camera.ValidMask();
+  for (auto _ : state) benchmark::DoNotOptimize(DetectLumen(fx.gray[0], mask, LumenOptions{}));
+}
+
+void BM_Contours(benchmark::State& state) {
+  SingleThread();
+  const Fixture& fx = GetFixture(state.range(0), state.range(1));
+  const cv::Mat mask = fx.camera.ValidMask();
+  const Lumen lumen = *DetectLumen(fx.gray[0], mask, LumenOptions{});
+  for (auto _ : state) benchmark::DoNotOptimize(ExtractFoldContours(fx.gray[0], mask, lumen, ContourOptions{}));
+}
+
+void BM_Depth(benchmark::State& state) {
+  SingleThread();
+  const Fixture& fx = GetFixture(state.range(0), state.range(1));
+  const cv::Mat mask = fx.camera.ValidMask();
+  const Lumen lumen = *DetectLumen(fx.gray[0], mask, LumenOptions{});
+  const auto contours = *ExtractFoldContours(fx.gray[0], mask, lumen, ContourOptions{});
+  DepthOptions opt;
+  opt.model = state.range(2) == 0 ? DepthModel::kNearLight : DepthModel::kPaper;
+  for (auto _ : state) {
+    for (const auto& c : contours) {
+      const ContourRays rays = BackProject(fx.camera, c.points_px);
+      benchmark::DoNotOptimize(EstimateDepth(fx.gray[0], mask, c.points_px, rays, lumen.centre_px, c.closed, {}, opt));
+    }
+  }
+}
+
+void BM_Flow(benchmark::State& state) {
+  SingleThread();
+  const Fixture& fx = GetFixture(state.range(0), state.range(1));
+  for (auto _ : state) benchmark::DoNotOptimize(ComputeFlow(fx.gray[0], fx.gray[kFrames - 1], FlowOptions{}));
+}
+
+// Whole frames: a session over the fixture's frames; the time per frame (reference included).
+void BM_Frame(benchmark::State& state) {
+  SingleThread();
+  const Fixture& fx = GetFixture(state.range(0), state.range(1));
+  const char* pipeline = state.range(2) == 0 ? "bam" : "single-frame";
+  int64_t frames = 0;
+  for (auto _ : state) {
+    state.PauseTiming();
+    auto rec = MakeReconstructor(pipeline, fx.camera, LightCalibration{}, PipelineOptions{});
+    state.ResumeTiming();
+    for (int i = 0; i < kFrames; ++i) {
+      benchmark::DoNotOptimize((*rec)->ProcessFrame({fx.frames[i], i, i * 0.2}));
+      ++frames;
+    }
+  }
+  state.SetItemsProcessed(frames);
+  state.counters["ms_per_frame"] = benchmark::Counter(
+      static_cast<double>(frames) * 1e-3, benchmark::Counter::kIsRate | benchmark::Counter::kInvert);
+}
+
+#define SIZES Args({320, 320})->Args({960, 720})
+BENCHMARK(BM_Lumen)->SIZES->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_Contours)->SIZES->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_Depth)->Args({320, 320, 0})->Args({320, 320, 1})->Args({960, 720, 0})->Args({960, 720, 1})->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_Flow)->SIZES->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_Frame)->Args({320, 320, 0})->Args({320, 320, 1})->Args({960, 720, 0})->Args({960, 720, 1})->Unit(benchmark::kMillisecond);
+
+}  // namespace
+}  // namespace haustra
+
+BENCHMARK_MAIN();
