@@ -5,7 +5,7 @@
 //                   "# scale: relative".
 //   folds.json      the gt/folds.json layout (../shared/docs/sequence-format.md) plus "scale"
 //                   ("metric" / "relative") and per fold "closed", "first_frame", "last_frame".
-//   frames.jsonl    one JSON object per processed frame (schema below).
+//   frames.jsonl    one JSON object per processed frame (the FrameUpdate JSON described below).
 //
 // frames.jsonl: one line per processed frame, the proto3 JSON form (snake_case field names,
 // default values printed) of haustra.v1.FrameUpdate as proto/haustra/v1/haustra.proto documents
