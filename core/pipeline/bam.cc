@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <limits>
 #include <map>
 #include <optional>
 #include <random>
@@ -28,6 +29,49 @@ double Median(std::vector<double> v) {
   return 0.5 * (hi + *std::max_element(v.begin(), v.begin() + mid));
 }
 
+// Shape of a fused ring about the lumen axis (the line through the ring's centroid along the
+// observations' mean lumen direction): the relative spread of the fused points' distances to
+// that axis (std / mean) and the median distance of the observations' points to the fused
+// ring, relative to the ring's mean radius (the residual after fusion).
+struct RingShape {
+  double radial_spread = 0.0;
+  double residual = 0.0;
+};
+
+RingShape MeasureRing(const RegisteredFold& fold, const std::vector<FoldObservation>& observations) {
+  RingShape out;
+  const auto& pts = fold.points_world_mm;
+  if (pts.size() < 3) return out;
+  Eigen::Vector3d axis = Eigen::Vector3d::Zero(), centre = Eigen::Vector3d::Zero();
+  for (const auto& o : observations) axis += o.lumen_axis_world;
+  axis = axis.norm() > 1e-12 ? axis.normalized() : Eigen::Vector3d::UnitZ();
+  for (const auto& p : pts) centre += p;
+  centre /= static_cast<double>(pts.size());
+  std::vector<double> radius;
+  radius.reserve(pts.size());
+  double mean = 0.0;
+  for (const auto& p : pts) {
+    const Eigen::Vector3d v = p - centre;
+    radius.push_back((v - v.dot(axis) * axis).norm());
+    mean += radius.back();
+  }
+  mean /= static_cast<double>(radius.size());
+  if (!(mean > 1e-12)) return out;
+  double var = 0.0;
+  for (double r : radius) var += (r - mean) * (r - mean);
+  out.radial_spread = std::sqrt(var / radius.size()) / mean;
+  std::vector<double> dist;
+  for (const auto& o : observations) {
+    for (const auto& q : o.points_world_mm) {
+      double best = std::numeric_limits<double>::infinity();
+      for (const auto& p : pts) best = std::min(best, (q - p).squaredNorm());
+      dist.push_back(std::sqrt(best));
+    }
+  }
+  if (!dist.empty()) out.residual = Median(std::move(dist)) / mean;
+  return out;
+}
+
 }  // namespace
 
 absl::Status FusionOptions::Validate() const {
@@ -41,6 +85,8 @@ absl::Status FusionOptions::Validate() const {
   if (!(min_coverage >= 0.0 && min_coverage <= 1.0)) return absl::InvalidArgumentError("min_coverage must be in [0, 1]");
   if (!(min_observation_fraction >= 0.0 && min_observation_fraction <= 1.0))
     return absl::InvalidArgumentError("min_observation_fraction must be in [0, 1]");
+  if (!(max_fusion_residual > 0.0)) return absl::InvalidArgumentError("max_fusion_residual must be > 0");
+  if (!(max_radial_spread > 0.0)) return absl::InvalidArgumentError("max_radial_spread must be > 0");
   return absl::OkStatus();
 }
 
@@ -542,7 +588,15 @@ ReconstructionModel BamReconstructor::Model() const {
       f.last_frame = all.last_frame;
       f.observations = all.observations;
     }
-    if (f.points_world_mm.size() >= 3) m.folds.push_back(std::move(f));
+    if (f.points_world_mm.size() < 3) continue;
+    // Trustworthy rings only: the observations agree on one curve in the world (a ridge is fixed
+    // on the wall; an edge of shading or texture moves with the camera and the light), and the
+    // ring lies at a roughly constant distance from the lumen axis (a fold around the lumen,
+    // not a partial or doubled edge wandering across the wall).
+    const RingShape shape = MeasureRing(f, it != refined.end() ? it->second : obs);
+    if (shape.residual > options_.fusion.max_fusion_residual) continue;
+    if (shape.radial_spread > options_.fusion.max_radial_spread) continue;
+    m.folds.push_back(std::move(f));
   }
   return m;
 }

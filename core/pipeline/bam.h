@@ -60,6 +60,20 @@ struct FusionOptions {
   // is as often a piece of texture or a doubled edge of a neighbouring fold as a fold).
   double min_coverage = 0.5;
   double min_observation_fraction = 0.2;
+  // The model (bam's Model(); not FuseFold itself) keeps a fused ring only when the median
+  // distance of its observations' points to the fused ring is at most this fraction of the
+  // ring's mean radius about the lumen axis (the residual after fusion): a fold ridge is fixed in
+  // the world, so its observations from every pose agree, while an edge of shading or texture
+  // moves with the camera and the light and its observations scatter. On the phantom real folds
+  // have 0.02-0.08, spurious rings 0.2-0.34. A large value disables the test.
+  double max_fusion_residual = 0.15;
+  // ... and when the standard deviation of the fused points' distances to the lumen axis (the
+  // line through the ring's centroid along the observations' mean lumen direction) is at most
+  // this fraction of their mean: a fold runs around the lumen at a roughly constant radius (a
+  // rounded triangle, as in the transverse colon, stays below about 0.2), a partial or doubled
+  // edge crossing the wall does not. On the phantom real folds have 0.06-0.09, a doubled edge
+  // of the nearest fold 0.3-0.36. A large value disables the test.
+  double max_radial_spread = 0.25;
   absl::Status Validate() const;
 };
 

@@ -42,7 +42,22 @@ absl::StatusOr<cv::Mat> ComputeFlow(const cv::Mat& reference_gray, const cv::Mat
     tgt = target_gray;
   }
 
-  auto dis = cv::DISOpticalFlow::create(options.dis_preset);
+  // The DIS and refinement instances are cached per thread and reused: each owns ~30 working
+  // buffers of the image size, and allocating and freeing them on every call made glibc return
+  // the memory to the kernel and page-fault it back in each frame (at 320 x 320 that cost 3-4x
+  // the computation itself). Every parameter is set on each call, so the result does not depend
+  // on the previous call.
+  struct Cache {
+    int preset = -1;
+    cv::Ptr<cv::DISOpticalFlow> dis;
+    cv::Ptr<cv::VariationalRefinement> refine;
+  };
+  thread_local Cache cache;
+  if (!cache.dis || cache.preset != options.dis_preset) {
+    cache.dis = cv::DISOpticalFlow::create(options.dis_preset);
+    cache.preset = options.dis_preset;
+  }
+  cv::DISOpticalFlow* dis = cache.dis.get();
   dis->setPatchSize(options.patch_size_px);
   dis->setPatchStride(options.patch_stride_px);
   dis->setGradientDescentIterations(options.gradient_descent_iterations);
@@ -53,7 +68,8 @@ absl::StatusOr<cv::Mat> ComputeFlow(const cv::Mat& reference_gray, const cv::Mat
   dis->calc(ref, tgt, flow);
 
   if (options.refinement_fixed_point_iterations > 0) {
-    auto refine = cv::VariationalRefinement::create();
+    if (!cache.refine) cache.refine = cv::VariationalRefinement::create();
+    cv::VariationalRefinement* refine = cache.refine.get();
     refine->setFixedPointIterations(options.refinement_fixed_point_iterations);
     refine->setSorIterations(options.refinement_sor_iterations);
     refine->setAlpha(options.refinement_alpha);
