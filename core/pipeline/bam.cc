@@ -402,14 +402,7 @@ absl::StatusOr<FrameResult> BamReconstructor::ProcessFrame(const FrameInput& fra
   if (!folds.ok()) return folds.status();
   last_index_ = frame.index;
 
-  FrameResult r;
-  r.index = frame.index;
-  r.timestamp_s = frame.timestamp_s;
-  r.status = folds->status;
-  r.message = folds->message;
-  r.lumen = folds->lumen;
-  r.metric_scale = light_.known;
-  r.timings = folds->timings;
+  FrameResult r = FrameResultHeader(frame, *folds, light_);
   r.reference_index = reference_index_;
   auto finish = [&]() -> absl::StatusOr<FrameResult> {
     r.best_omega_index = best_.frame_index;

@@ -51,6 +51,19 @@ absl::Status CheckFrameImage(const cv::Mat& image, const Camera& camera) {
   return absl::OkStatus();
 }
 
+FrameResult FrameResultHeader(const FrameInput& frame, const FrameFolds& folds,
+                              const LightCalibration& light) {
+  FrameResult r;
+  r.index = frame.index;
+  r.timestamp_s = frame.timestamp_s;
+  r.status = folds.status;
+  r.message = folds.message;
+  r.lumen = folds.lumen;
+  r.metric_scale = light.known;
+  r.timings = folds.timings;
+  return r;
+}
+
 absl::StatusOr<FrameFolds> ReconstructFrameFolds(const cv::Mat& image, const Camera& camera,
                                                  const cv::Mat& valid_mask,
                                                  const LightCalibration& light,
@@ -126,14 +139,7 @@ class SingleFrameReconstructor : public Reconstructor {
     auto folds = ReconstructFrameFolds(frame.image, camera_, valid_mask_, light_, options_);
     if (!folds.ok()) return folds.status();
     last_index_ = frame.index;
-    FrameResult r;
-    r.index = frame.index;
-    r.timestamp_s = frame.timestamp_s;
-    r.status = folds->status;
-    r.message = folds->message;
-    r.lumen = folds->lumen;
-    r.metric_scale = light_.known;
-    r.timings = folds->timings;
+    FrameResult r = FrameResultHeader(frame, *folds, light_);
     if (folds->status == FrameStatus::kOk) {
       r.contours = std::move(folds->contours);
       for (size_t i = 0; i < r.contours.size(); ++i) {

@@ -62,6 +62,11 @@ absl::StatusOr<FrameFolds> ReconstructFrameFolds(const cv::Mat& image, const Cam
                                                  const LightCalibration& light,
                                                  const FrameStageOptions& options);
 
+// The part of a frame's result that every pipeline fills the same way: index, timestamp,
+// status, message, lumen, timings and the scale (metric when the light is calibrated).
+FrameResult FrameResultHeader(const FrameInput& frame, const FrameFolds& folds,
+                              const LightCalibration& light);
+
 // The `single-frame` pipeline.
 absl::StatusOr<std::unique_ptr<Reconstructor>> MakeSingleFrameReconstructor(
     const Camera& camera, const LightCalibration& light, const PipelineOptions& options);
