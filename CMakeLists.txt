@@ -25,6 +25,7 @@ endfunction()
 set_target_properties(Eigen3::Eigen PROPERTIES SYSTEM TRUE)
 
 add_subdirectory(core)
+add_subdirectory(net)
 add_subdirectory(proto)
 add_subdirectory(server)
 add_subdirectory(client)

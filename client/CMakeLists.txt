@@ -5,7 +5,8 @@ add_library(haustra::client_credentials ALIAS haustra_client_credentials)
 haustra_target_defaults(haustra_client_credentials)
 target_include_directories(haustra_client_credentials PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(haustra_client_credentials
-  PUBLIC gRPC::grpc++ absl::status absl::statusor absl::strings)
+  PUBLIC gRPC::grpc++ absl::status absl::statusor absl::strings
+  PRIVATE haustra::net)
 # --- end haustra_client_credentials ---------------------------------------------------------
 
 # --- haustra_results_writer: a session's results on disk (eval and replay share it) ----------

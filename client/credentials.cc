@@ -20,6 +20,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/string_view.h"
 #include "absl/strings/strip.h"
+#include "net/address.h"
 
 namespace haustra::client {
 namespace {
@@ -89,39 +90,9 @@ class BearerInterceptorFactory : public grpc::experimental::ClientInterceptorFac
   std::shared_ptr<const std::string> header_;
 };
 
-std::string HostOf(absl::string_view address) {
-  for (absl::string_view scheme : {"ipv4:", "ipv6:", "dns:///", "dns:"}) {
-    if (absl::ConsumePrefix(&address, scheme)) break;
-  }
-  if (absl::StartsWith(address, "[")) {
-    const size_t close = address.find(']');
-    if (close == absl::string_view::npos) return "";
-    return std::string(address.substr(1, close - 1));
-  }
-  const size_t colons = std::count(address.begin(), address.end(), ':');
-  if (colons == 1) return std::string(address.substr(0, address.find(':')));
-  return std::string(address);
-}
-
 }  // namespace
 
-// Same rule as server::IsLoopbackAddress (client/ may not include server/); the tests check
-// that both agree.
-bool IsLoopbackTarget(const std::string& target) {
-  if (absl::StartsWith(target, "unix:") || absl::StartsWith(target, "unix-abstract:")) {
-    return true;
-  }
-  const std::string host = absl::AsciiStrToLower(HostOf(target));
-  if (host == "localhost" || absl::EndsWith(host, ".localhost")) return true;
-  in_addr v4{};
-  if (inet_pton(AF_INET, host.c_str(), &v4) == 1) return (ntohl(v4.s_addr) >> 24) == 127;
-  in6_addr v6{};
-  if (inet_pton(AF_INET6, host.c_str(), &v6) == 1) {
-    if (IN6_IS_ADDR_LOOPBACK(&v6)) return true;
-    if (IN6_IS_ADDR_V4MAPPED(&v6)) return v6.s6_addr[12] == 127;
-  }
-  return false;
-}
+bool IsLoopbackTarget(const std::string& target) { return net::IsLoopbackAddress(target); }
 
 absl::Status ClientSecurityOptions::Validate() const {
   if (tls_cert.empty() != tls_key.empty()) {

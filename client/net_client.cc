@@ -1,8 +1,11 @@
 #include "client/net_client.h"
 
+#include <algorithm>
 #include <chrono>
+#include <condition_variable>
 #include <map>
 #include <mutex>
+#include <optional>
 #include <random>
 #include <thread>
 #include <utility>
@@ -48,75 +51,176 @@ absl::StatusOr<v1::SessionConfig> MakeSessionConfig(const Camera& camera,
   return config;
 }
 
+namespace {
+
+// Worth resuming: the connection was lost (UNAVAILABLE), or, right after a drop, the server had
+// not yet seen the old stream end (FAILED_PRECONDITION: a second live stream) or had not yet
+// confirmed the open that did reach it (ALREADY_EXISTS).
+bool Retryable(const grpc::Status& status, bool after_drop) {
+  switch (status.error_code()) {
+    case grpc::StatusCode::UNAVAILABLE:
+      return true;
+    case grpc::StatusCode::FAILED_PRECONDITION:
+    case grpc::StatusCode::ALREADY_EXISTS:
+      return after_drop;
+    default:
+      return false;
+  }
+}
+
+}  // namespace
+
 StreamResult StreamSession(v1::Reconstruction::Stub* stub, const v1::SessionConfig& config,
                            int frame_count,
                            const std::function<absl::StatusOr<EncodedFrame>(int)>& frame_at,
                            const StreamOptions& options) {
   using Clock = std::chrono::steady_clock;
   StreamResult result;
-  result.session_id = RandomUuid();
-  grpc::ClientContext context;
-  context.AddMetadata(kSessionIdKey, result.session_id);
-  auto stream = stub->Stream(&context);
+  result.session_id = options.session_id.empty() ? RandomUuid() : options.session_id;
   const Clock::time_point start = Clock::now();
 
   std::mutex mu;
-  std::map<int64_t, Clock::time_point> sent_at;  // guarded by mu
-  absl::Status source_error;                     // written by the writer only
+  std::condition_variable cv;
+  // Guarded by mu (shared by the writer and the reader of the current stream):
+  std::map<int64_t, Clock::time_point> sent_at;
+  std::map<int64_t, EncodedFrame> unacknowledged;  // sent, no update yet: resent after a resume
+  std::map<int64_t, size_t> position;              // frame index -> its entry in result.updates
+  std::optional<int64_t> last_received;
+  bool session_exists = false;  // an `opened` arrived (or the server said the id exists)
+  // Writer only (the writers of successive streams run one after the other):
+  int next_source = 0;
+  absl::Status source_error;
 
-  std::thread writer([&] {
-    v1::StreamRequest open;
-    *open.mutable_open()->mutable_config() = config;
-    if (!stream->Write(open)) return;
-    for (int i = 0; i < frame_count; ++i) {
-      if (options.fps > 0.0) {
-        std::this_thread::sleep_until(
-            start + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(i / options.fps)));
-      }
-      absl::StatusOr<EncodedFrame> frame = frame_at(i);
-      if (absl::IsOutOfRange(frame.status())) break;  // end of a video
-      if (!frame.ok()) {
-        source_error = frame.status();
-        context.TryCancel();
-        return;
-      }
-      v1::StreamRequest request;
-      v1::Frame* f = request.mutable_frame();
-      f->set_image(std::move(frame->bytes));
-      f->set_index(frame->index);
-      f->set_timestamp_s(frame->timestamp_s);
-      {
-        std::lock_guard<std::mutex> lock(mu);
-        sent_at[frame->index] = Clock::now();
-      }
-      if (!stream->Write(request)) return;
-      ++result.frames_sent;
-    }
-    stream->WritesDone();
-  });
-
-  v1::StreamResponse response;
-  while (stream->Read(&response)) {
-    if (response.has_opened()) continue;
-    const Clock::time_point now = Clock::now();
-    double latency_ms = 0.0;
+  double backoff_s = options.reconnect_backoff_s;
+  for (int attempt = 0;; ++attempt) {
+    grpc::ClientContext context;
+    context.AddMetadata(kSessionIdKey, result.session_id);
+    auto stream = stub->Stream(&context);
+    bool resuming = false;
     {
       std::lock_guard<std::mutex> lock(mu);
-      auto it = sent_at.find(response.update().index());
-      if (it != sent_at.end()) {
-        latency_ms = std::chrono::duration<double, std::milli>(now - it->second).count();
-        sent_at.erase(it);
-      }
+      resuming = session_exists;
     }
-    if (options.on_update) options.on_update(response.update(), latency_ms);
-    result.latency_ms.push_back(latency_ms);
-    result.updates.push_back(std::move(*response.mutable_update()));
-  }
-  writer.join();
-  result.status = stream->Finish();
-  if (!source_error.ok()) {
-    result.status = grpc::Status(grpc::StatusCode::INVALID_ARGUMENT,
-                                 absl::StrCat("reading the source: ", source_error.message()));
+    std::optional<int64_t> next_index;  // from `opened`; guarded by mu
+    bool reader_done = false;           // guarded by mu
+
+    std::thread writer([&] {
+      v1::StreamRequest first;
+      if (resuming) {
+        v1::ResumeSession* resume = first.mutable_resume();
+        std::lock_guard<std::mutex> lock(mu);
+        if (last_received) resume->set_last_received_index(*last_received);
+      } else {
+        *first.mutable_open()->mutable_config() = config;
+      }
+      if (!stream->Write(first)) return;
+      // Frames only once the server has said which index it expects next.
+      int64_t expected = 0;
+      std::vector<EncodedFrame> resend;
+      {
+        std::unique_lock<std::mutex> lock(mu);
+        cv.wait(lock, [&] { return next_index.has_value() || reader_done; });
+        if (!next_index) return;
+        expected = *next_index;
+        for (auto it = unacknowledged.lower_bound(expected); it != unacknowledged.end(); ++it)
+          resend.push_back(it->second);
+      }
+      auto send = [&](const EncodedFrame& frame) {
+        v1::StreamRequest request;
+        v1::Frame* f = request.mutable_frame();
+        f->set_image(frame.bytes);
+        f->set_index(frame.index);
+        f->set_timestamp_s(frame.timestamp_s);
+        {
+          std::lock_guard<std::mutex> lock(mu);
+          sent_at[frame.index] = Clock::now();
+        }
+        if (!stream->Write(request)) return false;
+        ++result.frames_sent;
+        return true;
+      };
+      for (const EncodedFrame& frame : resend)
+        if (!send(frame)) return;
+      while (next_source < frame_count) {
+        if (options.fps > 0.0) {
+          std::this_thread::sleep_until(
+              start + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(next_source / options.fps)));
+        }
+        absl::StatusOr<EncodedFrame> frame = frame_at(next_source);
+        if (absl::IsOutOfRange(frame.status())) break;  // end of a video
+        if (!frame.ok()) {
+          source_error = frame.status();
+          context.TryCancel();
+          return;
+        }
+        ++next_source;
+        {
+          // Kept until its update arrives, so that a frame lost with a connection is resent.
+          std::lock_guard<std::mutex> lock(mu);
+          unacknowledged[frame->index] = *frame;
+        }
+        if (!send(*frame)) return;
+      }
+      stream->WritesDone();
+    });
+
+    v1::StreamResponse response;
+    while (stream->Read(&response)) {
+      if (response.has_opened()) {
+        std::lock_guard<std::mutex> lock(mu);
+        next_index = response.opened().next_frame_index();
+        session_exists = true;
+        cv.notify_all();
+        continue;
+      }
+      const int64_t index = response.update().index();
+      const Clock::time_point now = Clock::now();
+      double latency_ms = 0.0;
+      std::optional<size_t> seen;
+      {
+        std::lock_guard<std::mutex> lock(mu);
+        auto it = sent_at.find(index);
+        if (it != sent_at.end()) {
+          latency_ms = std::chrono::duration<double, std::milli>(now - it->second).count();
+          sent_at.erase(it);
+        }
+        unacknowledged.erase(index);
+        last_received = std::max(last_received.value_or(index), index);
+        if (auto p = position.find(index); p != position.end()) seen = p->second;
+        else position[index] = result.updates.size();
+      }
+      if (seen) {  // delivered again after a resume: keep the last one
+        result.updates[*seen] = std::move(*response.mutable_update());
+        continue;
+      }
+      if (options.on_update) options.on_update(response.update(), latency_ms);
+      result.latency_ms.push_back(latency_ms);
+      result.updates.push_back(std::move(*response.mutable_update()));
+    }
+    {
+      std::lock_guard<std::mutex> lock(mu);
+      reader_done = true;
+      cv.notify_all();
+    }
+    writer.join();
+    result.status = stream->Finish();
+    if (!source_error.ok()) {
+      result.status = grpc::Status(grpc::StatusCode::INVALID_ARGUMENT,
+                                   absl::StrCat("reading the source: ", source_error.message()));
+      break;
+    }
+    if (result.status.ok() || attempt >= options.max_reconnects ||
+        !Retryable(result.status, attempt > 0)) {
+      break;
+    }
+    if (result.status.error_code() == grpc::StatusCode::ALREADY_EXISTS) {
+      std::lock_guard<std::mutex> lock(mu);
+      session_exists = true;  // an earlier open reached the server; its answer was lost
+    }
+    ++result.reconnects;
+    if (options.on_reconnect) options.on_reconnect(result.status, result.reconnects);
+    std::this_thread::sleep_for(std::chrono::duration<double>(backoff_s));
+    backoff_s = std::min(2.0 * backoff_s, 8.0);
   }
   result.elapsed_s = std::chrono::duration<double>(Clock::now() - start).count();
   return result;

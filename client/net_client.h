@@ -39,22 +39,34 @@ absl::StatusOr<v1::SessionConfig> MakeSessionConfig(const Camera& camera,
                                                     const std::string& label);
 
 struct StreamOptions {
+  std::string session_id;  // the id to open; empty = a random UUID
   double fps = 0.0;  // 0: send as fast as flow control lets frames through
-  // Called from the reader thread for every update, with its latency (send to receive).
+  // Called from the reader thread for every update (once per frame index, also across a
+  // resume), with its latency (last send to receive).
   std::function<void(const v1::FrameUpdate& update, double latency_ms)> on_update;
+  // Called when a dropped stream is about to be resumed (attempt counts from 1).
+  std::function<void(const grpc::Status& dropped, int attempt)> on_reconnect;
+  // A stream that ends with UNAVAILABLE (connection lost, server restarting behind a balancer)
+  // is resumed this many times at most: `resume` with the session id and the last update
+  // received, then the frames from the server's next_frame_index on (frames sent but never
+  // accepted are sent again). 0 = no reconnection.
+  int max_reconnects = 0;
+  // Wait before the first reconnection; doubled after each failed attempt, up to 8 s.
+  double reconnect_backoff_s = 0.5;
 };
 
 struct StreamResult {
   grpc::Status status;
   std::string session_id;
-  std::vector<v1::FrameUpdate> updates;  // in arrival order
+  std::vector<v1::FrameUpdate> updates;  // one per frame index, in arrival order
   std::vector<double> latency_ms;        // one per update
-  int64_t frames_sent = 0;
+  int64_t frames_sent = 0;               // resent frames count again
+  int reconnects = 0;                    // streams resumed after a drop
   double elapsed_s = 0.0;
 };
 
 // Opens a session (id: a random UUID) and streams frame_count frames from frame_at, then
-// half-closes and waits for the last update.
+// half-closes and waits for the last update; resumes after a drop (StreamOptions).
 StreamResult StreamSession(v1::Reconstruction::Stub* stub, const v1::SessionConfig& config,
                            int frame_count,
                            const std::function<absl::StatusOr<EncodedFrame>(int)>& frame_at,

@@ -18,6 +18,7 @@ struct ReplayArgs {
   std::string depth_model;  // empty = the pipeline's default
   std::string label;        // session label (never logged by the server)
   bool quiet = false;       // no progress bar
+  int reconnects = 5;       // resume a dropped stream this many times at most (0 = never)
   ClientSecurityOptions security;
 };
 

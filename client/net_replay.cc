@@ -186,6 +186,14 @@ int RunReplay(const ReplayArgs& args) {
   const auto start = std::chrono::steady_clock::now();
   StreamOptions options;
   options.fps = args.fps;
+  options.session_id = RandomUuid();
+  options.max_reconnects = args.reconnects;
+  options.on_reconnect = [&](const grpc::Status& dropped, int attempt) {
+    if (progress) std::fprintf(stderr, "\n");
+    std::fprintf(stderr, "haustra replay: stream ended with %d (%s); resuming session %s (%d of %d)\n",
+                 static_cast<int>(dropped.error_code()), dropped.error_message().c_str(),
+                 options.session_id.c_str(), attempt, args.reconnects);
+  };
   options.on_update = [&](const v1::FrameUpdate& update, double latency_ms) {
     ++received;
     latencies.push_back(latency_ms);

@@ -24,6 +24,11 @@ void AddReplayCommand(CLI::App& app) {
   cmd->add_option("--pipeline", args->pipeline, "pipeline name (default: the server's)");
   cmd->add_option("--depth-model", args->depth_model, "near_light or paper");
   cmd->add_option("--label", args->label, "session label (kept in memory only, never logged)");
+  cmd->add_option("--reconnects", args->reconnects,
+                  "after a dropped connection, resume the session and go on, at most this many "
+                  "times (0: fail at once)")
+      ->capture_default_str()
+      ->check(CLI::NonNegativeNumber);
   cmd->add_flag("--quiet", args->quiet, "no progress bar");
   client::AddClientSecurityFlags(*cmd, &args->security);
   cmd->callback([args] {

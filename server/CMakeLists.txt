@@ -6,7 +6,8 @@ add_library(haustra::security ALIAS haustra_security)
 haustra_target_defaults(haustra_security)
 target_include_directories(haustra_security PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(haustra_security
-  PUBLIC gRPC::grpc++ absl::status absl::statusor absl::strings)
+  PUBLIC gRPC::grpc++ absl::status absl::statusor absl::strings
+  PRIVATE haustra::net)
 # --- end haustra_security -------------------------------------------------------------------
 
 # --- haustra_server (issue 4: the streaming reconstruction service) -------------------------

@@ -23,6 +23,7 @@
 #include "absl/strings/str_split.h"
 #include "absl/strings/string_view.h"
 #include "absl/strings/strip.h"
+#include "net/address.h"
 
 namespace haustra::server {
 namespace {
@@ -66,22 +67,6 @@ bool ConstantTimeEquals(absl::string_view a, absl::string_view b) {
   return result == 0;
 }
 
-// Host part of "host:port", "[v6]:port", "v6", "host"; a gRPC "ipv4:"/"ipv6:"/"dns:" scheme
-// prefix is dropped.
-std::string HostOf(absl::string_view address) {
-  for (absl::string_view scheme : {"ipv4:", "ipv6:", "dns:///", "dns:"}) {
-    if (absl::ConsumePrefix(&address, scheme)) break;
-  }
-  if (absl::StartsWith(address, "[")) {
-    const size_t close = address.find(']');
-    if (close == absl::string_view::npos) return "";
-    return std::string(address.substr(1, close - 1));
-  }
-  const size_t colons = std::count(address.begin(), address.end(), ':');
-  if (colons == 1) return std::string(address.substr(0, address.find(':')));
-  return std::string(address);  // bare host, or bare IPv6 literal without a port
-}
-
 }  // namespace
 
 absl::Status SecurityConfig::Validate() const {
@@ -106,24 +91,7 @@ absl::Status SecurityConfig::Validate() const {
   return absl::OkStatus();
 }
 
-bool IsLoopbackAddress(const std::string& host_port) {
-  if (absl::StartsWith(host_port, "unix:") || absl::StartsWith(host_port, "unix-abstract:")) {
-    return true;  // a local socket never leaves the machine
-  }
-  const std::string host = absl::AsciiStrToLower(HostOf(host_port));
-  if (host == "localhost" || absl::EndsWith(host, ".localhost")) return true;
-  in_addr v4{};
-  if (inet_pton(AF_INET, host.c_str(), &v4) == 1) {
-    return (ntohl(v4.s_addr) >> 24) == 127;
-  }
-  in6_addr v6{};
-  if (inet_pton(AF_INET6, host.c_str(), &v6) == 1) {
-    if (IN6_IS_ADDR_LOOPBACK(&v6)) return true;
-    if (IN6_IS_ADDR_V4MAPPED(&v6)) return v6.s6_addr[12] == 127;
-    return false;
-  }
-  return false;
-}
+bool IsLoopbackAddress(const std::string& host_port) { return net::IsLoopbackAddress(host_port); }
 
 std::string DescribeTransport(const SecurityConfig& config, const std::string& listen_address) {
   if (!config.tls_cert_file.empty()) {

@@ -2,6 +2,10 @@
 """End-to-end tests of the real binaries on loopback: haustra-server on 127.0.0.1:0, then
   --case sdk     the Python SDK example streams a phantom sequence; RPCs of the SDK
   --case replay  `haustra health`, `haustra replay` vs `haustra eval` on the same sequence
+  --case reflection  server reflection (grpc.reflection.v1alpha) lists the services and serves
+                 haustra.proto's descriptor, so that grpcurl-like tools work without the .proto
+  --case reconnect  `haustra replay` through a TCP relay that cuts every connection once, mid
+                 stream: the replay resumes the session and gives the same files as without
 Each case renders a small phantom with `haustra synth` and stops the server with SIGTERM
 (which must exit 0 after draining)."""
 import argparse
@@ -9,9 +13,12 @@ import json
 import os
 import re
 import signal
+import socket
 import subprocess
 import sys
 import tempfile
+import threading
+import time
 
 
 def fail(message):
@@ -107,6 +114,22 @@ def strip_timings(line):
     return obj
 
 
+def expect_same_outputs(dir_a, dir_b, frames, what):
+    """trajectory.tum and folds.json byte for byte, frames.jsonl line for line (timings aside)."""
+    for name in ["trajectory.tum", "folds.json"]:
+        with open(os.path.join(dir_a, name)) as a, open(os.path.join(dir_b, name)) as b:
+            if a.read() != b.read():
+                fail(f"{name} differs between {what}")
+    with open(os.path.join(dir_a, "frames.jsonl")) as a, \
+            open(os.path.join(dir_b, "frames.jsonl")) as b:
+        la = [strip_timings(l) for l in a if l.strip()]
+        lb = [strip_timings(l) for l in b if l.strip()]
+    if la != lb:
+        fail(f"frames.jsonl differs between {what} (timings aside)")
+    if len(lb) != frames:
+        fail(f"frames.jsonl has {len(lb)} lines, expected {frames}")
+
+
 def case_replay(args, tmp):
     seq = os.path.join(tmp, "phantom")
     synth(args.haustra, seq, 12)
@@ -127,18 +150,7 @@ def case_replay(args, tmp):
     down = run([args.haustra, "health", "--server", server.address, "--timeout", "1"])
     if down.returncode == 0:
         fail("haustra health exits 0 for a stopped server")
-    for name in ["trajectory.tum", "folds.json"]:
-        with open(os.path.join(eval_out, name)) as a, open(os.path.join(replay_out, name)) as b:
-            if a.read() != b.read():
-                fail(f"{name} differs between eval and replay")
-    with open(os.path.join(eval_out, "frames.jsonl")) as a, \
-            open(os.path.join(replay_out, "frames.jsonl")) as b:
-        ea = [strip_timings(l) for l in a if l.strip()]
-        rb = [strip_timings(l) for l in b if l.strip()]
-    if ea != rb:
-        fail("frames.jsonl differs between eval and replay (timings aside)")
-    if len(ea) != 12:
-        fail(f"frames.jsonl has {len(ea)} lines, expected 12")
+    expect_same_outputs(eval_out, replay_out, 12, "eval and replay")
     for name in ["contours.ply", "folds.ply"]:
         with open(os.path.join(replay_out, name)) as f:
             if not f.readline().startswith("ply"):
@@ -154,16 +166,149 @@ def case_replay(args, tmp):
                 fail("report.json differs between eval and replay")
 
 
+class CuttingRelay:
+    """A TCP relay to `target` that closes every open connection once, `cut_after_s` after the
+    first one arrived (a dropped network path), and then relays new connections normally."""
+
+    def __init__(self, target, cut_after_s):
+        host, port = target.rsplit(":", 1)
+        self.target = (host, int(port))
+        self.listener = socket.create_server(("127.0.0.1", 0))
+        self.address = "127.0.0.1:%d" % self.listener.getsockname()[1]
+        self.lock = threading.Lock()
+        self.open = []
+        self.connections = 0
+        self.cut = False
+        self.cut_after_s = cut_after_s
+        threading.Thread(target=self._accept, daemon=True).start()
+
+    def _accept(self):
+        while True:
+            try:
+                client, _ = self.listener.accept()
+            except OSError:
+                return
+            upstream = socket.create_connection(self.target)
+            with self.lock:
+                self.connections += 1
+                self.open += [client, upstream]
+                if self.connections == 1:
+                    threading.Timer(self.cut_after_s, self._cut_all).start()
+            for a, b in ((client, upstream), (upstream, client)):
+                threading.Thread(target=self._pump, args=(a, b), daemon=True).start()
+
+    def _pump(self, src, dst):
+        try:
+            while True:
+                data = src.recv(65536)
+                if not data:
+                    break
+                dst.sendall(data)
+        except OSError:
+            pass
+        for s in (src, dst):
+            try:
+                s.shutdown(socket.SHUT_RDWR)
+            except OSError:
+                pass
+
+    def _cut_all(self):
+        with self.lock:
+            self.cut = True
+            for s in self.open:
+                try:
+                    s.shutdown(socket.SHUT_RDWR)
+                    s.close()
+                except OSError:
+                    pass
+            self.open = []
+
+    def close(self):
+        self.listener.close()
+
+
+def case_reconnect(args, tmp):
+    seq = os.path.join(tmp, "phantom")
+    synth(args.haustra, seq, 12)
+    server = Server(args.server)
+    direct_out = os.path.join(tmp, "direct")
+    rp = run([args.haustra, "replay", seq, "--server", server.address, "--out", direct_out,
+              "--quiet"])
+    if rp.returncode != 0:
+        fail(f"haustra replay failed:\n{rp.stdout}\n{rp.stderr}")
+    # 12 frames at 6 fps take 2 s: the cut at 0.8 s lands in the middle of the stream.
+    relay = CuttingRelay(server.address, 0.8)
+    cut_out = os.path.join(tmp, "cut")
+    rc = run([args.haustra, "replay", seq, "--server", relay.address, "--out", cut_out,
+              "--quiet", "--fps", "6"])
+    relay.close()
+    if rc.returncode != 0:
+        fail(f"replay across a cut failed ({rc.returncode}):\n{rc.stdout}\n{rc.stderr}")
+    if not relay.cut or relay.connections < 2:
+        fail(f"the relay did not cut and see a new connection (cut={relay.cut}, "
+             f"connections={relay.connections})")
+    if "resuming session" not in rc.stderr:
+        fail("replay did not say that it resumed:\n" + rc.stderr)
+    no_retry = run([args.haustra, "replay", seq, "--server", CuttingRelay(server.address, 0.8).address,
+                    "--quiet", "--fps", "6", "--reconnects", "0"])
+    if no_retry.returncode == 0:
+        fail("with --reconnects 0 a cut stream must fail")
+    server.stop()
+    expect_same_outputs(direct_out, cut_out, 12, "the direct replay and the one across the cut")
+
+
+def case_reflection(args, tmp):
+    # Stubs for grpc's reflection.proto, generated here with the system protoc (the include path
+    # is the proto's own folder, so that no generated `grpc/` package shadows the real one).
+    proto_dir = "/usr/share/grpc-proto/grpc/reflection/v1alpha"
+    out = run(["protoc", "-I", proto_dir, "--python_out=" + tmp, "--grpc_out=" + tmp,
+               "--plugin=protoc-gen-grpc=/usr/bin/grpc_python_plugin",
+               os.path.join(proto_dir, "reflection.proto")])
+    if out.returncode != 0:
+        fail("protoc for reflection.proto failed: " + out.stderr)
+    sys.path[:0] = [tmp]
+    import grpc
+    import reflection_pb2
+    import reflection_pb2_grpc
+    from google.protobuf import descriptor_pb2
+    server = Server(args.server)
+    with grpc.insecure_channel(server.address) as channel:
+        stub = reflection_pb2_grpc.ServerReflectionStub(channel)
+        requests = [reflection_pb2.ServerReflectionRequest(list_services=""),
+                    reflection_pb2.ServerReflectionRequest(
+                        file_containing_symbol="haustra.v1.Reconstruction"),
+                    reflection_pb2.ServerReflectionRequest(file_containing_symbol="no.such.Thing")]
+        responses = list(stub.ServerReflectionInfo(iter(requests), timeout=30))
+    server.stop()
+    if len(responses) != 3:
+        fail(f"expected 3 reflection responses, got {len(responses)}")
+    services = {s.name for s in responses[0].list_services_response.service}
+    for name in ["haustra.v1.Reconstruction", "grpc.health.v1.Health"]:
+        if name not in services:
+            fail(f"reflection does not list {name}: {sorted(services)}")
+    files = [descriptor_pb2.FileDescriptorProto.FromString(b)
+             for b in responses[1].file_descriptor_response.file_descriptor_proto]
+    haustra = [f for f in files if f.package == "haustra.v1"]
+    if not haustra or "Reconstruction" not in [s.name for s in haustra[0].service]:
+        fail("reflection did not serve haustra.v1's file descriptor with the Reconstruction service")
+    methods = {m.name for m in haustra[0].service[0].method}
+    if not {"Stream", "GetModel", "CloseSession"} <= methods:
+        fail(f"Reconstruction lacks methods in the served descriptor: {sorted(methods)}")
+    if responses[2].error_response.error_code != grpc.StatusCode.NOT_FOUND.value[0]:
+        fail("an unknown symbol should give a NOT_FOUND error response")
+
+
 def main():
     parser = argparse.ArgumentParser()
-    parser.add_argument("--case", choices=["sdk", "replay"], required=True)
+    parser.add_argument("--case", choices=["sdk", "replay", "reconnect", "reflection"], required=True)
     parser.add_argument("--server", required=True)
     parser.add_argument("--haustra", required=True)
     parser.add_argument("--stubs", required=True)
     parser.add_argument("--sdk", required=True)
     args = parser.parse_args()
     with tempfile.TemporaryDirectory(prefix="haustra-cli-test-") as tmp:
-        {"sdk": case_sdk, "replay": case_replay}[args.case](args, tmp)
+        {"sdk": case_sdk, "replay": case_replay, "reconnect": case_reconnect,
+         "reflection": case_reflection}[args.case](args, tmp)
     print("PASS")
 
 
