@@ -191,8 +191,102 @@ absl::Status EpipolarOptions::Validate() const {
   if (!(min_median_parallax_rad >= 0.0)) return absl::InvalidArgumentError("min_median_parallax_rad < 0");
   if (!(min_ray_z > 0.0 && min_ray_z < 1.0)) return absl::InvalidArgumentError("min_ray_z must be in (0, 1)");
   if (min_points < 5) return absl::InvalidArgumentError("min_points must be >= 5");
+  if (refine_iterations < 0) return absl::InvalidArgumentError("refine_iterations must be >= 0");
+  if (!(refine_inlier_rad > 0.0)) return absl::InvalidArgumentError("refine_inlier_rad must be > 0");
   return absl::OkStatus();
 }
+
+double EpipolarAngleError(const Eigen::Vector3d& a, const Eigen::Vector3d& b_target,
+                          const Eigen::Isometry3d& ref_from_target) {
+  const Eigen::Vector3d n = ref_from_target.translation().cross(ref_from_target.linear() * b_target);
+  const double len = n.norm();
+  if (len < 1e-12) return 0.0;
+  return std::asin(std::clamp(a.dot(n) / (len * a.norm()), -1.0, 1.0));
+}
+
+namespace {
+
+// The rotation and translation direction of ref_from_target as 5 parameters about a start
+// pose: a rotation vector applied on the left, and a step in the tangent plane of the unit
+// translation.
+class EpipolarRefinement : public cv::LMSolver::Callback {
+ public:
+  EpipolarRefinement(const Points3d& a, const Points3d& b, const Eigen::Isometry3d& start)
+      : a_(a), b_(b), r0_(start.linear()), t0_(start.translation().normalized()) {
+    const Eigen::Vector3d helper = std::abs(t0_.x()) < 0.9 ? Eigen::Vector3d::UnitX() : Eigen::Vector3d::UnitY();
+    e1_ = t0_.cross(helper).normalized();
+    e2_ = t0_.cross(e1_);
+  }
+  Eigen::Isometry3d Pose(const double* x) const {
+    Eigen::Isometry3d out = Eigen::Isometry3d::Identity();
+    const Eigen::Vector3d w(x[0], x[1], x[2]);
+    const double angle = w.norm();
+    out.linear() = (angle > 0 ? Eigen::AngleAxisd(angle, w / angle).toRotationMatrix() : Eigen::Matrix3d::Identity()) * r0_;
+    out.translation() = (t0_ + x[3] * e1_ + x[4] * e2_).normalized();
+    return out;
+  }
+  void Errors(const double* x, double* err) const {
+    const Eigen::Isometry3d pose = Pose(x);
+    for (size_t i = 0; i < a_.size(); ++i) err[i] = EpipolarAngleError(a_[i], b_[i], pose);
+  }
+  bool compute(cv::InputArray param, cv::OutputArray err, cv::OutputArray jac) const override {
+    cv::Mat x = param.getMat();
+    const int n = static_cast<int>(a_.size());
+    err.create(n, 1, CV_64F);
+    cv::Mat e = err.getMat();
+    double p[5];
+    for (int k = 0; k < 5; ++k) p[k] = x.at<double>(k);
+    Errors(p, e.ptr<double>());
+    if (jac.needed()) {
+      jac.create(n, 5, CV_64F);
+      cv::Mat j = jac.getMat();
+      std::vector<double> plus(n), minus(n);
+      constexpr double kStep = 1e-6;
+      for (int k = 0; k < 5; ++k) {
+        double q[5];
+        std::copy(p, p + 5, q);
+        q[k] = p[k] + kStep;
+        Errors(q, plus.data());
+        q[k] = p[k] - kStep;
+        Errors(q, minus.data());
+        for (int i = 0; i < n; ++i) j.at<double>(i, k) = (plus[i] - minus[i]) / (2 * kStep);
+      }
+    }
+    return true;
+  }
+
+ private:
+  const Points3d& a_;
+  const Points3d& b_;
+  Eigen::Matrix3d r0_;
+  Eigen::Vector3d t0_, e1_, e2_;
+};
+
+// Refines ref_from_target (unit translation) on the rays whose angular epipolar error is below
+// inlier_rad, twice (the refined model re-selects its inliers).
+Eigen::Isometry3d RefineEpipolar(const Points3d& ref_rays, const Points3d& target_rays,
+                                 const Eigen::Isometry3d& start, const EpipolarOptions& options) {
+  Eigen::Isometry3d pose = start;
+  for (int round = 0; round < 2; ++round) {
+    Points3d a, b;
+    for (size_t i = 0; i < ref_rays.size(); ++i) {
+      if (ref_rays[i].z() < options.min_ray_z || target_rays[i].z() < options.min_ray_z) continue;
+      if (std::abs(EpipolarAngleError(ref_rays[i], target_rays[i], pose)) > options.refine_inlier_rad) continue;
+      a.push_back(ref_rays[i]);
+      b.push_back(target_rays[i]);
+    }
+    if (static_cast<int>(a.size()) < options.min_points) break;
+    auto callback = cv::makePtr<EpipolarRefinement>(a, b, pose);
+    cv::Mat x = cv::Mat::zeros(5, 1, CV_64F);
+    cv::LMSolver::create(callback, options.refine_iterations)->run(x);
+    const Eigen::Isometry3d refined = callback->Pose(x.ptr<double>());
+    if (!refined.matrix().allFinite()) break;
+    pose = refined;
+  }
+  return pose;
+}
+
+}  // namespace
 
 double TriangulateAlongReferenceRay(const Eigen::Vector3d& a, const Eigen::Vector3d& b_target,
                                     const Eigen::Isometry3d& ref_from_target, double* parallax_rad) {
@@ -244,13 +338,24 @@ absl::StatusOr<EpipolarMotion> EstimateEpipolarMotion(const Points3d& ref_rays,
   out.ref_from_target_unit = target_from_ref.inverse();
   out.inlier_mask.assign(ref_rays.size(), false);
   std::vector<double> parallax;
+  double sum2 = 0.0;
+  if (options.refine_iterations > 0) {
+    out.ref_from_target_unit = RefineEpipolar(ref_rays, target_rays, out.ref_from_target_unit, options);
+    for (size_t k = 0; k < index.size(); ++k) {
+      const double e = EpipolarAngleError(ref_rays[index[k]], target_rays[index[k]], out.ref_from_target_unit);
+      mask.at<uint8_t>(static_cast<int>(k)) = std::abs(e) <= options.refine_inlier_rad ? 1 : 0;
+    }
+  }
   for (size_t k = 0; k < index.size(); ++k) {
     if (!mask.at<uint8_t>(static_cast<int>(k))) continue;
     out.inlier_mask[index[k]] = true;
     ++out.inliers;
+    const double e = EpipolarAngleError(ref_rays[index[k]], target_rays[index[k]], out.ref_from_target_unit);
+    sum2 += e * e;
     const Eigen::Vector3d b = out.ref_from_target_unit.linear() * target_rays[index[k]];
     parallax.push_back(std::acos(std::clamp(ref_rays[index[k]].dot(b), -1.0, 1.0)));
   }
+  if (out.inliers > 0) out.rms_error_rad = std::sqrt(sum2 / out.inliers);
   if (parallax.empty()) return absl::FailedPreconditionError("no epipolar inlier");
   std::nth_element(parallax.begin(), parallax.begin() + parallax.size() / 2, parallax.end());
   out.median_parallax_rad = parallax[parallax.size() / 2];

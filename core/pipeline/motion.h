@@ -107,6 +107,15 @@ struct EpipolarOptions {
   // Rays closer than this to the lens plane (z of the unit ray) are not used.
   double min_ray_z = 0.1;
   int min_points = 30;
+  // Refinement after RANSAC (the 5-point model of one minimal set is only as good as those 5
+  // rays): Levenberg-Marquardt (cv::LMSolver) over the rotation and the direction of the
+  // translation, minimising the angular distance of each inlier's reference ray from its
+  // epipolar plane (the plane through the baseline and the target ray): a geometric error on
+  // the unit sphere, equally valid at every field angle of a fisheye lens. 0 = no refinement.
+  int refine_iterations = 30;
+  // Inliers of the refinement: angular epipolar error below this (radians, ~0.5 px at
+  // f = 117 px). The RANSAC inliers start it, the refined model's inliers finish it.
+  double refine_inlier_rad = 0.004;
   absl::Status Validate() const;
 };
 
@@ -114,8 +123,15 @@ struct EpipolarMotion {
   Eigen::Isometry3d ref_from_target_unit = Eigen::Isometry3d::Identity();  // |t| = 1
   int inliers = 0;
   double median_parallax_rad = 0.0;
+  // RMS angular epipolar error of the inliers (radians).
+  double rms_error_rad = 0.0;
   std::vector<bool> inlier_mask;
 };
+
+// Angular distance (radians) of the reference ray a from the epipolar plane spanned by the
+// baseline and the target ray b under ref_from_target (|t| irrelevant).
+double EpipolarAngleError(const Eigen::Vector3d& a_ref, const Eigen::Vector3d& b_target,
+                          const Eigen::Isometry3d& ref_from_target);
 
 // ref_rays[i] <-> target_rays[i] (unit rays, the same world point seen from both cameras).
 absl::StatusOr<EpipolarMotion> EstimateEpipolarMotion(const Points3d& ref_rays,

@@ -86,7 +86,11 @@ int main(int argc, char** argv) {
             bo.use_epipolar_motion = Arg(argc, argv, "epi", "1") == "1";
             bo.triangulate_depth = Arg(argc, argv, "tri", "1") == "1";
             bo.motion.refine_on_rays = Arg(argc, argv, "rayref", "1") == "1";
-            bo.max_reference_flow_fraction = std::stod(Arg(argc, argv, "maxflow", "1.0"));
+            bo.max_reference_flow_fraction = std::stod(Arg(argc, argv, "maxflow", std::to_string(bo.max_reference_flow_fraction)));
+            bo.epipolar.refine_iterations = std::stoi(Arg(argc, argv, "epiref", std::to_string(bo.epipolar.refine_iterations)));
+            bo.epipolar_grid_fraction = std::stod(Arg(argc, argv, "grid", std::to_string(bo.epipolar_grid_fraction)));
+            bo.epipolar.ransac_threshold = std::stod(Arg(argc, argv, "epithr", std::to_string(bo.epipolar.ransac_threshold)));
+            bo.pose_smoothing_frames = std::stoi(Arg(argc, argv, "smooth", std::to_string(bo.pose_smoothing_frames)));
             rec = MakeBamReconstructor(seq->camera, light, bo);
           }
           if (!rec.ok()) { std::fprintf(stderr, "%s\n", std::string(rec.status().message()).c_str()); return 1; }

@@ -359,6 +359,67 @@ TEST(MotionTest, BestOmegaKeepsTheLeastResidual) {
 }
 
 
+// Unit rays of points on a tube wall (radius 15 mm, 20-150 mm ahead, as in a colon) seen from
+// the reference camera and from a target camera at ref_from_target, with angular noise (rad)
+// and a fraction of gross outliers (wrong flow).
+void TubeRays(const Eigen::Isometry3d& ref_from_target, double noise_rad, double outlier_fraction,
+              Points3d* ref_rays, Points3d* target_rays) {
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<double> z(20.0, 150.0), az(0.0, 2 * kPi), u(0.0, 1.0);
+  std::normal_distribution<double> noise(0.0, noise_rad);
+  auto jitter = [&](const Eigen::Vector3d& r) {
+    return (r + Eigen::Vector3d(noise(rng), noise(rng), noise(rng))).normalized();
+  };
+  for (int i = 0; i < 400; ++i) {
+    const double a = az(rng);
+    const Eigen::Vector3d x(15.0 * std::cos(a), 15.0 * std::sin(a), z(rng));
+    Eigen::Vector3d b = (ref_from_target.inverse() * x).normalized();
+    if (u(rng) < outlier_fraction) b = (b + Eigen::Vector3d(0.05, -0.04, 0.0)).normalized();
+    ref_rays->push_back(jitter(x.normalized()));
+    target_rays->push_back(jitter(b));
+  }
+}
+
+TEST(EpipolarMotionTest, RecoversRotationAndTranslationDirectionFromNoisyRays) {
+  // Xu et al.'s motion 3 over a few frames: (0.4, 0.8, 0) deg and 2 mm forward, 0.2 mm sideways.
+  const Eigen::Isometry3d truth =
+      MakeIsometry(Eigen::Vector3d(0.4, 0.8, 0.0) * kPi / 180.0, Eigen::Vector3d(0.2, 0.0, 2.0));
+  Points3d a, b;
+  TubeRays(truth, 0.0005, 0.1, &a, &b);  // 0.06 px at f = 117 px; 10 % outliers
+  EpipolarOptions refined;
+  const auto est = EstimateEpipolarMotion(a, b, refined);
+  ASSERT_TRUE(est.ok()) << est.status();
+  const Eigen::Matrix3d r_err = truth.linear().transpose() * est->ref_from_target_unit.linear();
+  EXPECT_LT(RotationAngleDeg(r_err), 0.03);  // 7.5 % of the 0.9 deg
+  const double dir_err_deg = std::acos(std::clamp(
+      est->ref_from_target_unit.translation().dot(truth.translation().normalized()), -1.0, 1.0)) * 180.0 / kPi;
+  EXPECT_LT(dir_err_deg, 3.0);
+  EXPECT_NEAR(est->ref_from_target_unit.translation().norm(), 1.0, 1e-9);
+  EXPECT_GT(est->inliers, 300);
+  EXPECT_LT(est->rms_error_rad, 0.002);
+  // The refinement on the unit sphere is at least as good as the RANSAC model alone.
+  EpipolarOptions ransac_only;
+  ransac_only.refine_iterations = 0;
+  const auto raw = EstimateEpipolarMotion(a, b, ransac_only);
+  ASSERT_TRUE(raw.ok()) << raw.status();
+  EXPECT_LE(RotationAngleDeg(r_err),
+            RotationAngleDeg(truth.linear().transpose() * raw->ref_from_target_unit.linear()) + 1e-3);
+}
+
+TEST(EpipolarMotionTest, EpipolarErrorIsZeroOnTheTruthAndTooLittleParallaxIsAnError) {
+  const Eigen::Isometry3d truth =
+      MakeIsometry(Eigen::Vector3d(0.0, 1.0, 0.0) * kPi / 180.0, Eigen::Vector3d(0.0, 0.0, 2.0));
+  Points3d a, b;
+  TubeRays(truth, 0.0, 0.0, &a, &b);
+  for (size_t i = 0; i < a.size(); ++i) EXPECT_NEAR(EpipolarAngleError(a[i], b[i], truth), 0.0, 1e-9);
+  // A pure rotation: no translation direction, no epipolar motion.
+  Points3d c, d;
+  TubeRays(MakeIsometry(Eigen::Vector3d(0.0, 1.0, 0.0) * kPi / 180.0, Eigen::Vector3d(0.0, 0.0, 1e-4)),
+           0.0002, 0.0, &c, &d);
+  EXPECT_FALSE(EstimateEpipolarMotion(c, d, EpipolarOptions{}).ok());
+}
+
+
 // ---------------------------------------------------------------- Reconstructor API
 
 Camera PhantomCamera() { return *synth::DefaultCamera(320, 320); }
@@ -412,10 +473,8 @@ TEST(ReconstructorTest, BadFramesGiveAStatusAndTheSessionGoesOn) {
 
 // A small version of the evaluation suite (tests/eval_suite.sh): 320 x 320, Xu et al.'s motion 1
 // (5 mm forward, 2 deg yaw) over 20 frames, noise and JPEG on, scored by core/eval with the
-// scale fitted on fold 0#. The bounds are the suite's targets with room for the variance of
-// a short run. They sit just above what the pipeline reaches today (depth ~28 %, 0.7 mm,
-// 0.5 deg: short of the suite's targets, see the report), so that a real regression (lost
-// registration: ~2 mm / 0.8 deg; broken depth; lost folds) fails.
+// scale fitted on fold 0#. The bounds sit just above what the pipeline reaches today (each
+// commented), so that a real regression (lost registration, broken depth, lost folds) fails.
 class PhantomSessionTest : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
@@ -483,11 +542,12 @@ TEST_F(PhantomSessionTest, BamRegistersEveryFrameAndMeasuresFoldsAndMotion) {
   // The near folds are found (the far ones crowd within the matching angle near the lumen).
   EXPECT_GE(report.folds.matched, 4);
   EXPECT_GE(report.folds.scored_depth, 3);
-  EXPECT_LT(report.folds.depth_error_pct_mean, 40.0);
-  // Motion: 2 mm forward and 0.8 deg yaw over the 20 frames; absolute bounds.
+  EXPECT_LT(report.folds.depth_error_pct_mean, 10.0);            // reaches 8.3
+  EXPECT_LT(report.folds.circumference_error_pct_mean, 20.0);    // reaches 17.9
+  // Motion over the 20 frames; absolute bounds.
   ASSERT_TRUE(report.motion.available);
-  EXPECT_LT(report.motion.translation_error_mm, 1.0);
-  EXPECT_LT(report.motion.rotation_error_deg, 0.7);
+  EXPECT_LT(report.motion.translation_error_mm, 0.8);  // reaches 0.71
+  EXPECT_LT(report.motion.rotation_error_deg, 0.55);   // reaches 0.49
   EXPECT_GT(report.motion.t_est_mm.z(), 1.0);  // forward
 }
 
@@ -495,13 +555,19 @@ TEST_F(PhantomSessionTest, SingleFrameModelIsTheReferenceFrame) {
   const eval::EvalReport report = Run("single-frame", "near_light");
   EXPECT_EQ(report.trajectory.frames_reconstructed, 1);
   EXPECT_GE(report.folds.matched, 3);
-  EXPECT_LT(report.folds.depth_error_pct_mean, 30.0);
+  EXPECT_GE(report.folds.scored_depth, 2);
+  EXPECT_LT(report.folds.depth_error_pct_mean, 13.0);  // reaches 10.8
 }
 
 TEST_F(PhantomSessionTest, PaperDepthModelRuns) {
   const eval::EvalReport report = Run("bam", "paper");
   EXPECT_EQ(report.trajectory.frames_reconstructed, 20);
-  EXPECT_GE(report.folds.matched, 3);
+  EXPECT_GE(report.folds.matched, 5);
+  EXPECT_LT(report.folds.depth_error_pct_mean, 30.0);          // reaches 26.8
+  EXPECT_LT(report.folds.circumference_error_pct_mean, 13.0);  // reaches 10.7
+  ASSERT_TRUE(report.motion.available);
+  EXPECT_LT(report.motion.translation_error_mm, 0.2);  // reaches 0.10
+  EXPECT_LT(report.motion.rotation_error_deg, 0.4);    // reaches 0.33
 }
 
 }  // namespace
