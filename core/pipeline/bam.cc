@@ -72,6 +72,40 @@ RingShape MeasureRing(const RegisteredFold& fold, const std::vector<FoldObservat
   return out;
 }
 
+// Median distance of a's points to b's nearest points, relative to b's mean distance from its
+// centroid.
+double RelativeDistance(const Points3d& a, const Points3d& b) {
+  if (a.empty() || b.size() < 3) return std::numeric_limits<double>::infinity();
+  Eigen::Vector3d centre = Eigen::Vector3d::Zero();
+  for (const auto& p : b) centre += p;
+  centre /= static_cast<double>(b.size());
+  double radius = 0.0;
+  for (const auto& p : b) radius += (p - centre).norm();
+  radius /= static_cast<double>(b.size());
+  if (!(radius > 1e-12)) return std::numeric_limits<double>::infinity();
+  std::vector<double> dist;
+  dist.reserve(a.size());
+  for (const auto& q : a) {
+    double best = std::numeric_limits<double>::infinity();
+    for (const auto& p : b) best = std::min(best, (q - p).squaredNorm());
+    dist.push_back(std::sqrt(best));
+  }
+  return Median(std::move(dist)) / radius;
+}
+
+// A kept ring and its fusion residual (RingShape::residual).
+struct KeptRing {
+  RegisteredFold fold;
+  double residual = 0.0;
+};
+
+// Ranks rings for the doubled-ring test: closed before open, then the observations that agree
+// best (the least fusion residual).
+bool Stronger(const KeptRing& a, const KeptRing& b) {
+  if (a.fold.closed != b.fold.closed) return a.fold.closed;
+  return a.residual < b.residual;
+}
+
 }  // namespace
 
 absl::Status FusionOptions::Validate() const {
@@ -87,6 +121,8 @@ absl::Status FusionOptions::Validate() const {
     return absl::InvalidArgumentError("min_observation_fraction must be in [0, 1]");
   if (!(max_fusion_residual > 0.0)) return absl::InvalidArgumentError("max_fusion_residual must be > 0");
   if (!(max_radial_spread > 0.0)) return absl::InvalidArgumentError("max_radial_spread must be > 0");
+  if (!(max_duplicate_distance_fraction >= 0.0))
+    return absl::InvalidArgumentError("max_duplicate_distance_fraction must be >= 0");
   return absl::OkStatus();
 }
 
@@ -570,6 +606,7 @@ ReconstructionModel BamReconstructor::Model() const {
   const size_t min_obs = std::max<size_t>(
       options_.fusion.min_observations,
       static_cast<size_t>(std::ceil(options_.fusion.min_observation_fraction * trajectory_.size())));
+  std::vector<KeptRing> kept;
   for (const auto& [label, obs] : observations_) {
     if (obs.size() < std::min(min_obs, trajectory_.size())) continue;
     const auto it = refined.find(label);
@@ -589,8 +626,24 @@ ReconstructionModel BamReconstructor::Model() const {
     const RingShape shape = MeasureRing(f, it != refined.end() ? it->second : obs);
     if (shape.residual > options_.fusion.max_fusion_residual) continue;
     if (shape.radial_spread > options_.fusion.max_radial_spread) continue;
-    m.folds.push_back(std::move(f));
+    kept.push_back({std::move(f), shape.residual});
   }
+  // Doubled rings (FusionOptions::max_duplicate_distance_fraction): strongest first, a ring
+  // close to a stronger kept ring is dropped.
+  const double duplicate = options_.fusion.max_duplicate_distance_fraction;
+  if (duplicate > 0.0) std::stable_sort(kept.begin(), kept.end(), Stronger);
+  for (auto& k : kept) {
+    bool doubled = false;
+    for (const auto& f : m.folds) {
+      if (duplicate > 0.0 && RelativeDistance(k.fold.points_world_mm, f.points_world_mm) < duplicate) {
+        doubled = true;
+        break;
+      }
+    }
+    if (!doubled) m.folds.push_back(std::move(k.fold));
+  }
+  std::sort(m.folds.begin(), m.folds.end(),
+            [](const RegisteredFold& a, const RegisteredFold& b) { return a.label < b.label; });
   return m;
 }
 

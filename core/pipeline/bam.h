@@ -74,6 +74,13 @@ struct FusionOptions {
   // edge crossing the wall does not. On the phantom real folds have 0.06-0.09, a doubled edge
   // of the nearest fold 0.3-0.36. A large value disables the test.
   double max_radial_spread = 0.25;
+  // Doubled rings: two kept rings whose points lie, in the median, within this fraction of the
+  // ring's mean radius about its centroid of the other ring are one fold seen twice (a second
+  // edge on the fold's flank, or the same fold under two labels): haustral folds stand well
+  // over half a lumen radius apart (on the phantom 1.3-1.6 radii; in the colon ~1-3 cm apart at
+  // a radius of ~2-3 cm). The weaker ring (open before closed, then fewer observations, then
+  // fewer points) is dropped. 0 disables the test.
+  double max_duplicate_distance_fraction = 0.4;
   absl::Status Validate() const;
 };
 

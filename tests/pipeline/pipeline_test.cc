@@ -542,8 +542,8 @@ TEST_F(PhantomSessionTest, BamRegistersEveryFrameAndMeasuresFoldsAndMotion) {
   // The near folds are found (the far ones crowd within the matching angle near the lumen).
   EXPECT_GE(report.folds.matched, 4);
   EXPECT_GE(report.folds.scored_depth, 3);
-  EXPECT_LT(report.folds.depth_error_pct_mean, 10.0);            // reaches 8.3
-  EXPECT_LT(report.folds.circumference_error_pct_mean, 20.0);    // reaches 17.9
+  EXPECT_LT(report.folds.depth_error_pct_mean, 10.0);            // reaches 8.6
+  EXPECT_LT(report.folds.circumference_error_pct_mean, 20.0);    // reaches 18.8
   // Motion over the 20 frames; absolute bounds.
   ASSERT_TRUE(report.motion.available);
   EXPECT_LT(report.motion.translation_error_mm, 0.8);  // reaches 0.71
