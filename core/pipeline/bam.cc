@@ -93,19 +93,6 @@ double RelativeDistance(const Points3d& a, const Points3d& b) {
   return Median(std::move(dist)) / radius;
 }
 
-// A kept ring and its fusion residual (RingShape::residual).
-struct KeptRing {
-  RegisteredFold fold;
-  double residual = 0.0;
-};
-
-// Ranks rings for the doubled-ring test: closed before open, then the observations that agree
-// best (the least fusion residual).
-bool Stronger(const KeptRing& a, const KeptRing& b) {
-  if (a.fold.closed != b.fold.closed) return a.fold.closed;
-  return a.residual < b.residual;
-}
-
 }  // namespace
 
 absl::Status FusionOptions::Validate() const {
@@ -222,6 +209,33 @@ RegisteredFold FuseFold(int label, const std::vector<FoldObservation>& observati
   }
   fold.circumference_mm = PolylineLength(fold.points_world_mm, fold.closed);
   return fold;
+}
+
+std::vector<RegisteredFold> DropDoubledRings(std::vector<RegisteredFold> folds,
+                                             const std::vector<double>& residuals,
+                                             double max_distance_fraction) {
+  std::vector<size_t> order(folds.size());
+  for (size_t i = 0; i < order.size(); ++i) order[i] = i;
+  auto residual = [&](size_t i) { return i < residuals.size() ? residuals[i] : 0.0; };
+  // Strongest first: closed before open, then the observations that agree best.
+  std::stable_sort(order.begin(), order.end(), [&](size_t a, size_t b) {
+    if (folds[a].closed != folds[b].closed) return folds[a].closed;
+    return residual(a) < residual(b);
+  });
+  std::vector<RegisteredFold> out;
+  for (size_t i : order) {
+    bool doubled = false;
+    for (const auto& k : out) {
+      if (max_distance_fraction > 0.0 &&
+          RelativeDistance(folds[i].points_world_mm, k.points_world_mm) < max_distance_fraction) {
+        doubled = true;
+        break;
+      }
+    }
+    if (!doubled) out.push_back(std::move(folds[i]));
+  }
+  std::sort(out.begin(), out.end(), [](const RegisteredFold& a, const RegisteredFold& b) { return a.label < b.label; });
+  return out;
 }
 
 absl::Status BamOptions::Validate() const {
@@ -606,7 +620,8 @@ ReconstructionModel BamReconstructor::Model() const {
   const size_t min_obs = std::max<size_t>(
       options_.fusion.min_observations,
       static_cast<size_t>(std::ceil(options_.fusion.min_observation_fraction * trajectory_.size())));
-  std::vector<KeptRing> kept;
+  std::vector<RegisteredFold> kept;
+  std::vector<double> residuals;
   for (const auto& [label, obs] : observations_) {
     if (obs.size() < std::min(min_obs, trajectory_.size())) continue;
     const auto it = refined.find(label);
@@ -626,24 +641,10 @@ ReconstructionModel BamReconstructor::Model() const {
     const RingShape shape = MeasureRing(f, it != refined.end() ? it->second : obs);
     if (shape.residual > options_.fusion.max_fusion_residual) continue;
     if (shape.radial_spread > options_.fusion.max_radial_spread) continue;
-    kept.push_back({std::move(f), shape.residual});
+    kept.push_back(std::move(f));
+    residuals.push_back(shape.residual);
   }
-  // Doubled rings (FusionOptions::max_duplicate_distance_fraction): strongest first, a ring
-  // close to a stronger kept ring is dropped.
-  const double duplicate = options_.fusion.max_duplicate_distance_fraction;
-  if (duplicate > 0.0) std::stable_sort(kept.begin(), kept.end(), Stronger);
-  for (auto& k : kept) {
-    bool doubled = false;
-    for (const auto& f : m.folds) {
-      if (duplicate > 0.0 && RelativeDistance(k.fold.points_world_mm, f.points_world_mm) < duplicate) {
-        doubled = true;
-        break;
-      }
-    }
-    if (!doubled) m.folds.push_back(std::move(k.fold));
-  }
-  std::sort(m.folds.begin(), m.folds.end(),
-            [](const RegisteredFold& a, const RegisteredFold& b) { return a.label < b.label; });
+  m.folds = DropDoubledRings(std::move(kept), residuals, options_.fusion.max_duplicate_distance_fraction);
   return m;
 }
 

@@ -88,6 +88,14 @@ struct FusionOptions {
 RegisteredFold FuseFold(int label, const std::vector<FoldObservation>& observations,
                         const FusionOptions& options);
 
+// The doubled-ring test of the model (FusionOptions::max_duplicate_distance_fraction): strongest
+// first (closed before open, then the least fusion residual, residuals[i] of folds[i]), a ring
+// whose points lie, in the median, within max_distance_fraction of a kept ring's mean radius
+// of that ring is dropped. 0 keeps every ring. Returns the kept rings ordered by label.
+std::vector<RegisteredFold> DropDoubledRings(std::vector<RegisteredFold> folds,
+                                             const std::vector<double>& residuals,
+                                             double max_distance_fraction);
+
 struct BamOptions {
   FrameStageOptions frame;
   FlowOptions flow;

@@ -10,6 +10,7 @@
 
 #include "core/common/camera.h"
 #include "core/common/geometry.h"
+#include "core/pipeline/bam.h"
 #include "core/pipeline/depth.h"
 #include "core/pipeline/flow.h"
 #include "core/pipeline/motion.h"
@@ -417,6 +418,39 @@ TEST(EpipolarMotionTest, EpipolarErrorIsZeroOnTheTruthAndTooLittleParallaxIsAnEr
   TubeRays(MakeIsometry(Eigen::Vector3d(0.0, 1.0, 0.0) * kPi / 180.0, Eigen::Vector3d(0.0, 0.0, 1e-4)),
            0.0002, 0.0, &c, &d);
   EXPECT_FALSE(EstimateEpipolarMotion(c, d, EpipolarOptions{}).ok());
+}
+
+
+// A ring of radius r (mm) around the z axis at depth z, n points; open rings cover 3/4 of it.
+RegisteredFold RingFold(int label, double z, double r, bool closed) {
+  RegisteredFold f;
+  f.label = label;
+  f.closed = closed;
+  const int n = 90;
+  const double span = closed ? 2 * kPi : 1.5 * kPi;
+  for (int i = 0; i < n; ++i) {
+    const double a = span * i / n;
+    f.points_world_mm.emplace_back(r * std::cos(a), r * std::sin(a), z);
+  }
+  return f;
+}
+
+TEST(DropDoubledRingsTest, KeepsOneRingPerFoldAndFoldsThatStandApart) {
+  // Folds 25 mm apart at a 17 mm radius (1.5 radii), and a second, open edge 5 mm in front of
+  // the second fold (0.3 radii): one fold seen twice.
+  std::vector<RegisteredFold> folds = {RingFold(1, 35, 17, true), RingFold(2, 60, 17, true),
+                                       RingFold(3, 55, 17.5, false), RingFold(4, 85, 17, true)};
+  const auto kept = DropDoubledRings(folds, {0.05, 0.05, 0.02, 0.05}, 0.4);
+  ASSERT_EQ(kept.size(), 3u);
+  EXPECT_EQ(kept[0].label, 1);
+  EXPECT_EQ(kept[1].label, 2);  // the closed ring wins over the open one
+  EXPECT_EQ(kept[2].label, 4);
+  // Among closed rings the one whose observations agree best (least residual) stays.
+  const auto closed = DropDoubledRings({RingFold(5, 60, 17, true), RingFold(6, 57, 17, true)}, {0.08, 0.03}, 0.4);
+  ASSERT_EQ(closed.size(), 1u);
+  EXPECT_EQ(closed[0].label, 6);
+  // 0 disables the test.
+  EXPECT_EQ(DropDoubledRings(folds, {}, 0.0).size(), folds.size());
 }
 
 
