@@ -72,6 +72,27 @@ RingShape MeasureRing(const RegisteredFold& fold, const std::vector<FoldObservat
   return out;
 }
 
+// Median distance of a's points to b's nearest points, relative to b's mean distance from its
+// centroid.
+double RelativeDistance(const Points3d& a, const Points3d& b) {
+  if (a.empty() || b.size() < 3) return std::numeric_limits<double>::infinity();
+  Eigen::Vector3d centre = Eigen::Vector3d::Zero();
+  for (const auto& p : b) centre += p;
+  centre /= static_cast<double>(b.size());
+  double radius = 0.0;
+  for (const auto& p : b) radius += (p - centre).norm();
+  radius /= static_cast<double>(b.size());
+  if (!(radius > 1e-12)) return std::numeric_limits<double>::infinity();
+  std::vector<double> dist;
+  dist.reserve(a.size());
+  for (const auto& q : a) {
+    double best = std::numeric_limits<double>::infinity();
+    for (const auto& p : b) best = std::min(best, (q - p).squaredNorm());
+    dist.push_back(std::sqrt(best));
+  }
+  return Median(std::move(dist)) / radius;
+}
+
 }  // namespace
 
 absl::Status FusionOptions::Validate() const {
@@ -87,6 +108,8 @@ absl::Status FusionOptions::Validate() const {
     return absl::InvalidArgumentError("min_observation_fraction must be in [0, 1]");
   if (!(max_fusion_residual > 0.0)) return absl::InvalidArgumentError("max_fusion_residual must be > 0");
   if (!(max_radial_spread > 0.0)) return absl::InvalidArgumentError("max_radial_spread must be > 0");
+  if (!(max_duplicate_distance_fraction >= 0.0))
+    return absl::InvalidArgumentError("max_duplicate_distance_fraction must be >= 0");
   return absl::OkStatus();
 }
 
@@ -186,6 +209,33 @@ RegisteredFold FuseFold(int label, const std::vector<FoldObservation>& observati
   }
   fold.circumference_mm = PolylineLength(fold.points_world_mm, fold.closed);
   return fold;
+}
+
+std::vector<RegisteredFold> DropDoubledRings(std::vector<RegisteredFold> folds,
+                                             const std::vector<double>& residuals,
+                                             double max_distance_fraction) {
+  std::vector<size_t> order(folds.size());
+  for (size_t i = 0; i < order.size(); ++i) order[i] = i;
+  auto residual = [&](size_t i) { return i < residuals.size() ? residuals[i] : 0.0; };
+  // Strongest first: closed before open, then the observations that agree best.
+  std::stable_sort(order.begin(), order.end(), [&](size_t a, size_t b) {
+    if (folds[a].closed != folds[b].closed) return folds[a].closed;
+    return residual(a) < residual(b);
+  });
+  std::vector<RegisteredFold> out;
+  for (size_t i : order) {
+    bool doubled = false;
+    for (const auto& k : out) {
+      if (max_distance_fraction > 0.0 &&
+          RelativeDistance(folds[i].points_world_mm, k.points_world_mm) < max_distance_fraction) {
+        doubled = true;
+        break;
+      }
+    }
+    if (!doubled) out.push_back(std::move(folds[i]));
+  }
+  std::sort(out.begin(), out.end(), [](const RegisteredFold& a, const RegisteredFold& b) { return a.label < b.label; });
+  return out;
 }
 
 absl::Status BamOptions::Validate() const {
@@ -570,6 +620,8 @@ ReconstructionModel BamReconstructor::Model() const {
   const size_t min_obs = std::max<size_t>(
       options_.fusion.min_observations,
       static_cast<size_t>(std::ceil(options_.fusion.min_observation_fraction * trajectory_.size())));
+  std::vector<RegisteredFold> kept;
+  std::vector<double> residuals;
   for (const auto& [label, obs] : observations_) {
     if (obs.size() < std::min(min_obs, trajectory_.size())) continue;
     const auto it = refined.find(label);
@@ -589,8 +641,10 @@ ReconstructionModel BamReconstructor::Model() const {
     const RingShape shape = MeasureRing(f, it != refined.end() ? it->second : obs);
     if (shape.residual > options_.fusion.max_fusion_residual) continue;
     if (shape.radial_spread > options_.fusion.max_radial_spread) continue;
-    m.folds.push_back(std::move(f));
+    kept.push_back(std::move(f));
+    residuals.push_back(shape.residual);
   }
+  m.folds = DropDoubledRings(std::move(kept), residuals, options_.fusion.max_duplicate_distance_fraction);
   return m;
 }
 

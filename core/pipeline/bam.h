@@ -74,12 +74,27 @@ struct FusionOptions {
   // edge crossing the wall does not. On the phantom real folds have 0.06-0.09, a doubled edge
   // of the nearest fold 0.3-0.36. A large value disables the test.
   double max_radial_spread = 0.25;
+  // Doubled rings: two kept rings whose points lie, in the median, within this fraction of the
+  // ring's mean radius about its centroid of the other ring are one fold seen twice (a second
+  // edge on the fold's flank, or the same fold under two labels): haustral folds stand well
+  // over half a lumen radius apart (on the phantom 1.3-1.6 radii; in the colon ~1-3 cm apart at
+  // a radius of ~2-3 cm). The weaker ring (open before closed, then fewer observations, then
+  // fewer points) is dropped. 0 disables the test.
+  double max_duplicate_distance_fraction = 0.4;
   absl::Status Validate() const;
 };
 
 // Fuses the observations of one label into a registered fold (points ordered by azimuth).
 RegisteredFold FuseFold(int label, const std::vector<FoldObservation>& observations,
                         const FusionOptions& options);
+
+// The doubled-ring test of the model (FusionOptions::max_duplicate_distance_fraction): strongest
+// first (closed before open, then the least fusion residual, residuals[i] of folds[i]), a ring
+// whose points lie, in the median, within max_distance_fraction of a kept ring's mean radius
+// of that ring is dropped. 0 keeps every ring. Returns the kept rings ordered by label.
+std::vector<RegisteredFold> DropDoubledRings(std::vector<RegisteredFold> folds,
+                                             const std::vector<double>& residuals,
+                                             double max_distance_fraction);
 
 struct BamOptions {
   FrameStageOptions frame;
