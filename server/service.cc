@@ -242,6 +242,7 @@ class StreamReactor final : public grpc::ServerBidiReactor<v1::StreamRequest, v1
   void Pump() {
     bool do_write = false, do_read = false;
     std::optional<grpc::Status> do_finish;
+    std::shared_ptr<Session> detach;
     {
       std::lock_guard<std::mutex> lock(mu_);
       if (finished_) return;
@@ -283,12 +284,18 @@ class StreamReactor final : public grpc::ServerBidiReactor<v1::StreamRequest, v1
           finished_ = true;
           final_status_ = *do_finish;
           do_read = false;
+          detach = session_;
         }
       }
     }
     if (do_write) StartWrite(&current_);
     if (do_read) StartRead(&request_);
-    if (do_finish) Finish(*do_finish);
+    if (do_finish) {
+      // The session is free for a resume before the client can learn that this stream ended
+      // (OnDone, which detaches too, may run after the client already has the status).
+      if (detach) detach->Detach(this, service_->deps_.clock());
+      Finish(*do_finish);
+    }
   }
 
   ReconstructionService* const service_;
