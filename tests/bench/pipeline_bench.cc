@@ -3,6 +3,7 @@
 //   pipeline_bench [--benchmark_min_time=0.01]   (a smoke run; not a ctest test)
 #include <map>
 #include <memory>
+#include <string>
 #include <utility>
 
 #include <benchmark/benchmark.h>
@@ -94,24 +95,32 @@ void BM_Flow(benchmark::State& state) {
   for (auto _ : state) benchmark::DoNotOptimize(ComputeFlow(fx.gray[0], fx.gray[kFrames - 1], FlowOptions{}));
 }
 
-// Whole frames: a session over the fixture's frames; the time per frame (reference included).
+// Whole frames: one iteration is one frame of a session over the fixture's frames (a new
+// session, untimed, every kFrames frames, so every kFrames-th frame is a reference), so the
+// benchmark's Time and CPU columns are the time per frame and items_per_second the frames per
+// second.
 void BM_Frame(benchmark::State& state) {
   SingleThread();
   const Fixture& fx = GetFixture(state.range(0), state.range(1));
   const char* pipeline = state.range(2) == 0 ? "bam" : "single-frame";
-  int64_t frames = 0;
+  std::unique_ptr<Reconstructor> rec;
+  int i = kFrames;
   for (auto _ : state) {
-    state.PauseTiming();
-    auto rec = MakeReconstructor(pipeline, fx.camera, LightCalibration{}, PipelineOptions{});
-    state.ResumeTiming();
-    for (int i = 0; i < kFrames; ++i) {
-      benchmark::DoNotOptimize((*rec)->ProcessFrame({fx.frames[i], i, i * 0.2}));
-      ++frames;
+    if (i == kFrames) {
+      state.PauseTiming();
+      auto made = MakeReconstructor(pipeline, fx.camera, LightCalibration{}, PipelineOptions{});
+      if (!made.ok()) {
+        state.SkipWithError(std::string(made.status().message()).c_str());
+        break;
+      }
+      rec = *std::move(made);  // the previous session is freed here, untimed
+      i = 0;
+      state.ResumeTiming();
     }
+    benchmark::DoNotOptimize(rec->ProcessFrame({fx.frames[i], i, i * 0.2}));
+    ++i;
   }
-  state.SetItemsProcessed(frames);
-  state.counters["ms_per_frame"] = benchmark::Counter(
-      static_cast<double>(frames) * 1e-3, benchmark::Counter::kIsRate | benchmark::Counter::kInvert);
+  state.SetItemsProcessed(state.iterations());
 }
 
 #define SIZES Args({320, 320})->Args({960, 720})
