@@ -7,10 +7,30 @@
 #include <opencv2/video/tracking.hpp>
 
 namespace haustra {
+namespace {
+
+// The size whose longer side is at most max_side_px, with the aspect ratio of `size`.
+cv::Size WorkingSize(cv::Size size, int max_side_px) {
+  const int side = std::max(size.width, size.height);
+  if (side <= max_side_px) return size;
+  const double factor = static_cast<double>(max_side_px) / side;
+  return {std::max(8, static_cast<int>(std::lround(size.width * factor))),
+          std::max(8, static_cast<int>(std::lround(size.height * factor)))};
+}
+
+// Rescales the (dx, dy) of a flow computed at size `from` to displacements at size `to`.
+void ScaleFlow(cv::Size to, cv::Size from, cv::Mat* flow) {
+  cv::multiply(*flow, cv::Scalar(static_cast<double>(to.width) / from.width,
+                                 static_cast<double>(to.height) / from.height),
+               *flow);
+}
+
+}  // namespace
 
 absl::Status FlowOptions::Validate() const {
   if (dis_preset < 0 || dis_preset > 2) return absl::InvalidArgumentError("dis_preset must be 0, 1 or 2");
   if (max_side_px < 32) return absl::InvalidArgumentError("max_side_px must be >= 32");
+  if (refinement_max_side_px < 32) return absl::InvalidArgumentError("refinement_max_side_px must be >= 32");
   if (patch_size_px < 4) return absl::InvalidArgumentError("patch_size_px must be >= 4");
   if (patch_stride_px < 1 || patch_stride_px > patch_size_px)
     return absl::InvalidArgumentError("patch_stride_px must be in [1, patch_size_px]");
@@ -29,14 +49,11 @@ absl::StatusOr<cv::Mat> ComputeFlow(const cv::Mat& reference_gray, const cv::Mat
       reference_gray.size() != target_gray.size()) {
     return absl::InvalidArgumentError("ComputeFlow needs two CV_8UC1 images of the same size");
   }
-  const int side = std::max(reference_gray.cols, reference_gray.rows);
-  const double factor = side > options.max_side_px ? static_cast<double>(options.max_side_px) / side : 1.0;
+  const cv::Size dis_size = WorkingSize(reference_gray.size(), options.max_side_px);
   cv::Mat ref, tgt;
-  if (factor < 1.0) {
-    const cv::Size work(std::max(8, static_cast<int>(std::lround(reference_gray.cols * factor))),
-                        std::max(8, static_cast<int>(std::lround(reference_gray.rows * factor))));
-    cv::resize(reference_gray, ref, work, 0, 0, cv::INTER_AREA);
-    cv::resize(target_gray, tgt, work, 0, 0, cv::INTER_AREA);
+  if (dis_size != reference_gray.size()) {
+    cv::resize(reference_gray, ref, dis_size, 0, 0, cv::INTER_AREA);
+    cv::resize(target_gray, tgt, dis_size, 0, 0, cv::INTER_AREA);
   } else {
     ref = reference_gray;
     tgt = target_gray;
@@ -75,19 +92,25 @@ absl::StatusOr<cv::Mat> ComputeFlow(const cv::Mat& reference_gray, const cv::Mat
     refine->setAlpha(options.refinement_alpha);
     refine->setDelta(options.refinement_delta);
     refine->setGamma(options.refinement_gamma);
-    refine->calc(ref, tgt, flow);  // flow is the initial estimate and the output
+    const cv::Size refine_size = WorkingSize(ref.size(), options.refinement_max_side_px);
+    if (refine_size != ref.size()) {
+      cv::Mat ref_small, tgt_small, flow_small;
+      cv::resize(ref, ref_small, refine_size, 0, 0, cv::INTER_AREA);
+      cv::resize(tgt, tgt_small, refine_size, 0, 0, cv::INTER_AREA);
+      cv::resize(flow, flow_small, refine_size, 0, 0, cv::INTER_AREA);
+      ScaleFlow(refine_size, flow.size(), &flow_small);
+      refine->calc(ref_small, tgt_small, flow_small);  // initial estimate and output
+      flow = flow_small;
+    } else {
+      refine->calc(ref, tgt, flow);  // flow is the initial estimate and the output
+    }
   }
 
-  if (factor < 1.0) {
+  if (flow.size() != reference_gray.size()) {
+    // Scaled at the working size (fewer pixels), then interpolated to the input size.
+    ScaleFlow(reference_gray.size(), flow.size(), &flow);
     cv::Mat full;
     cv::resize(flow, full, reference_gray.size(), 0, 0, cv::INTER_LINEAR);
-    const double sx = static_cast<double>(reference_gray.cols) / ref.cols;
-    const double sy = static_cast<double>(reference_gray.rows) / ref.rows;
-    std::vector<cv::Mat> ch;
-    cv::split(full, ch);
-    ch[0] *= sx;
-    ch[1] *= sy;
-    cv::merge(ch, full);
     return full;
   }
   return flow;

@@ -1,8 +1,9 @@
 // Stage 5 of Xu et al. (Sec. 3, Eq. 8-9): dense optical flow from the reference to a target frame.
 // cv::DISOpticalFlow gives the coarse-to-fine patch flow; cv::VariationalRefinement then minimises
 // Brox et al.'s energy (gray and gradient constancy data term, smoothness term, Charbonnier
-// penalty sqrt(s^2 + 0.001^2)) on it. The flow is computed on a downscaled copy when the image is
-// larger than max_side_px and scaled back, which keeps the cost per frame bounded.
+// penalty sqrt(s^2 + 0.001^2)) on it. DIS runs on a copy downscaled to max_side_px, the refinement
+// on one downscaled to refinement_max_side_px (the DIS flow scaled to it), and the flow is scaled
+// back to the input size, which keeps the cost per frame bounded.
 #pragma once
 
 #include <opencv2/core.hpp>
@@ -15,8 +16,16 @@ namespace haustra {
 struct FlowOptions {
   // cv::DISOpticalFlow preset: 0 = ultrafast, 1 = fast, 2 = medium.
   int dis_preset = 1;
-  // Working resolution: the longer image side is scaled down to at most this many px.
+  // DIS working resolution: the longer image side is scaled down to at most this many px.
   int max_side_px = 320;
+  // Refinement working resolution: the variational refinement runs on copies whose longer side
+  // is at most this many px (never larger than the DIS working size), seeded with the DIS flow
+  // scaled to that size. Its cost grows with the pixel count: at 160 px it is a quarter of
+  // refining at 320 px (BM_Flow 320 x 320: ~15 -> ~5 ms), and on the eval suite (4 motions,
+  // 320 and 960, bam, near_light) the fold depth and circumference errors stayed the same and the
+  // translation and rotation errors moved within the spread of other flow perturbations
+  // (issue 3). 320 reproduces refining at the DIS resolution.
+  int refinement_max_side_px = 160;
   // DIS patch size and stride (px at the working resolution).
   int patch_size_px = 8;
   int patch_stride_px = 4;

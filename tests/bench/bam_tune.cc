@@ -2,6 +2,7 @@
 // Xu et al.'s four motions, runs a pipeline and prints quick scores (tests/bench/quick_score.h).
 //   bam_tune CACHE_DIR [motions=1234] [sizes=320,960] [pipelines=bam,single-frame]
 //            [depth=near_light,paper] [frames=0] [verbose=0]
+//            [flow_side=PX] [refine_side=PX] [fixed_point=N] [sor=N]  (FlowOptions; default: its defaults)
 #include <cstdio>
 #include <filesystem>
 #include <map>
@@ -87,6 +88,14 @@ int main(int argc, char** argv) {
             bo.triangulate_depth = Arg(argc, argv, "tri", "1") == "1";
             bo.motion.refine_on_rays = Arg(argc, argv, "rayref", "1") == "1";
             bo.max_reference_flow_fraction = std::stod(Arg(argc, argv, "maxflow", "1.0"));
+            FlowOptions& fo = bo.flow;
+            fo.max_side_px = std::stoi(Arg(argc, argv, "flow_side", std::to_string(fo.max_side_px)));
+            fo.refinement_max_side_px =
+                std::stoi(Arg(argc, argv, "refine_side", std::to_string(fo.refinement_max_side_px)));
+            fo.refinement_fixed_point_iterations = std::stoi(
+                Arg(argc, argv, "fixed_point", std::to_string(fo.refinement_fixed_point_iterations)));
+            fo.refinement_sor_iterations =
+                std::stoi(Arg(argc, argv, "sor", std::to_string(fo.refinement_sor_iterations)));
             rec = MakeBamReconstructor(seq->camera, light, bo);
           }
           if (!rec.ok()) { std::fprintf(stderr, "%s\n", std::string(rec.status().message()).c_str()); return 1; }
