@@ -39,26 +39,79 @@ Eigen::Vector2d FlowAt(const cv::Mat& flow, const Eigen::Vector2d& p) {
   return out;
 }
 
-double DistanceToPolyline(const Eigen::Vector2d& p, const std::vector<Eigen::Vector2d>& line,
-                          int* nearest_vertex) {
-  double best = std::numeric_limits<double>::infinity();
+namespace {
+
+// The longest segment of a polyline (0 for fewer than two points).
+double LongestSegment(const std::vector<Eigen::Vector2d>& line) {
+  double longest_squared = 0.0;
+  for (size_t i = 0; i + 1 < line.size(); ++i)
+    longest_squared = std::max(longest_squared, (line[i + 1] - line[i]).squaredNorm());
+  return std::sqrt(longest_squared);
+}
+
+// DistanceToPolyline when the distance is at most max_distance_px (bit for bit, nearest vertex
+// included); otherwise some value above max_distance_px. `longest` is LongestSegment(line).
+// The registry and the correspondences ask this for every point of one contour against a whole
+// other contour, so it is kept sublinear where it can be while returning exactly what testing
+// every segment in order gives (the first segment at the smallest distance wins):
+// - Squared distances are compared; the square root is taken only for a candidate nearer than
+//   the best so far (sqrt is monotonic and correctly rounded, and a candidate replaces the best
+//   only when its rounded distance is strictly smaller).
+// - Every point of segments i .. i+k-1 lies within k * longest of vertex i along the line, so
+//   when vertex i is at least that much (plus a margin far above rounding) farther than the
+//   bound (the best so far, or max_distance_px), none of those segments can be strictly nearer
+//   than the bound: they are skipped.
+double BoundedDistanceToPolyline(const Eigen::Vector2d& p, const std::vector<Eigen::Vector2d>& line,
+                                 double longest, double max_distance_px, int* nearest_vertex) {
+  constexpr double kInf = std::numeric_limits<double>::infinity();
+  double best = kInf;
   int best_vertex = -1;
   if (line.size() == 1) {
     best = (p - line[0]).norm();
     best_vertex = 0;
   }
-  for (size_t i = 0; i + 1 < line.size(); ++i) {
+  // A distance equal to max_distance_px must still be found exactly: the bound sits just above.
+  double bound = max_distance_px < kInf ? max_distance_px * (1.0 + 1e-12) + 1e-9 : kInf;
+  double best_squared = kInf;
+  for (size_t i = 0; i + 1 < line.size();) {
+    const Eigen::Vector2d ap = p - line[i];
+    const double vertex_squared = ap.squaredNorm();
+    if (longest > 0.0 && bound < kInf) {
+      const double margin = 1e-9 * (1.0 + bound);
+      const double reach = bound + longest + margin;
+      if (vertex_squared > reach * reach) {
+        const double skip = std::floor((std::sqrt(vertex_squared) - bound - margin) / longest);
+        if (skip >= 1.0) {
+          i += static_cast<size_t>(std::min(skip, static_cast<double>(line.size())));
+          continue;
+        }
+      }
+    }
     const Eigen::Vector2d ab = line[i + 1] - line[i];
     const double len2 = ab.squaredNorm();
-    const double t = len2 > 0 ? std::clamp((p - line[i]).dot(ab) / len2, 0.0, 1.0) : 0.0;
-    const double d = (line[i] + t * ab - p).norm();
-    if (d < best) {
-      best = d;
-      best_vertex = static_cast<int>(t < 0.5 ? i : i + 1);
+    const double t = len2 > 0 ? std::clamp(ap.dot(ab) / len2, 0.0, 1.0) : 0.0;
+    const double d2 = (line[i] + t * ab - p).squaredNorm();
+    if (d2 < best_squared) {
+      const double d = std::sqrt(d2);
+      if (d < best) {
+        best = d;
+        best_squared = d2;
+        best_vertex = static_cast<int>(t < 0.5 ? i : i + 1);
+        bound = std::min(bound, best);
+      }
     }
+    ++i;
   }
   if (nearest_vertex) *nearest_vertex = best_vertex;
   return best;
+}
+
+}  // namespace
+
+double DistanceToPolyline(const Eigen::Vector2d& p, const std::vector<Eigen::Vector2d>& line,
+                          int* nearest_vertex) {
+  return BoundedDistanceToPolyline(p, line, LongestSegment(line),
+                                   std::numeric_limits<double>::infinity(), nearest_vertex);
 }
 
 bool ContourMatchCost(const std::vector<Eigen::Vector2d>& warped_reference,
@@ -70,6 +123,7 @@ bool ContourMatchCost(const std::vector<Eigen::Vector2d>& warped_reference,
   for (const auto& q : target) { lo = lo.cwiseMin(q); hi = hi.cwiseMax(q); }
   lo.array() -= overlap_distance_px;
   hi.array() += overlap_distance_px;
+  const double longest = LongestSegment(target);
   const int n = static_cast<int>(warped_reference.size());
   const int step = std::max(1, n / kMaxProbePoints);
   int probes = 0, overlapping = 0;
@@ -78,7 +132,8 @@ bool ContourMatchCost(const std::vector<Eigen::Vector2d>& warped_reference,
     ++probes;
     const auto& p = warped_reference[i];
     if ((p.array() < lo.array()).any() || (p.array() > hi.array()).any()) continue;
-    const double d = DistanceToPolyline(p, target);
+    // Only distances up to overlap_distance_px count, and those come out exact.
+    const double d = BoundedDistanceToPolyline(p, target, longest, overlap_distance_px, nullptr);
     if (d <= overlap_distance_px) { ++overlapping; sum += d; }
   }
   if (overlapping == 0) return false;

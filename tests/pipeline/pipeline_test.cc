@@ -1,6 +1,8 @@
 // Geometric stages (back-projection, brightness depth, flow, label registry, motion) on synthetic
 // geometry with known truth, and the assembled pipelines on rendered phantom sequences.
+#include <algorithm>
 #include <cmath>
+#include <limits>
 #include <random>
 #include <vector>
 
@@ -273,6 +275,53 @@ TEST(RegistryTest, TooFarIsNotAMatch) {
   // 12 px off with a zero flow: no match (threshold 4 px at 320 px), new label.
   const auto labels = registry.Assign(1, {Circle(c, 62)}, ConstantFlow({320, 320}, 0, 0), 320);
   EXPECT_THAT(labels, ::testing::ElementsAre(1));
+}
+
+// The distance and nearest vertex of DistanceToPolyline equal those of testing every segment in
+// order (the first segment at the smallest distance wins), on rings, arcs with uneven spacing,
+// repeated vertices and points near, on and far from the line.
+TEST(RegistryTest, DistanceToPolylineEqualsTheSegmentBySegmentMinimum) {
+  auto brute = [](const Eigen::Vector2d& p, const std::vector<Eigen::Vector2d>& line, int* vertex) {
+    double best = std::numeric_limits<double>::infinity();
+    *vertex = -1;
+    if (line.size() == 1) {
+      best = (p - line[0]).norm();
+      *vertex = 0;
+    }
+    for (size_t i = 0; i + 1 < line.size(); ++i) {
+      const Eigen::Vector2d ab = line[i + 1] - line[i];
+      const double len2 = ab.squaredNorm();
+      const double t = len2 > 0 ? std::clamp((p - line[i]).dot(ab) / len2, 0.0, 1.0) : 0.0;
+      const double d = (line[i] + t * ab - p).norm();
+      if (d < best) {
+        best = d;
+        *vertex = static_cast<int>(t < 0.5 ? i : i + 1);
+      }
+    }
+    return best;
+  };
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  for (int trial = 0; trial < 200; ++trial) {
+    const int n = 1 + static_cast<int>(unit(rng) * 300);
+    const Eigen::Vector2d centre(160 + 40 * unit(rng), 160 + 40 * unit(rng));
+    const double radius = 5 + 100 * unit(rng), arc = 2 * M_PI * (0.2 + unit(rng));
+    std::vector<Eigen::Vector2d> line;
+    for (int i = 0; i < n; ++i) {
+      const double a = arc * std::pow(static_cast<double>(i) / n, 0.5 + unit(rng));
+      line.emplace_back(centre + radius * Eigen::Vector2d(std::cos(a), std::sin(a)));
+      if (unit(rng) < 0.05) line.push_back(line.back());  // a repeated vertex
+    }
+    for (int k = 0; k < 50; ++k) {
+      Eigen::Vector2d p(320 * unit(rng), 320 * unit(rng));
+      if (k % 3 == 0) p = line[static_cast<size_t>(unit(rng) * line.size()) % line.size()];
+      if (k % 3 == 1) p += Eigen::Vector2d(unit(rng) - 0.5, unit(rng) - 0.5);
+      int expected_vertex = -2, vertex = -3;
+      const double expected = brute(p, line, &expected_vertex);
+      ASSERT_EQ(DistanceToPolyline(p, line, &vertex), expected) << "trial " << trial << " point " << k;
+      ASSERT_EQ(vertex, expected_vertex) << "trial " << trial << " point " << k;
+    }
+  }
 }
 
 // ---------------------------------------------------------------- EstimateMotion (Eq. 10-12)
