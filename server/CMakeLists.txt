@@ -33,5 +33,5 @@ target_link_libraries(haustra_server_lib
 add_executable(haustra-server main.cc)
 haustra_target_defaults(haustra-server)
 target_compile_definitions(haustra-server PRIVATE HAUSTRA_VERSION="${PROJECT_VERSION}")
-target_link_libraries(haustra-server PRIVATE haustra::server haustra::pipeline CLI11::CLI11)
+target_link_libraries(haustra-server PRIVATE haustra::server haustra::pipeline CLI11::CLI11 opencv_core)
 # --- end haustra_server ---------------------------------------------------------------------

@@ -48,6 +48,10 @@ absl::Status ServerConfig::Validate() const {
     return absl::InvalidArgumentError(
         absl::StrCat("worker_threads must be in [0, 256], got ", worker_threads));
   }
+  if (opencv_threads < 0 || opencv_threads > 256) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("opencv_threads must be in [0, 256], got ", opencv_threads));
+  }
   if (!(shutdown_grace_s >= 0.0)) {
     return absl::InvalidArgumentError(
         absl::StrCat("shutdown_grace_s must be >= 0, got ", shutdown_grace_s));

@@ -39,6 +39,13 @@ struct ServerConfig {
   Limits limits;
   // Worker threads that run the pipelines; 0 = one per hardware thread.
   int worker_threads = 0;
+  // Threads OpenCV may use inside one pipeline call (cv::setNumThreads, process-wide, applied
+  // once at start by main). 1 = each frame runs on its worker thread alone: the workers already
+  // keep every core busy with one frame each, and OpenCV's own pool on top of them
+  // oversubscribes the cores and wakes its threads for every parallel loop (the variational
+  // refinement runs dozens per frame), which made each frame about twice as slow under load
+  // (issue 4). 0 = OpenCV's default (one per core, for every call).
+  int opencv_threads = 1;
   // On SIGTERM: seconds to finish the frames in flight before remaining streams are cancelled.
   double shutdown_grace_s = 30.0;
   // spdlog level: trace, debug, info, warn, error, critical, off.

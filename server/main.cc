@@ -10,6 +10,7 @@
 #include <string>
 
 #include <CLI/CLI.hpp>
+#include <opencv2/core/utility.hpp>
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
 
@@ -77,6 +78,11 @@ int main(int argc, char** argv) {
   app.add_option("--workers", config.worker_threads, "pipeline worker threads (0: one per core)")
       ->envname("HAUSTRA_WORKERS")
       ->capture_default_str();
+  app.add_option("--opencv-threads", config.opencv_threads,
+                 "OpenCV threads inside one pipeline call (1: none besides the worker; 0: "
+                 "OpenCV's default, one per core)")
+      ->envname("HAUSTRA_OPENCV_THREADS")
+      ->capture_default_str();
   app.add_option("--shutdown-grace", config.shutdown_grace_s,
                  "seconds to finish frames in flight on SIGTERM")
       ->envname("HAUSTRA_SHUTDOWN_GRACE_S")
@@ -94,6 +100,8 @@ int main(int argc, char** argv) {
     return 2;
   }
   logger->set_level(spdlog::level::from_str(config.log_level));
+  // Process-wide, so here rather than in HaustraServer (several may live in one test process).
+  if (config.opencv_threads > 0) cv::setNumThreads(config.opencv_threads);
   logger->flush_on(spdlog::level::info);
 
   // Before any thread exists: SIGTERM / SIGINT are taken by sigwait below, SIGHUP by the
