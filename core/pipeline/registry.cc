@@ -72,6 +72,15 @@ double BoundedDistanceToPolyline(const Eigen::Vector2d& p, const std::vector<Eig
   }
   // A distance equal to max_distance_px must still be found exactly: the bound sits just above.
   double bound = max_distance_px < kInf ? max_distance_px * (1.0 + 1e-12) + 1e-9 : kInf;
+  // A vertex lies on the line, so the nearest of every 4th vertex bounds the distance from the
+  // start (the bound only prunes: best still comes from the scan in order).
+  constexpr size_t kSeedStride = 4;
+  if (line.size() >= 4 * kSeedStride) {
+    double nearest_squared = kInf;
+    for (size_t i = 0; i < line.size(); i += kSeedStride)
+      nearest_squared = std::min(nearest_squared, (p - line[i]).squaredNorm());
+    bound = std::min(bound, std::sqrt(nearest_squared) * (1.0 + 1e-12) + 1e-9);
+  }
   double best_squared = kInf;
   for (size_t i = 0; i + 1 < line.size();) {
     const Eigen::Vector2d ap = p - line[i];
