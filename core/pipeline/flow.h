@@ -33,8 +33,11 @@ struct FlowOptions {
   int gradient_descent_iterations = 16;
   // Variational refinement (Eq. 9): outer fixed-point iterations (0 = DIS only), inner SOR
   // iterations, smoothness weight alpha, gray-constancy weight delta, gradient-constancy weight
-  // gamma (OpenCV's names).
-  int refinement_fixed_point_iterations = 5;
+  // gamma (OpenCV's names). 3 outer iterations (OpenCV's presets use 5) cost ~0.7 ms less at
+  // 160 px, and the eval suite's errors matched those of 5 within their noise (320: mean
+  // translation 10.8 / rotation 13.0 % against 10.9 / 12.8 %; 960: 10.6 / 51.4 against
+  // 10.7 / 52.2 %; depth and circumference unchanged).
+  int refinement_fixed_point_iterations = 3;
   int refinement_sor_iterations = 5;
   float refinement_alpha = 20.0f;
   float refinement_delta = 5.0f;
