@@ -2,7 +2,8 @@
 // Xu et al.'s four motions, runs a pipeline and prints quick scores (tests/bench/quick_score.h).
 //   bam_tune CACHE_DIR [motions=1234] [sizes=320,960] [pipelines=bam,single-frame]
 //            [depth=near_light,paper] [frames=0] [verbose=0]
-//            [flow_side=PX] [refine_side=PX] [fixed_point=N] [sor=N]  (FlowOptions; default: its defaults)
+//            [flow_side=PX] [refine_side=PX] [fixed_point=N] [sor=N] [dis_iterations=N]
+//            [dis_stride=PX]  (FlowOptions; default: its defaults)
 #include <cstdio>
 #include <filesystem>
 #include <map>
@@ -96,6 +97,10 @@ int main(int argc, char** argv) {
                 Arg(argc, argv, "fixed_point", std::to_string(fo.refinement_fixed_point_iterations)));
             fo.refinement_sor_iterations =
                 std::stoi(Arg(argc, argv, "sor", std::to_string(fo.refinement_sor_iterations)));
+            fo.gradient_descent_iterations = std::stoi(
+                Arg(argc, argv, "dis_iterations", std::to_string(fo.gradient_descent_iterations)));
+            fo.patch_stride_px =
+                std::stoi(Arg(argc, argv, "dis_stride", std::to_string(fo.patch_stride_px)));
             rec = MakeBamReconstructor(seq->camera, light, bo);
           }
           if (!rec.ok()) { std::fprintf(stderr, "%s\n", std::string(rec.status().message()).c_str()); return 1; }
