@@ -2,6 +2,8 @@
 // Xu et al.'s four motions, runs a pipeline and prints quick scores (tests/bench/quick_score.h).
 //   bam_tune CACHE_DIR [motions=1234] [sizes=320,960] [pipelines=bam,single-frame]
 //            [depth=near_light,paper] [frames=0] [verbose=0]
+//            [flow_side=PX] [refine_side=PX] [fixed_point=N] [sor=N] [dis_iterations=N]
+//            [dis_stride=PX]  (FlowOptions; default: its defaults)
 #include <cstdio>
 #include <filesystem>
 #include <map>
@@ -91,6 +93,18 @@ int main(int argc, char** argv) {
             bo.epipolar_grid_fraction = std::stod(Arg(argc, argv, "grid", std::to_string(bo.epipolar_grid_fraction)));
             bo.epipolar.ransac_threshold = std::stod(Arg(argc, argv, "epithr", std::to_string(bo.epipolar.ransac_threshold)));
             bo.pose_smoothing_frames = std::stoi(Arg(argc, argv, "smooth", std::to_string(bo.pose_smoothing_frames)));
+            FlowOptions& fo = bo.flow;
+            fo.max_side_px = std::stoi(Arg(argc, argv, "flow_side", std::to_string(fo.max_side_px)));
+            fo.refinement_max_side_px =
+                std::stoi(Arg(argc, argv, "refine_side", std::to_string(fo.refinement_max_side_px)));
+            fo.refinement_fixed_point_iterations = std::stoi(
+                Arg(argc, argv, "fixed_point", std::to_string(fo.refinement_fixed_point_iterations)));
+            fo.refinement_sor_iterations =
+                std::stoi(Arg(argc, argv, "sor", std::to_string(fo.refinement_sor_iterations)));
+            fo.gradient_descent_iterations = std::stoi(
+                Arg(argc, argv, "dis_iterations", std::to_string(fo.gradient_descent_iterations)));
+            fo.patch_stride_px =
+                std::stoi(Arg(argc, argv, "dis_stride", std::to_string(fo.patch_stride_px)));
             rec = MakeBamReconstructor(seq->camera, light, bo);
           }
           if (!rec.ok()) { std::fprintf(stderr, "%s\n", std::string(rec.status().message()).c_str()); return 1; }
