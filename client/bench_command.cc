@@ -22,6 +22,11 @@ void AddBenchCommand(CLI::App& app) {
   cmd->add_option("--height", args->height_px, "rendered phantom height, px")
       ->capture_default_str();
   cmd->add_option("--pipeline", args->pipeline, "pipeline name (default: the server's)");
+  cmd->add_option("--phase", args->phase,
+                  "session start times: spread (evenly over one frame interval, as independent "
+                  "capsules) or aligned (all at once: bursts of N frames, the worst case)")
+      ->capture_default_str()
+      ->check(CLI::IsMember({"spread", "aligned"}));
   client::AddClientSecurityFlags(*cmd, &args->security);
   cmd->callback([args] {
     const int rc = client::RunBench(*args);

@@ -111,6 +111,9 @@ int RunBench(const BenchArgs& args) {
   options.fps = args.fps;
   for (int s = 0; s < args.sessions; ++s) {
     threads.emplace_back([&, s] {
+      if (args.phase == "spread" && args.fps > 0.0) {
+        std::this_thread::sleep_for(std::chrono::duration<double>(s / (args.sessions * args.fps)));
+      }
       results[s] = StreamSession(
           stub.get(), *config, frames,
           [&](int i) -> absl::StatusOr<EncodedFrame> { return encoded[i]; }, options);
@@ -141,10 +144,10 @@ int RunBench(const BenchArgs& args) {
     }
     missing += std::count(seen.begin(), seen.end(), false);
   }
-  std::printf("bench: %d sessions x %d frames (%d x %d) at %s via %s\n", args.sessions, frames,
-              seq->camera.width_px(), seq->camera.height_px(),
+  std::printf("bench: %d sessions x %d frames (%d x %d) at %s, %s starts, via %s\n",
+              args.sessions, frames, seq->camera.width_px(), seq->camera.height_px(),
               args.fps > 0 ? absl::StrCat(args.fps, " fps").c_str() : "full speed",
-              args.server.c_str());
+              args.phase.c_str(), args.server.c_str());
   std::printf("latency ms: p50 %.1f  p95 %.1f  p99 %.1f  max %.1f\n", Percentile(latencies, 50),
               Percentile(latencies, 95), Percentile(latencies, 99),
               latencies.empty() ? 0.0 : *std::max_element(latencies.begin(), latencies.end()));
@@ -155,9 +158,10 @@ int RunBench(const BenchArgs& args) {
   std::printf("\nthroughput: %.1f frames/s over %.1f s\n", elapsed_s > 0 ? updates / elapsed_s : 0.0,
               elapsed_s);
   const bool ok = failed == 0 && missing == 0 && stream_errors == 0;
-  std::printf("bench %s: sessions=%d fps=%g frames=%d updates=%lld p50_ms=%.1f p95_ms=%.1f "
-              "p99_ms=%.1f frames_per_s=%.1f failed=%lld missing=%lld stream_errors=%lld\n",
-              ok ? "OK" : "FAILED", args.sessions, args.fps, frames,
+  std::printf("bench %s: sessions=%d fps=%g frames=%d phase=%s updates=%lld p50_ms=%.1f "
+              "p95_ms=%.1f p99_ms=%.1f frames_per_s=%.1f failed=%lld missing=%lld "
+              "stream_errors=%lld\n",
+              ok ? "OK" : "FAILED", args.sessions, args.fps, frames, args.phase.c_str(),
               static_cast<long long>(updates), Percentile(latencies, 50),
               Percentile(latencies, 95), Percentile(latencies, 99),
               elapsed_s > 0 ? updates / elapsed_s : 0.0, static_cast<long long>(failed),

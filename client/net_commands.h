@@ -31,6 +31,10 @@ struct BenchArgs {
   int width_px = 320;       // of the rendered phantom
   int height_px = 320;
   std::string pipeline;
+  // Session start times: "spread" = evenly over one frame interval (session s starts s / (N fps)
+  // seconds in), as independent capsules are; "aligned" = all at once, so every session's frame
+  // arrives in the same instant (the worst case: bursts of N frames).
+  std::string phase = "spread";
   ClientSecurityOptions security;
 };
 

@@ -48,6 +48,10 @@ absl::Status ServerConfig::Validate() const {
     return absl::InvalidArgumentError(
         absl::StrCat("worker_threads must be in [0, 256], got ", worker_threads));
   }
+  if (malloc_retain_mib < 0 || malloc_retain_mib > 4096) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("malloc_retain_mib must be in [0, 4096], got ", malloc_retain_mib));
+  }
   if (opencv_threads < 0 || opencv_threads > 256) {
     return absl::InvalidArgumentError(
         absl::StrCat("opencv_threads must be in [0, 256], got ", opencv_threads));

@@ -46,6 +46,12 @@ struct ServerConfig {
   // refinement runs dozens per frame), which made each frame about twice as slow under load
   // (issue 4). 0 = OpenCV's default (one per core, for every call).
   int opencv_threads = 1;
+  // Freed heap memory glibc keeps for reuse instead of handing it back to the kernel (mallopt
+  // M_TRIM_THRESHOLD and M_MMAP_THRESHOLD, process-wide, applied once at start by main), in MiB.
+  // The pipelines allocate and free image-sized buffers every frame; returned to the kernel,
+  // they page-fault back in on the next frame, which in this VM cost more than the computation
+  // (issue 4). 0 = glibc's defaults.
+  int malloc_retain_mib = 64;
   // On SIGTERM: seconds to finish the frames in flight before remaining streams are cancelled.
   double shutdown_grace_s = 30.0;
   // spdlog level: trace, debug, info, warn, error, critical, off.

@@ -1,9 +1,11 @@
 // haustra-server: the reconstruction service. Configuration from flags and HAUSTRA_*
 // environment variables (flags win), validated once; SIGTERM / SIGINT drain and stop.
 #include <csignal>
+#include <malloc.h>
 #include <pthread.h>
 #include <signal.h>
 
+#include <algorithm>
 #include <cstdio>
 #include <iostream>
 #include <memory>
@@ -83,6 +85,11 @@ int main(int argc, char** argv) {
                  "OpenCV's default, one per core)")
       ->envname("HAUSTRA_OPENCV_THREADS")
       ->capture_default_str();
+  app.add_option("--malloc-retain-mib", config.malloc_retain_mib,
+                 "MiB of freed heap the allocator keeps for reuse rather than returning to the "
+                 "kernel (0: glibc's default)")
+      ->envname("HAUSTRA_MALLOC_RETAIN_MIB")
+      ->capture_default_str();
   app.add_option("--shutdown-grace", config.shutdown_grace_s,
                  "seconds to finish frames in flight on SIGTERM")
       ->envname("HAUSTRA_SHUTDOWN_GRACE_S")
@@ -102,6 +109,11 @@ int main(int argc, char** argv) {
   logger->set_level(spdlog::level::from_str(config.log_level));
   // Process-wide, so here rather than in HaustraServer (several may live in one test process).
   if (config.opencv_threads > 0) cv::setNumThreads(config.opencv_threads);
+  if (config.malloc_retain_mib > 0) {
+    const int bytes = config.malloc_retain_mib * 1024 * 1024;
+    mallopt(M_MMAP_THRESHOLD, std::min(bytes, 32 * 1024 * 1024));  // glibc's upper bound
+    mallopt(M_TRIM_THRESHOLD, bytes);
+  }
   logger->flush_on(spdlog::level::info);
 
   // Before any thread exists: SIGTERM / SIGINT are taken by sigwait below, SIGHUP by the

@@ -4,6 +4,8 @@
   --case replay  `haustra health`, `haustra replay` vs `haustra eval` on the same sequence
   --case reflection  server reflection (grpc.reflection.v1alpha) lists the services and serves
                  haustra.proto's descriptor, so that grpcurl-like tools work without the .proto
+  --case bench    `haustra bench` with 3 sessions on a small phantom: every update arrives, the
+                 summary line says so, and a sequence it cannot read is an error
   --case reconnect  `haustra replay` through a TCP relay that cuts every connection once, mid
                  stream: the replay resumes the session and gives the same files as without
 Each case renders a small phantom with `haustra synth` and stops the server with SIGTERM
@@ -298,9 +300,32 @@ def case_reflection(args, tmp):
         fail("an unknown symbol should give a NOT_FOUND error response")
 
 
+def case_bench(args, tmp):
+    seq = os.path.join(tmp, "phantom")
+    synth(args.haustra, seq, 5)
+    server = Server(args.server)
+    out = run([args.haustra, "bench", "--server", server.address, "--sessions", "3", "--fps", "20",
+               "--frames", "5", "--sequence", seq])
+    bad = run([args.haustra, "bench", "--server", server.address, "--sequence",
+               os.path.join(tmp, "no-such-sequence")])
+    server.stop()
+    if out.returncode != 0:
+        fail(f"haustra bench failed ({out.returncode}):\n{out.stdout}\n{out.stderr}")
+    last = out.stdout.strip().splitlines()[-1]
+    fields = dict(f.split("=", 1) for f in last.split()[2:])
+    if not last.startswith("bench OK:") or fields.get("updates") != "15" or \
+            fields.get("missing") != "0" or fields.get("failed") != "0" or \
+            fields.get("phase") != "spread":
+        fail("unexpected bench summary: " + last)
+    if float(fields["p99_ms"]) <= 0.0 or float(fields["p50_ms"]) > float(fields["p99_ms"]):
+        fail("bench percentiles are not ordered: " + last)
+    if bad.returncode == 0:
+        fail("bench on a missing sequence must fail")
+
+
 def main():
     parser = argparse.ArgumentParser()
-    parser.add_argument("--case", choices=["sdk", "replay", "reconnect", "reflection"], required=True)
+    parser.add_argument("--case", choices=["sdk", "replay", "reconnect", "reflection", "bench"], required=True)
     parser.add_argument("--server", required=True)
     parser.add_argument("--haustra", required=True)
     parser.add_argument("--stubs", required=True)
@@ -308,7 +333,7 @@ def main():
     args = parser.parse_args()
     with tempfile.TemporaryDirectory(prefix="haustra-cli-test-") as tmp:
         {"sdk": case_sdk, "replay": case_replay, "reconnect": case_reconnect,
-         "reflection": case_reflection}[args.case](args, tmp)
+         "reflection": case_reflection, "bench": case_bench}[args.case](args, tmp)
     print("PASS")
 
 

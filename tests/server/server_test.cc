@@ -885,6 +885,14 @@ TEST(ConfigTest, DefaultsAreValidAndBadValuesAreNamed) {
   config = ServerConfig();
   config.limits.idle_timeout_s = 0;
   EXPECT_FALSE(config.Validate().ok());
+  config = ServerConfig();
+  config.opencv_threads = -1;
+  EXPECT_THAT(std::string(config.Validate().message()), HasSubstr("opencv_threads"));
+  config = ServerConfig();
+  config.malloc_retain_mib = -1;
+  EXPECT_THAT(std::string(config.Validate().message()), HasSubstr("malloc_retain_mib"));
+  config.malloc_retain_mib = 0;  // glibc's defaults
+  EXPECT_TRUE(config.Validate().ok());
 }
 
 TEST(ConvertTest, FrameResultRoundTripsExactly) {
