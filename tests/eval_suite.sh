@@ -20,6 +20,16 @@ PIPELINES="${PIPELINES:-bam single-frame}"
 DEPTHS="${DEPTHS:-near_light paper}"
 [[ -x "$HAUSTRA" ]] || { echo "build the haustra target first: cmake --build $BUILD --target haustra bam_tune" >&2; exit 1; }
 mkdir -p "$OUT/sequences"
+# Cached renders are reused only if the renderer is the one that made them: a cache from an
+# older core/synth silently scores the pipeline on other images (its stamp is the last commit of
+# core/synth, plus "+dirty" when core/synth has uncommitted changes).
+stamp="$(git -C "$ROOT" log -1 --format=%H -- core/synth 2>/dev/null || echo unknown)"
+if [[ -n "$(git -C "$ROOT" status --porcelain -- core/synth 2>/dev/null)" ]]; then stamp="$stamp+dirty"; fi
+if [[ "$(cat "$OUT/sequences/.renderer" 2>/dev/null)" != "$stamp" || "$stamp" == *dirty ]]; then
+  rm -rf "$OUT/sequences"
+  mkdir -p "$OUT/sequences"
+  echo "$stamp" > "$OUT/sequences/.renderer"
+fi
 
 # Render missing sequences (bam_tune renders and caches; its pipelines=none does no run).
 for size in $SIZES; do

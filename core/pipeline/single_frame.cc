@@ -164,6 +164,12 @@ class SingleFrameReconstructor : public Reconstructor {
           RegisteredFold f = FuseFold(c.label, {o}, FusionOptions{});
           if (f.points_world_mm.size() >= 3) model_.folds.push_back(std::move(f));
         }
+        // The same doubled-ring test as the bam model (one observation each: no residual, so
+        // closed rings win over open ones), so that the baseline is not penalised for an edge
+        // found twice on one fold's flank.
+        model_.folds = DropDoubledRings(std::move(model_.folds),
+                                        std::vector<double>(model_.folds.size(), 0.0),
+                                        FusionOptions{}.max_duplicate_distance_fraction);
       } else {
         r.reference_index = *reference_;
         r.message = "single-frame: no motion";
