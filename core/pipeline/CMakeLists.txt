@@ -6,6 +6,7 @@ add_library(haustra_pipeline
   flow.cc
   registry.cc
   motion.cc
+  tracks.cc
   bam.cc
   single_frame.cc
 )

@@ -245,6 +245,8 @@ absl::Status BamOptions::Validate() const {
   if (auto s = motion.Validate(); !s.ok()) return s;
   if (auto s = fusion.Validate(); !s.ok()) return s;
   if (auto s = epipolar.Validate(); !s.ok()) return s;
+  if (auto s = tracks.Validate(); !s.ok()) return s;
+  if (auto s = track_epipolar.Validate(); !s.ok()) return s;
   if (!(epipolar_grid_fraction > 0.0)) return absl::InvalidArgumentError("epipolar_grid_fraction must be > 0");
   if (!(min_triangulation_weight > 0.0)) return absl::InvalidArgumentError("min_triangulation_weight must be > 0");
   if (!(min_triangulation_parallax_rad >= 0.0)) return absl::InvalidArgumentError("min_triangulation_parallax_rad < 0");
@@ -278,6 +280,7 @@ class BamReconstructor : public Reconstructor {
         options_(std::move(options)),
         valid_mask_(camera.ValidMask()),
         registry_(options_.registry),
+        tracks_(options_.tracks),
         rng_(static_cast<std::mt19937::result_type>(options_.seed)) {
     const double step = std::max(2.0, options_.epipolar_grid_fraction * std::min(camera.width_px(), camera.height_px()));
     for (double y = step / 2; y < camera.height_px(); y += step) {
@@ -299,12 +302,17 @@ class BamReconstructor : public Reconstructor {
  private:
   void MakeReference(const FrameFolds& folds, FrameResult* r);
   void Record(const FrameResult& r, const Eigen::Vector3d& lumen_ray);
+  // Omega from the feature tracks (BamOptions::use_track_motion), the length of its translation
+  // from the contour correspondences q (reference) <-> p (target).
+  absl::StatusOr<MotionEstimate> TrackMotion(const Points3d& q, const Points3d& p,
+                                             const absl::StatusOr<MotionEstimate>& start) const;
 
   Camera camera_;
   LightCalibration light_;
   BamOptions options_;
   cv::Mat valid_mask_;
   LabelRegistry registry_;
+  FeatureTracks tracks_;
   std::mt19937 rng_;
   std::optional<int64_t> last_index_;
 
@@ -403,6 +411,94 @@ Eigen::Isometry3d BamReconstructor::SmoothedPose(double t_s) const {
   return MakeIsometry(value.head<3>(), value.tail<3>());
 }
 
+absl::StatusOr<MotionEstimate> BamReconstructor::TrackMotion(const Points3d& q, const Points3d& p,
+                                                             const absl::StatusOr<MotionEstimate>& start) const {
+  Points3d ref_rays, target_rays;
+  tracks_.Rays(camera_, &ref_rays, &target_rays);
+  if (static_cast<int>(ref_rays.size()) < options_.track_epipolar.min_points)
+    return absl::FailedPreconditionError("too few feature tracks");
+  if (static_cast<int>(q.size()) < options_.motion.min_correspondences)
+    return absl::FailedPreconditionError("too few correspondences for the translation");
+  // Candidates (unit translation): the 3D-3D Omega refined on the tracks, the tracks' own
+  // RANSAC model; the one with the least MSAC cost of the tracks' epipolar errors wins.
+  std::vector<Eigen::Isometry3d> candidates;
+  if (options_.track_refine_3d3d && start.ok())
+    candidates.push_back(RefineEpipolarMotion(ref_rays, target_rays, start->ref_from_target, options_.track_epipolar));
+  if (options_.track_ransac) {
+    if (auto epi = EstimateEpipolarMotion(ref_rays, target_rays, options_.track_epipolar); epi.ok())
+      candidates.push_back(epi->ref_from_target_unit);
+  }
+  if (candidates.empty()) return absl::FailedPreconditionError("no motion from the feature tracks");
+  const double thr2 = options_.track_epipolar.refine_inlier_rad * options_.track_epipolar.refine_inlier_rad;
+  double best_cost = std::numeric_limits<double>::infinity();
+  Eigen::Isometry3d best = Eigen::Isometry3d::Identity();
+  int inliers = 0;
+  for (const auto& c : candidates) {
+    double cost = 0.0;
+    int in = 0;
+    for (size_t i = 0; i < ref_rays.size(); ++i) {
+      const double e = EpipolarAngleError(ref_rays[i], target_rays[i], c);
+      if (e * e < thr2) ++in;
+      cost += std::min(e * e, thr2);
+    }
+    if (cost < best_cost) { best_cost = cost; best = c; inliers = in; }
+  }
+  const Eigen::Matrix3d rotation = best.linear();
+  std::optional<Eigen::Vector3d> direction;
+  if (options_.track_translation_direction) direction = best.translation().normalized();
+  // Translation from the brightness depth under this rotation: residuals d_i = q_i - R p_i; a
+  // median start, inliers within the 3D-3D threshold, their mean.
+  const size_t n = q.size();
+  std::vector<Eigen::Vector3d> d(n);
+  std::vector<double> depths(n);
+  for (size_t i = 0; i < n; ++i) {
+    d[i] = q[i] - rotation * p[i];
+    depths[i] = q[i].norm();
+  }
+  const double threshold = options_.motion.inlier_fraction_of_depth * Median(depths);
+  Eigen::Vector3d t = Eigen::Vector3d::Zero();
+  if (direction) {
+    std::vector<double> s(n);
+    for (size_t i = 0; i < n; ++i) s[i] = direction->dot(d[i]);
+    t = Median(s) * *direction;
+  } else {
+    for (int k = 0; k < 3; ++k) {
+      std::vector<double> c(n);
+      for (size_t i = 0; i < n; ++i) c[i] = d[i][k];
+      t[k] = Median(c);
+    }
+  }
+  double sum2 = 0.0;
+  int used = 0;
+  for (int round = 0; round < 3; ++round) {
+    Eigen::Vector3d acc = Eigen::Vector3d::Zero();
+    double along = 0.0;
+    used = 0;
+    sum2 = 0.0;
+    for (size_t i = 0; i < n; ++i) {
+      const double r2 = (d[i] - t).squaredNorm();
+      if (r2 > threshold * threshold) continue;
+      acc += d[i];
+      if (direction) along += direction->dot(d[i]);
+      sum2 += r2;
+      ++used;
+    }
+    if (used < options_.motion.min_correspondences) break;
+    t = direction ? (along / used) * *direction : Eigen::Vector3d(acc / used);
+  }
+  if (used < options_.motion.min_correspondences)
+    return absl::FailedPreconditionError("too few inliers for the translation");
+  MotionEstimate m;
+  m.ref_from_target.linear() = rotation;
+  m.ref_from_target.translation() = t;
+  m.inliers = inliers;
+  m.correspondences = static_cast<int>(ref_rays.size());
+  double all2 = 0.0;
+  for (size_t i = 0; i < n; ++i) all2 += (d[i] - t).squaredNorm();
+  m.rms_residual = std::sqrt(all2 / n);
+  return m;
+}
+
 void BamReconstructor::MakeReference(const FrameFolds& folds, FrameResult* r) {
   // The previous reference's triangulated rings are final.
   for (auto& [label, o] : RefinedObservations()) refined_[label].push_back(std::move(o));
@@ -418,6 +514,7 @@ void BamReconstructor::MakeReference(const FrameFolds& folds, FrameResult* r) {
   }
   reference_lumen_ray_ = folds.lumen_ray;
   reference_gray_ = folds.gray.clone();
+  if (options_.use_track_motion) tracks_.Reset(reference_gray_, valid_mask_);
   reference_lumen_px_ = folds.lumen.centre_px;
   reference_index_ = r->index;
   world_from_ref_ = r->world_from_frame;
@@ -451,6 +548,11 @@ absl::StatusOr<FrameResult> BamReconstructor::ProcessFrame(const FrameInput& fra
   auto folds = ReconstructFrameFolds(frame.image, camera_, valid_mask_, light_, options_.frame);
   if (!folds.ok()) return folds.status();
   last_index_ = frame.index;
+  if (options_.use_track_motion && has_reference_ && !folds->gray.empty()) {
+    const auto t_track = Clock::now();
+    tracks_.Track(folds->gray);  // every frame, so that each step stays small
+    folds->timings.push_back({"tracks", MsSince(t_track)});
+  }
 
   FrameResult r = FrameResultHeader(frame, *folds, light_);
   r.reference_index = reference_index_;
@@ -511,7 +613,14 @@ absl::StatusOr<FrameResult> BamReconstructor::ProcessFrame(const FrameInput& fra
   struct ContourRay { int label; int point; Eigen::Vector3d ref_ray, target_ray; };
   std::vector<ContourRay> contour_rays;
   bool epipolar_used = false;
-  if (options_.use_epipolar_motion) {
+  bool tracks_used = false;
+  if (options_.use_track_motion) {
+    auto m = TrackMotion(q, p, motion);
+    if (m.ok()) {
+      motion = *m;
+      tracks_used = true;
+    }
+  } else if (options_.use_epipolar_motion) {
     Points3d ref_rays, target_rays;
     for (const auto& [label, ref] : reference_folds_) {
       for (size_t i = 0; i < ref.points_px.size(); ++i) {
@@ -585,7 +694,10 @@ absl::StatusOr<FrameResult> BamReconstructor::ProcessFrame(const FrameInput& fra
   }
   r.status = FrameStatus::kOk;
   r.message = absl::StrCat(common, " of ", reference_folds_.size(), " reference folds in common",
-                           epipolar_used ? ", epipolar motion" : ", 3D-3D motion");
+                           tracks_used     ? ", track motion"
+                           : epipolar_used ? ", epipolar motion"
+                                           : ", 3D-3D motion",
+                           options_.use_track_motion ? absl::StrCat(", ", tracks_.size(), " tracks") : "");
 
   const double common_fraction =
       reference_folds_.empty() ? 0.0 : static_cast<double>(common) / reference_folds_.size();

@@ -25,6 +25,7 @@
 #include "core/pipeline/flow.h"
 #include "core/pipeline/motion.h"
 #include "core/pipeline/reconstructor.h"
+#include "core/pipeline/tracks.h"
 #include "core/pipeline/registry.h"
 #include "core/pipeline/single_frame.h"
 
@@ -110,6 +111,37 @@ struct BamOptions {
   // Grid of flow samples (besides the contour points) for the epipolar geometry: spacing as a
   // fraction of min(width, height).
   double epipolar_grid_fraction = 0.03;
+  // Motion from sparse feature tracks (FeatureTracks: corners of the reference carried frame to
+  // frame by Lucas-Kanade on the shading-normalised image, each step a small baseline, then
+  // re-registered on the reference): the rotation and the direction of the translation from the
+  // tracks' epipolar geometry (see track_refine_3d3d / track_ransac), the length of the
+  // translation from the brightness depth (the 3D-3D contour correspondences of Eq. 10 under
+  // that rotation: robust mean of q - R p along the direction). The 3D-3D Omega alone is the
+  // fallback (too few tracks or correspondences). Overrides use_epipolar_motion. On the phantom
+  // (near_light, m1-m4) it lowers the rotation error at 320 x 320 from 28/8/9/11 % to
+  // 22/8/2/11 % and at 960 x 720 from 36/76/25/91 % to 5/62/2/91 %, for ~4.5 ms per frame at
+  // 320 x 320 (one thread).
+  bool use_track_motion = true;
+  TrackOptions tracks;
+  // The tracks' epipolar geometry on unit rays: the LM refinement (refine_iterations,
+  // refine_inlier_rad) and, with track_ransac, the RANSAC (ransac_max_iterations).
+  EpipolarOptions track_epipolar = [] {
+    EpipolarOptions o;
+    o.refine_iterations = 10;
+    o.ransac_max_iterations = 25;
+    return o;
+  }();
+  // true: the translation along the tracks' epipolar direction (only its length from the
+  // brightness depth); false: the whole translation from the brightness depth under the tracks'
+  // rotation.
+  bool track_translation_direction = true;
+  // Candidate models of the tracks: the 3D-3D Omega refined on the tracks' angular epipolar
+  // error (RefineEpipolarMotion; cheap, ~1 ms), and the tracks' own RANSAC model
+  // (EstimateEpipolarMotion; ~7 ms more at 320 x 320 for 25 iterations: better at 960 x 720 on
+  // m2 / m4, 15 / 28 % instead of 62 / 91 %, mixed at 320 x 320). The candidate with the least
+  // MSAC cost of the tracks' epipolar errors (threshold track_epipolar.refine_inlier_rad) wins.
+  bool track_refine_3d3d = true;
+  bool track_ransac = false;
   // Depth optimisation from motion (Sec. 3): each reference contour point's distance is also
   // triangulated from every registered target (flow rays, estimated pose); the registered model
   // of a reference's fold uses the parallax-weighted median of these distances where their

@@ -191,6 +191,7 @@ absl::Status EpipolarOptions::Validate() const {
   if (!(min_median_parallax_rad >= 0.0)) return absl::InvalidArgumentError("min_median_parallax_rad < 0");
   if (!(min_ray_z > 0.0 && min_ray_z < 1.0)) return absl::InvalidArgumentError("min_ray_z must be in (0, 1)");
   if (min_points < 5) return absl::InvalidArgumentError("min_points must be >= 5");
+  if (ransac_max_iterations < 1) return absl::InvalidArgumentError("ransac_max_iterations must be >= 1");
   if (refine_iterations < 0) return absl::InvalidArgumentError("refine_iterations must be >= 0");
   if (!(refine_inlier_rad > 0.0)) return absl::InvalidArgumentError("refine_inlier_rad must be > 0");
   return absl::OkStatus();
@@ -288,6 +289,14 @@ Eigen::Isometry3d RefineEpipolar(const Points3d& ref_rays, const Points3d& targe
 
 }  // namespace
 
+Eigen::Isometry3d RefineEpipolarMotion(const Points3d& ref_rays, const Points3d& target_rays,
+                                       const Eigen::Isometry3d& start, const EpipolarOptions& options) {
+  Eigen::Isometry3d unit = start;
+  if (unit.translation().norm() < 1e-12) unit.translation() = Eigen::Vector3d::UnitZ();
+  unit.translation().normalize();
+  return RefineEpipolar(ref_rays, target_rays, unit, options);
+}
+
 double TriangulateAlongReferenceRay(const Eigen::Vector3d& a, const Eigen::Vector3d& b_target,
                                     const Eigen::Isometry3d& ref_from_target, double* parallax_rad) {
   const Eigen::Vector3d b = ref_from_target.linear() * b_target;
@@ -323,7 +332,8 @@ absl::StatusOr<EpipolarMotion> EstimateEpipolarMotion(const Points3d& ref_rays,
   cv::Mat mask;
   // OpenCV's RANSAC here seeds its own local generator (not cv::theRNG): deterministic.
   const cv::Mat e = cv::findEssentialMat(p1, p2, cv::Mat::eye(3, 3, CV_64F), cv::RANSAC,
-                                         options.confidence, options.ransac_threshold, mask);
+                                         options.confidence, options.ransac_threshold,
+                                         options.ransac_max_iterations, mask);
   if (e.rows != 3 || e.cols != 3) return absl::FailedPreconditionError("no essential matrix");
   cv::Mat r, t;
   const int good = cv::recoverPose(e, p1, p2, cv::Mat::eye(3, 3, CV_64F), r, t, mask);

@@ -101,6 +101,9 @@ struct EpipolarOptions {
   // RANSAC threshold on the normalised image plane (tan units; 0.003 ~ 0.35 px at f = 117 px).
   double ransac_threshold = 0.003;
   double confidence = 0.999;
+  // Cap on the RANSAC iterations (cv::findEssentialMat's maxIters; it stops earlier once the
+  // confidence is reached).
+  int ransac_max_iterations = 1000;
   // Below this median parallax (radians, after removing the rotation) the translation direction
   // is undefined: no epipolar motion.
   double min_median_parallax_rad = 0.004;
@@ -137,6 +140,12 @@ double EpipolarAngleError(const Eigen::Vector3d& a_ref, const Eigen::Vector3d& b
 absl::StatusOr<EpipolarMotion> EstimateEpipolarMotion(const Points3d& ref_rays,
                                                       const Points3d& target_rays,
                                                       const EpipolarOptions& options);
+
+// The refinement of EstimateEpipolarMotion alone (no RANSAC): Levenberg-Marquardt on the angular
+// epipolar error of the rays within options.refine_inlier_rad of the start pose (|t| irrelevant;
+// the result has |t| = 1). Returns the start (normalised) when too few rays qualify.
+Eigen::Isometry3d RefineEpipolarMotion(const Points3d& ref_rays, const Points3d& target_rays,
+                                       const Eigen::Isometry3d& start, const EpipolarOptions& options);
 
 // Distance along the reference ray a of the point seen along the target ray b (target camera
 // coordinates), by the midpoint of the closest approach; parallax: the angle between the two

@@ -91,6 +91,24 @@ int main(int argc, char** argv) {
             bo.epipolar_grid_fraction = std::stod(Arg(argc, argv, "grid", std::to_string(bo.epipolar_grid_fraction)));
             bo.epipolar.ransac_threshold = std::stod(Arg(argc, argv, "epithr", std::to_string(bo.epipolar.ransac_threshold)));
             bo.pose_smoothing_frames = std::stoi(Arg(argc, argv, "smooth", std::to_string(bo.pose_smoothing_frames)));
+            auto num = [&](const char* key, double def) { return std::stod(Arg(argc, argv, key, std::to_string(def))); };
+            bo.use_track_motion = num("trk", bo.use_track_motion) != 0;
+            bo.track_translation_direction = num("trkdir", bo.track_translation_direction) != 0;
+            bo.tracks.max_features = static_cast<int>(num("trkn", bo.tracks.max_features));
+            bo.tracks.quality_level = num("trkq", bo.tracks.quality_level);
+            bo.tracks.min_distance_fraction = num("trkmd", bo.tracks.min_distance_fraction);
+            bo.tracks.window_fraction = num("trkwin", bo.tracks.window_fraction);
+            bo.tracks.pyramid_levels = static_cast<int>(num("trklev", bo.tracks.pyramid_levels));
+            bo.tracks.max_forward_backward_px = num("trkfb", bo.tracks.max_forward_backward_px);
+            bo.tracks.reference_refine_levels = static_cast<int>(num("trkrr", bo.tracks.reference_refine_levels));
+            bo.tracks.shading_sigma_fraction = num("trksh", bo.tracks.shading_sigma_fraction);
+            bo.track_refine_3d3d = num("trk3", bo.track_refine_3d3d) != 0;
+            bo.track_ransac = num("trkrs", bo.track_ransac) != 0;
+            bo.track_epipolar.ransac_threshold = num("trkthr", bo.track_epipolar.ransac_threshold);
+            bo.track_epipolar.ransac_max_iterations = static_cast<int>(num("trkit", bo.track_epipolar.ransac_max_iterations));
+            bo.track_epipolar.refine_iterations = static_cast<int>(num("trkref", bo.track_epipolar.refine_iterations));
+            bo.track_epipolar.refine_inlier_rad = num("trkrin", bo.track_epipolar.refine_inlier_rad);
+            bo.track_epipolar.min_median_parallax_rad = num("trkpar", bo.track_epipolar.min_median_parallax_rad);
             rec = MakeBamReconstructor(seq->camera, light, bo);
           }
           if (!rec.ok()) { std::fprintf(stderr, "%s\n", std::string(rec.status().message()).c_str()); return 1; }

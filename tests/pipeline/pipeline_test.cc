@@ -15,6 +15,7 @@
 #include "core/pipeline/flow.h"
 #include "core/pipeline/motion.h"
 #include "core/pipeline/registry.h"
+#include "core/pipeline/tracks.h"
 #include "core/pipeline/reconstructor.h"
 #include "core/eval/metrics.h"
 #include "core/io/sequence.h"
@@ -435,6 +436,74 @@ RegisteredFold RingFold(int label, double z, double r, bool closed) {
   return f;
 }
 
+TEST(EpipolarMotionTest, RefinementFromAPerturbedStartRecoversTheTruth) {
+  // The start (e.g. the 3D-3D Omega) is 0.1 deg and 3 deg of translation direction off.
+  const Eigen::Isometry3d truth =
+      MakeIsometry(Eigen::Vector3d(0.0, 2.0, 0.0) * kPi / 180.0, Eigen::Vector3d(0.0, 0.0, 5.0));
+  Points3d a, b;
+  TubeRays(truth, 0.0003, 0.0, &a, &b);  // no outliers: a least-squares refinement, not RANSAC
+  const Eigen::Isometry3d start =
+      MakeIsometry(Eigen::Vector3d(0.06, 2.06, -0.05) * kPi / 180.0, Eigen::Vector3d(0.26, 0.0, 5.0));
+  EpipolarOptions options;
+  options.refine_iterations = 10;
+  options.refine_inlier_rad = 0.01;
+  const Eigen::Isometry3d est = RefineEpipolarMotion(a, b, start, options);
+  EXPECT_LT(RotationAngleDeg(truth.linear().transpose() * est.linear()), 0.02);  // reaches 0.007
+  EXPECT_NEAR(est.translation().norm(), 1.0, 1e-9);
+  EXPECT_GT(est.translation().dot(truth.translation().normalized()), std::cos(1.0 * kPi / 180.0));
+}
+
+// A textured image (blurred noise, as the faint vessels of the mucosa) shifted by a sub-pixel
+// amount per frame.
+cv::Mat ShiftedTexture(const cv::Mat& base, double dx, double dy) {
+  cv::Mat out;
+  const cv::Mat m = (cv::Mat_<double>(2, 3) << 1, 0, dx, 0, 1, dy);
+  cv::warpAffine(base, out, m, base.size(), cv::INTER_CUBIC, cv::BORDER_REFLECT);
+  return out;
+}
+
+TEST(FeatureTracksTest, CarriesCornersAlongAShiftedTextureFrameByFrame) {
+  cv::Mat noise(200, 200, CV_8UC1);
+  cv::RNG rng(3);
+  rng.fill(noise, cv::RNG::UNIFORM, 0, 255);
+  cv::Mat base;
+  cv::GaussianBlur(noise, base, cv::Size(), 2.0);
+  cv::normalize(base, base, 30, 220, cv::NORM_MINMAX);
+  const cv::Mat mask(base.size(), CV_8UC1, cv::Scalar(255));
+  TrackOptions options;
+  options.max_features = 100;
+  FeatureTracks tracks(options);
+  tracks.Reset(base, mask);
+  const int detected = tracks.size();
+  EXPECT_GT(detected, 50);
+  const double step_x = 0.7, step_y = -0.4;  // px per frame
+  for (int k = 1; k <= 12; ++k) tracks.Track(ShiftedTexture(base, k * step_x, k * step_y));
+  EXPECT_GT(tracks.size(), detected * 8 / 10);  // few lost (those shifted off the border)
+  std::vector<double> err;
+  for (int i = 0; i < tracks.size(); ++i) {
+    const cv::Point2f d = tracks.current_px()[i] - tracks.reference_px()[i];
+    err.push_back(std::hypot(d.x - 12 * step_x, d.y - 12 * step_y));
+  }
+  std::nth_element(err.begin(), err.begin() + err.size() / 2, err.end());
+  EXPECT_LT(err[err.size() / 2], 0.1);  // 8.4 px in all, tracked to a tenth of a pixel
+  // A frame that is not the texture (the view lost) loses the tracks instead of inventing them.
+  tracks.Track(cv::Mat(base.size(), CV_8UC1, cv::Scalar(128)));
+  EXPECT_LT(tracks.size(), detected / 2);
+}
+
+TEST(FeatureTracksTest, OptionsAreValidated) {
+  EXPECT_TRUE(TrackOptions{}.Validate().ok());
+  TrackOptions bad;
+  bad.max_features = 2;
+  EXPECT_FALSE(bad.Validate().ok());
+  bad = TrackOptions{};
+  bad.max_forward_backward_px = 0.0;
+  EXPECT_FALSE(bad.Validate().ok());
+  BamOptions bam;
+  bam.tracks.window_fraction = 0.0;
+  EXPECT_FALSE(bam.Validate().ok());
+}
+
 TEST(DropDoubledRingsTest, KeepsOneRingPerFoldAndFoldsThatStandApart) {
   // Folds 25 mm apart at a 17 mm radius (1.5 radii), and a second, open edge 5 mm in front of
   // the second fold (0.3 radii): one fold seen twice.
@@ -580,8 +649,8 @@ TEST_F(PhantomSessionTest, BamRegistersEveryFrameAndMeasuresFoldsAndMotion) {
   EXPECT_LT(report.folds.circumference_error_pct_mean, 20.0);    // reaches 18.8
   // Motion over the 20 frames; absolute bounds.
   ASSERT_TRUE(report.motion.available);
-  EXPECT_LT(report.motion.translation_error_mm, 0.8);  // reaches 0.71
-  EXPECT_LT(report.motion.rotation_error_deg, 0.55);   // reaches 0.49
+  EXPECT_LT(report.motion.translation_error_mm, 0.75);  // reaches 0.69 (track motion; 0.71 without)
+  EXPECT_LT(report.motion.rotation_error_deg, 0.55);    // reaches 0.52 (track motion; 0.49 without)
   EXPECT_GT(report.motion.t_est_mm.z(), 1.0);  // forward
 }
 
