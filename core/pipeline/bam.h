@@ -119,8 +119,8 @@ struct BamOptions {
   // that rotation: robust mean of q - R p along the direction). The 3D-3D Omega alone is the
   // fallback (too few tracks or correspondences). Overrides use_epipolar_motion. On the phantom
   // (near_light, m1-m4) it lowers the rotation error at 320 x 320 from 28/8/9/11 % to
-  // 22/8/2/11 % and at 960 x 720 from 36/76/25/91 % to 5/62/2/91 %, for ~4.5 ms per frame at
-  // 320 x 320 (one thread).
+  // 22/8/2/11 % and at 960 x 720 from 36/76/25/91 % to 5/63/3/91 %, for ~3 ms per frame at
+  // 320 x 320 and ~12 ms at 960 x 720 (one thread, pipeline_bench BM_Frame).
   bool use_track_motion = true;
   TrackOptions tracks;
   // The tracks' epipolar geometry on unit rays: the LM refinement (refine_iterations,
