@@ -120,9 +120,13 @@ struct BamOptions {
   // fallback (too few tracks or correspondences). Overrides use_epipolar_motion. Measured on the
   // phantom suite (tests/eval_suite.sh, near_light, m1-m4, rotation error %): 320 x 320
   // 20.6/25.9/18.9/23.2 -> 23.3/25.9/14.5/23.2, 960 x 720 31.1/125/30.7/76.8 ->
-  // 17.8/125/6.7/76.8; translation and depth about the same. It costs ~8 ms per 320 x 320 frame
-  // and ~23 ms per 960 x 720 frame (pipeline_bench BM_Frame, one thread: 7.7 -> 15.6 ms and
-  // 15.0 -> 38.6 ms), which breaks the frame budgets (10 / 30 ms): off until it is cheaper.
+  // 17.8/125/6.7/76.8; translation and depth about the same. Cost per frame over a 50-frame
+  // session (the pipeline's own timers, one thread): ~+3 ms at 320 x 320 (7.3 -> 10.4 ms, over
+  // the 10 ms budget) and ~+11 ms at 960 x 720 (17 -> 28 ms); pipeline_bench's 12-frame sessions
+  // show +6 / +18 ms, since they pay the reference's feature detection more often. Off until
+  // it is cheaper and its gain holds on every motion. With triangulate_depth and
+  // motion.refine_on_rays also on, the 320 x 320 rotation errors drop to 10/20/6/17 % but the
+  // 960 x 720 ones rise on m1/m4: the next lead.
   bool use_track_motion = false;
   TrackOptions tracks;
   // The tracks' epipolar geometry on unit rays: the LM refinement (refine_iterations,
