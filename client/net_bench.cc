@@ -88,15 +88,12 @@ int RunBench(const BenchArgs& args) {
   }
   if (!temp_dir.empty()) std::filesystem::remove_all(temp_dir);
 
-  grpc::ChannelArguments channel_args;
-  channel_args.SetMaxReceiveMessageSize(-1);
-  absl::StatusOr<std::shared_ptr<grpc::Channel>> channel =
-      CreateChannel(args.server, WithEnvironmentFallbacks(args.security), channel_args);
-  if (!channel.ok()) {
-    std::cerr << "haustra bench: " << channel.status().message() << "\n";
+  absl::StatusOr<std::unique_ptr<v1::Reconstruction::Stub>> stub =
+      ConnectReconstruction(args.server, args.security);
+  if (!stub.ok()) {
+    std::cerr << "haustra bench: " << stub.status().message() << "\n";
     return 2;
   }
-  auto stub = v1::Reconstruction::NewStub(*channel);
   absl::StatusOr<v1::SessionConfig> config =
       MakeSessionConfig(seq->camera, seq->light, args.pipeline, "", "bench");
   if (!config.ok()) {
@@ -115,9 +112,9 @@ int RunBench(const BenchArgs& args) {
         std::this_thread::sleep_for(std::chrono::duration<double>(s / (args.sessions * args.fps)));
       }
       results[s] = StreamSession(
-          stub.get(), *config, frames,
+          stub->get(), *config, frames,
           [&](int i) -> absl::StatusOr<EncodedFrame> { return encoded[i]; }, options);
-      CloseSession(stub.get(), results[s].session_id).IgnoreError();
+      CloseSession(stub->get(), results[s].session_id).IgnoreError();
     });
   }
   for (std::thread& t : threads) t.join();

@@ -226,6 +226,17 @@ StreamResult StreamSession(v1::Reconstruction::Stub* stub, const v1::SessionConf
   return result;
 }
 
+absl::StatusOr<std::unique_ptr<v1::Reconstruction::Stub>> ConnectReconstruction(
+    const std::string& server, const ClientSecurityOptions& security) {
+  grpc::ChannelArguments channel_args;
+  channel_args.SetMaxReceiveMessageSize(-1);
+  channel_args.SetMaxSendMessageSize(-1);
+  absl::StatusOr<std::shared_ptr<grpc::Channel>> channel =
+      CreateChannel(server, WithEnvironmentFallbacks(security), channel_args);
+  if (!channel.ok()) return channel.status();
+  return v1::Reconstruction::NewStub(*channel);
+}
+
 absl::StatusOr<ReconstructionModel> FetchModel(v1::Reconstruction::Stub* stub,
                                                const std::string& session_id) {
   grpc::ClientContext context;

@@ -13,6 +13,7 @@
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
+#include "client/credentials.h"
 #include "core/common/camera.h"
 #include "core/common/light.h"
 #include "core/pipeline/reconstructor.h"
@@ -71,6 +72,11 @@ StreamResult StreamSession(v1::Reconstruction::Stub* stub, const v1::SessionConf
                            int frame_count,
                            const std::function<absl::StatusOr<EncodedFrame>(int)>& frame_at,
                            const StreamOptions& options);
+
+// A Reconstruction stub on a channel to `server` (TLS, tokens: `security` with the environment's
+// fallbacks). No message size limit on the client's side: the server enforces its own.
+absl::StatusOr<std::unique_ptr<v1::Reconstruction::Stub>> ConnectReconstruction(
+    const std::string& server, const ClientSecurityOptions& security);
 
 absl::StatusOr<ReconstructionModel> FetchModel(v1::Reconstruction::Stub* stub,
                                                const std::string& session_id);

@@ -162,16 +162,12 @@ int RunReplay(const ReplayArgs& args) {
     std::cerr << "haustra replay: " << source.status().message() << "\n";
     return 2;
   }
-  grpc::ChannelArguments channel_args;
-  channel_args.SetMaxReceiveMessageSize(-1);
-  channel_args.SetMaxSendMessageSize(-1);
-  absl::StatusOr<std::shared_ptr<grpc::Channel>> channel =
-      CreateChannel(args.server, WithEnvironmentFallbacks(args.security), channel_args);
-  if (!channel.ok()) {
-    std::cerr << "haustra replay: " << channel.status().message() << "\n";
+  absl::StatusOr<std::unique_ptr<v1::Reconstruction::Stub>> stub =
+      ConnectReconstruction(args.server, args.security);
+  if (!stub.ok()) {
+    std::cerr << "haustra replay: " << stub.status().message() << "\n";
     return 2;
   }
-  auto stub = v1::Reconstruction::NewStub(*channel);
   absl::StatusOr<v1::SessionConfig> config = MakeSessionConfig(
       source->camera, source->light, args.pipeline, args.depth_model, args.label);
   if (!config.ok()) {
@@ -208,14 +204,14 @@ int RunReplay(const ReplayArgs& args) {
                  received, known ? "/" : "", known ? std::to_string(total).c_str() : "",
                  elapsed > 0 ? received / elapsed : 0.0, latency_ms, Percentile(latencies, 95));
   };
-  StreamResult result = StreamSession(stub.get(), *config, total, source->frame_at, options);
+  StreamResult result = StreamSession(stub->get(), *config, total, source->frame_at, options);
   if (progress) std::fprintf(stderr, "\n");
   if (!result.status.ok()) {
     std::cerr << "haustra replay: stream ended with " << result.status.error_code() << ": "
               << result.status.error_message() << "\n";
     return 1;
   }
-  absl::StatusOr<ReconstructionModel> model = FetchModel(stub.get(), result.session_id);
+  absl::StatusOr<ReconstructionModel> model = FetchModel(stub->get(), result.session_id);
   if (!model.ok()) {
     std::cerr << "haustra replay: model: " << model.status().message() << "\n";
     return 1;
@@ -307,7 +303,7 @@ int RunReplay(const ReplayArgs& args) {
       }
     }
   }
-  if (absl::Status s = CloseSession(stub.get(), result.session_id); !s.ok()) {
+  if (absl::Status s = CloseSession(stub->get(), result.session_id); !s.ok()) {
     std::cerr << "haustra replay: closing the session: " << s.message() << "\n";
   }
   if (failed > 0) std::cerr << "haustra replay: " << failed << " frames failed on the server\n";

@@ -36,6 +36,14 @@ absl::Status Unavailable() {
       "the server is shutting down and takes no new sessions or streams; reconnect");
 }
 
+// A unary call answered at once: fn's status, converted to gRPC's, finishes the call.
+template <typename Fn>
+grpc::ServerUnaryReactor* FinishUnary(grpc::CallbackServerContext* context, Fn&& fn) {
+  grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
+  reactor->Finish(ToGrpcStatus(fn()));
+  return reactor;
+}
+
 }  // namespace
 
 // ---------------------------------------------------------------------------------------------
@@ -510,8 +518,7 @@ grpc::ServerBidiReactor<v1::StreamRequest, v1::StreamResponse>* ReconstructionSe
 grpc::ServerUnaryReactor* ReconstructionService::CreateSession(
     grpc::CallbackServerContext* context, const v1::CreateSessionRequest* request,
     v1::SessionInfo* response) {
-  grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
-  absl::Status status = [&]() -> absl::Status {
+  return FinishUnary(context, [&]() -> absl::Status {
     absl::StatusOr<std::string> identity = deps_.identify(*context);
     if (!identity.ok()) return identity.status();
     absl::StatusOr<std::shared_ptr<Session>> session =
@@ -520,32 +527,26 @@ grpc::ServerUnaryReactor* ReconstructionService::CreateSession(
     *response = (*session)->Info(deps_.clock());
     context->AddInitialMetadata(kSessionIdMetadataKey, (*session)->id());
     return absl::OkStatus();
-  }();
-  reactor->Finish(ToGrpcStatus(status));
-  return reactor;
+  });
 }
 
 grpc::ServerUnaryReactor* ReconstructionService::GetSession(grpc::CallbackServerContext* context,
                                                             const v1::GetSessionRequest* request,
                                                             v1::SessionInfo* response) {
-  grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
-  absl::Status status = [&]() -> absl::Status {
+  return FinishUnary(context, [&]() -> absl::Status {
     absl::StatusOr<std::string> identity = deps_.identify(*context);
     if (!identity.ok()) return identity.status();
     absl::StatusOr<std::shared_ptr<Session>> session = FindSession(*context, *identity);
     if (!session.ok()) return session.status();
     *response = (*session)->Info(deps_.clock());
     return absl::OkStatus();
-  }();
-  reactor->Finish(ToGrpcStatus(status));
-  return reactor;
+  });
 }
 
 grpc::ServerUnaryReactor* ReconstructionService::ListSessions(
     grpc::CallbackServerContext* context, const v1::ListSessionsRequest* request,
     v1::ListSessionsResponse* response) {
-  grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
-  absl::Status status = [&]() -> absl::Status {
+  return FinishUnary(context, [&]() -> absl::Status {
     absl::StatusOr<std::string> identity = deps_.identify(*context);
     if (!identity.ok()) return identity.status();
     const absl::Time now = deps_.clock();
@@ -553,16 +554,13 @@ grpc::ServerUnaryReactor* ReconstructionService::ListSessions(
       *response->add_sessions() = session->Info(now);
     }
     return absl::OkStatus();
-  }();
-  reactor->Finish(ToGrpcStatus(status));
-  return reactor;
+  });
 }
 
 grpc::ServerUnaryReactor* ReconstructionService::CloseSession(
     grpc::CallbackServerContext* context, const v1::CloseSessionRequest* request,
     v1::CloseSessionResponse* response) {
-  grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
-  absl::Status status = [&]() -> absl::Status {
+  return FinishUnary(context, [&]() -> absl::Status {
     absl::StatusOr<std::string> identity = deps_.identify(*context);
     if (!identity.ok()) return identity.status();
     absl::StatusOr<std::string> id = RequiredSessionId(*context);
@@ -575,9 +573,7 @@ grpc::ServerUnaryReactor* ReconstructionService::CloseSession(
     deps_.logger->info("event=session_closed session={} identity={} reason=close_session frames={}",
                        *id, *identity, response->session().frames_processed());
     return absl::OkStatus();
-  }();
-  reactor->Finish(ToGrpcStatus(status));
-  return reactor;
+  });
 }
 
 grpc::ServerWriteReactor<v1::ModelChunk>* ReconstructionService::GetModel(
