@@ -247,6 +247,8 @@ absl::Status BamOptions::Validate() const {
   if (auto s = epipolar.Validate(); !s.ok()) return s;
   if (auto s = tracks.Validate(); !s.ok()) return s;
   if (auto s = track_epipolar.Validate(); !s.ok()) return s;
+  if (epipolar_contour_stride < 1) return absl::InvalidArgumentError("epipolar_contour_stride must be >= 1");
+  if (correspondence_stride < 1) return absl::InvalidArgumentError("correspondence_stride must be >= 1");
   if (!(epipolar_grid_fraction > 0.0)) return absl::InvalidArgumentError("epipolar_grid_fraction must be > 0");
   if (!(min_triangulation_weight > 0.0)) return absl::InvalidArgumentError("min_triangulation_weight must be > 0");
   if (!(min_triangulation_parallax_rad >= 0.0)) return absl::InvalidArgumentError("min_triangulation_parallax_rad < 0");
@@ -324,6 +326,12 @@ class BamReconstructor : public Reconstructor {
   std::map<int, FoldContour> reference_folds_;  // label -> fold (points_px, points_cam_mm)
   Eigen::Isometry3d world_from_ref_ = Eigen::Isometry3d::Identity();
   BestOmega best_;
+  // The last epipolar motion (unit translation) against the current reference: the next frame's
+  // start (BamOptions::epipolar_warm_start).
+  std::optional<Eigen::Isometry3d> last_epipolar_unit_;
+  // The last flow from the current reference (BamOptions::chain_flow).
+  cv::Mat last_flow_;
+  FlowWorkspace flow_workspace_;
 
   // Triangulated distances of the current reference's contour points: label -> per point the
   // (distance, weight) samples from the targets.
@@ -520,6 +528,8 @@ void BamReconstructor::MakeReference(const FrameFolds& folds, FrameResult* r) {
   world_from_ref_ = r->world_from_frame;
   has_reference_ = true;
   best_.Reset();
+  last_epipolar_unit_.reset();
+  last_flow_.release();
   raw_poses_.clear();
   raw_poses_.push_back({r->timestamp_s, Eigen::Vector3d::Zero(), Eigen::Vector3d::Zero()});
   r->status = FrameStatus::kReference;
@@ -578,9 +588,11 @@ absl::StatusOr<FrameResult> BamReconstructor::ProcessFrame(const FrameInput& fra
 
   // Flow from the reference, labels, correspondences.
   auto t0 = Clock::now();
-  auto flow = ComputeFlow(reference_gray_, folds->gray, options_.flow);
+  auto flow = ComputeFlow(reference_gray_, folds->gray, options_.flow,
+                          options_.chain_flow ? last_flow_ : cv::Mat(), &flow_workspace_);
   r.timings.push_back({"flow", MsSince(t0)});
   if (!flow.ok()) return flow.status();
+  if (options_.chain_flow) last_flow_ = *flow;
 
   t0 = Clock::now();
   const int min_side = std::min(camera_.width_px(), camera_.height_px());
@@ -602,13 +614,25 @@ absl::StatusOr<FrameResult> BamReconstructor::ProcessFrame(const FrameInput& fra
     if (it == reference_folds_.end()) continue;
     ++common;
     const FoldContour& ref = it->second;
-    FoldCorrespondences(ref.points_px, ref.points_cam_mm, std::vector<bool>(ref.points_px.size(), true),
+    std::vector<bool> sampled(ref.points_px.size(), false);
+    for (size_t i = 0; i < sampled.size(); i += options_.correspondence_stride) sampled[i] = true;
+    FoldCorrespondences(ref.points_px, ref.points_cam_mm, sampled,
                         c.points_px, c.points_cam_mm, std::vector<bool>(c.points_px.size(), true),
                         *flow, corr, &q, &p, &camera_, &rays);
   }
-  absl::StatusOr<MotionEstimate> motion =
-      common > 0 ? EstimateMotion(q, p, options_.motion, rng_, &rays)
-                 : absl::StatusOr<MotionEstimate>(absl::FailedPreconditionError("no fold in common with the reference"));
+  // The 3D-3D Omega (Eq. 10-11), computed when needed: the motion itself without the epipolar
+  // motion, else a start or the fallback.
+  std::optional<absl::StatusOr<MotionEstimate>> motion_3d3d;
+  auto omega_3d3d = [&]() -> const absl::StatusOr<MotionEstimate>& {
+    if (!motion_3d3d) {
+      motion_3d3d = common > 0 ? EstimateMotion(q, p, options_.motion, rng_, &rays)
+                               : absl::StatusOr<MotionEstimate>(
+                                     absl::FailedPreconditionError("no fold in common with the reference"));
+    }
+    return *motion_3d3d;
+  };
+  absl::StatusOr<MotionEstimate> motion = absl::FailedPreconditionError("no motion");
+  if (!options_.use_epipolar_motion || options_.use_track_motion) motion = omega_3d3d();
   // Epipolar motion from the flow rays of the reference contours and a grid.
   struct ContourRay { int label; int point; Eigen::Vector3d ref_ray, target_ray; };
   std::vector<ContourRay> contour_rays;
@@ -623,7 +647,7 @@ absl::StatusOr<FrameResult> BamReconstructor::ProcessFrame(const FrameInput& fra
   } else if (options_.use_epipolar_motion) {
     Points3d ref_rays, target_rays;
     for (const auto& [label, ref] : reference_folds_) {
-      for (size_t i = 0; i < ref.points_px.size(); ++i) {
+      for (size_t i = 0; i < ref.points_px.size(); i += options_.epipolar_contour_stride) {
         const auto t_ray = camera_.Unproject(ref.points_px[i] + FlowAt(*flow, ref.points_px[i]));
         if (!t_ray) continue;
         contour_rays.push_back({label, static_cast<int>(i), ref.points_cam_mm[i].normalized(), *t_ray});
@@ -637,8 +661,21 @@ absl::StatusOr<FrameResult> BamReconstructor::ProcessFrame(const FrameInput& fra
       ref_rays.push_back(grid_rays_[g]);
       target_rays.push_back(*t_ray);
     }
-    auto epi = EstimateEpipolarMotion(ref_rays, target_rays, options_.epipolar);
+    absl::StatusOr<EpipolarMotion> epi = absl::FailedPreconditionError("no start pose");
+    if (options_.epipolar_warm_start) {
+      std::vector<Eigen::Isometry3d> starts;
+      if (last_epipolar_unit_) starts.push_back(*last_epipolar_unit_);
+      if (!last_epipolar_unit_ || options_.epipolar_3d3d_start) {
+        if (const auto& m3 = omega_3d3d(); m3.ok()) starts.push_back(m3->ref_from_target);
+      }
+      // The previous frame's motion is close (one frame's step): no wide stage for it alone.
+      EpipolarOptions warm = options_.epipolar;
+      if (starts.size() == 1 && last_epipolar_unit_) warm.start_inlier_factor = 1.0;
+      if (!starts.empty()) epi = RefineEpipolarFromStarts(ref_rays, target_rays, starts, warm);
+    }
+    if (!epi.ok()) epi = EstimateEpipolarMotion(ref_rays, target_rays, options_.epipolar);
     if (epi.ok()) {
+      last_epipolar_unit_ = epi->ref_from_target_unit;
       // Scale: median ratio of the brightness distance to the unit-baseline triangulation.
       std::vector<double> ratios;
       std::vector<double> unit_depth(contour_rays.size(), 0.0), parallax(contour_rays.size(), 0.0);
@@ -673,6 +710,7 @@ absl::StatusOr<FrameResult> BamReconstructor::ProcessFrame(const FrameInput& fra
       }
     }
   }
+  if (!epipolar_used && !tracks_used) motion = omega_3d3d();
   r.timings.push_back({"motion", MsSince(t0)});
   if (!motion.ok()) {
     r.status = FrameStatus::kTrackingLost;

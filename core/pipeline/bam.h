@@ -102,22 +102,48 @@ struct BamOptions {
   FlowOptions flow;
   RegistryOptions registry;
   MotionOptions motion;
-  EpipolarOptions epipolar;
+  // The epipolar motion's options: Cauchy-weighted refinement (two rounds, 5 LM iterations each:
+  // started from the previous frame's motion it converges in a few).
+  EpipolarOptions epipolar = [] {
+    EpipolarOptions o;
+    o.cauchy_rounds = 2;
+    o.refine_iterations = 5;
+    return o;
+  }();
   FusionOptions fusion;
-  // Motion from the epipolar geometry of the flow (rotation and translation direction), scaled
-  // by the brightness depth; the 3D-3D registration (Eq. 10) is the fallback when the parallax
-  // is too small. false = Eq. 10 (with the ray refinement) only.
-  bool use_epipolar_motion = false;
+  // Motion from the epipolar geometry of the flow (rotation and translation direction: rays
+  // only, so the brightness depth's per-fold errors stay out of the rotation), the length of the
+  // translation from the brightness depth of the reference contours; the 3D-3D registration
+  // (Eq. 10) is the fallback when the parallax is too small. false = Eq. 10 only. On the eval
+  // suite (tests/eval_suite.sh, near_light, m1-m4), with the warm start, the chained flow and
+  // DIS at the finer level: rotation error 320 x 320 20.6/25.9/18.9/23.2 -> 6.7/5.7/7.0/12.5 %,
+  // 960 x 720 31/125/31/77 -> 12.8/9.3/6.5/4.1 %; translation 13.2/12.1/13.6/12.5 ->
+  // 4.7/8.3/5.5/9.5 % and 13.9/19.9/11.9/17.5 -> 8.3/11.0/8.5/9.6 %.
+  bool use_epipolar_motion = true;
   // Grid of flow samples (besides the contour points) for the epipolar geometry: spacing as a
   // fraction of min(width, height).
-  double epipolar_grid_fraction = 0.03;
+  double epipolar_grid_fraction = 0.05;
+  // Every this many reference contour points also enter the epipolar geometry (neighbours on a
+  // contour are ~1 px apart, so their flow errors are nearly the same).
+  int epipolar_contour_stride = 3;
+  // The epipolar motion starts from the previous frame's epipolar motion against the same
+  // reference and from the 3D-3D Omega, each refined by LM (RefineEpipolarFromStarts); the
+  // RANSAC (EstimateEpipolarMotion) runs only when neither start gives a motion. false = RANSAC
+  // on every frame.
+  bool epipolar_warm_start = true;
+  // With a previous epipolar motion, also start from the 3D-3D Omega (twice the cost).
+  bool epipolar_3d3d_start = false;
+  // Each frame's flow from the reference starts from the previous frame's flow from the same
+  // reference (ComputeFlow's initial_flow) instead of zero: the displacement grows frame by frame
+  // while DIS's coarse-to-fine search starts from zero at its coarsest level.
+  bool chain_flow = true;
   // Motion from sparse feature tracks (FeatureTracks: corners of the reference carried frame to
   // frame by Lucas-Kanade on the shading-normalised image, each step a small baseline, then
   // re-registered on the reference): the rotation and the direction of the translation from the
   // tracks' epipolar geometry (see track_refine_3d3d / track_ransac), the length of the
   // translation from the brightness depth (the 3D-3D contour correspondences of Eq. 10 under
   // that rotation: robust mean of q - R p along the direction). The 3D-3D Omega alone is the
-  // fallback (too few tracks or correspondences). Overrides use_epipolar_motion. Measured on the
+  // fallback (too few tracks or correspondences). Overrides use_epipolar_motion. Measured (against the 3D-3D Omega, before the epipolar motion became the default) on the
   // phantom suite (tests/eval_suite.sh, near_light, m1-m4, rotation error %): 320 x 320
   // 20.6/25.9/18.9/23.2 -> 23.3/25.9/14.5/23.2, 960 x 720 31.1/125/30.7/76.8 ->
   // 17.8/125/6.7/76.8; translation and depth about the same. Cost per frame over a 50-frame
@@ -161,10 +187,13 @@ struct BamOptions {
   // Flow correspondence: largest distance from a flow-displaced reference point to the target
   // contour, fraction of min(width, height) (0.0125 = 4 px at 320 x 320).
   double correspondence_distance_fraction = 0.0125;
+  // Every this many reference contour points get a 3D-3D correspondence (Eq. 10; neighbours
+  // are ~1 px apart).
+  int correspondence_stride = 2;
   // The flow of a ridge point is read this far outwards on the fold's flank, fraction of
   // min(width, height) (0 = on the ridge: measured better on the phantom); see CorrespondenceOptions.
   double flow_offset_fraction = 0.0;
-  double min_common_label_fraction = 0.5;
+  double min_common_label_fraction = 0.2;
   // Motion prior: the pose of a frame is the value at its timestamp of a straight-line fit (least
   // squares, rotation vector and translation against time) over the Omegas of the last this many
   // registered frames of the same reference, its own included: per-frame registration noise

@@ -27,6 +27,26 @@ void ScaleFlow(cv::Size to, cv::Size from, cv::Mat* flow) {
 
 }  // namespace
 
+cv::Mat NormaliseShading(const cv::Mat& gray, double sigma_fraction) {
+  if (!(sigma_fraction > 0.0) || gray.empty()) return gray;
+  const double sigma = sigma_fraction * std::min(gray.cols, gray.rows);
+  cv::Mat f, mean, out;
+  gray.convertTo(f, CV_32F, 1.0, 1.0);
+  const int factor = std::max(1, static_cast<int>(sigma / 6.0));
+  if (factor > 1) {
+    cv::Mat small;
+    cv::resize(f, small, cv::Size((f.cols + factor - 1) / factor, (f.rows + factor - 1) / factor), 0, 0,
+               cv::INTER_AREA);
+    cv::GaussianBlur(small, small, cv::Size(), sigma / factor);
+    cv::resize(small, mean, f.size(), 0, 0, cv::INTER_LINEAR);
+  } else {
+    cv::GaussianBlur(f, mean, cv::Size(), sigma);
+  }
+  cv::divide(f, mean, f);
+  f.convertTo(out, CV_8U, 128.0, 0.0);
+  return out;
+}
+
 absl::Status FlowOptions::Validate() const {
   if (dis_preset < 0 || dis_preset > 2) return absl::InvalidArgumentError("dis_preset must be 0, 1 or 2");
   if (max_side_px < 32) return absl::InvalidArgumentError("max_side_px must be >= 32");
@@ -39,16 +59,21 @@ absl::Status FlowOptions::Validate() const {
     return absl::InvalidArgumentError("refinement iterations out of range");
   if (!(refinement_alpha >= 0.0f && refinement_delta >= 0.0f && refinement_gamma >= 0.0f))
     return absl::InvalidArgumentError("refinement weights must be >= 0");
+  if (dis_finest_scale < -1 || dis_finest_scale > 6) return absl::InvalidArgumentError("dis_finest_scale must be in [-1, 6]");
+  if (!(shading_sigma_fraction >= 0.0)) return absl::InvalidArgumentError("shading_sigma_fraction must be >= 0");
   return absl::OkStatus();
 }
 
 absl::StatusOr<cv::Mat> ComputeFlow(const cv::Mat& reference_gray, const cv::Mat& target_gray,
-                                    const FlowOptions& options) {
+                                    const FlowOptions& options, const cv::Mat& initial_flow,
+                                    FlowWorkspace* workspace) {
   if (auto s = options.Validate(); !s.ok()) return s;
   if (reference_gray.empty() || reference_gray.type() != CV_8UC1 || target_gray.type() != CV_8UC1 ||
       reference_gray.size() != target_gray.size()) {
     return absl::InvalidArgumentError("ComputeFlow needs two CV_8UC1 images of the same size");
   }
+  if (!initial_flow.empty() && (initial_flow.type() != CV_32FC2 || initial_flow.size() != reference_gray.size()))
+    return absl::InvalidArgumentError("ComputeFlow: the initial flow must be CV_32FC2 of the images' size");
   const cv::Size dis_size = WorkingSize(reference_gray.size(), options.max_side_px);
   cv::Mat ref, tgt;
   if (dis_size != reference_gray.size()) {
@@ -58,23 +83,20 @@ absl::StatusOr<cv::Mat> ComputeFlow(const cv::Mat& reference_gray, const cv::Mat
     ref = reference_gray;
     tgt = target_gray;
   }
+  if (options.shading_sigma_fraction > 0.0) {
+    ref = NormaliseShading(ref, options.shading_sigma_fraction);
+    tgt = NormaliseShading(tgt, options.shading_sigma_fraction);
+  }
 
-  // The DIS and refinement instances are cached per thread and reused: each owns ~30 working
-  // buffers of the image size, and allocating and freeing them on every call made glibc return
-  // the memory to the kernel and page-fault it back in each frame (at 320 x 320 that cost 3-4x
-  // the computation itself). Every parameter is set on each call, so the result does not depend
-  // on the previous call.
-  struct Cache {
-    int preset = -1;
-    cv::Ptr<cv::DISOpticalFlow> dis;
-    cv::Ptr<cv::VariationalRefinement> refine;
-  };
-  thread_local Cache cache;
+  FlowWorkspace local;
+  FlowWorkspace& cache = workspace != nullptr ? *workspace : local;
   if (!cache.dis || cache.preset != options.dis_preset) {
     cache.dis = cv::DISOpticalFlow::create(options.dis_preset);
     cache.preset = options.dis_preset;
+    cache.preset_finest_scale = cache.dis->getFinestScale();
   }
   cv::DISOpticalFlow* dis = cache.dis.get();
+  dis->setFinestScale(options.dis_finest_scale >= 0 ? options.dis_finest_scale : cache.preset_finest_scale);
   dis->setPatchSize(options.patch_size_px);
   dis->setPatchStride(options.patch_stride_px);
   dis->setGradientDescentIterations(options.gradient_descent_iterations);
@@ -82,6 +104,15 @@ absl::StatusOr<cv::Mat> ComputeFlow(const cv::Mat& reference_gray, const cv::Mat
   dis->setUseMeanNormalization(true);          // robust to the global brightness change
   dis->setUseSpatialPropagation(true);
   cv::Mat flow;
+  if (!initial_flow.empty()) {
+    // DIS takes a CV_32FC2 flow of the working size as its start (downsampled internally).
+    if (dis_size != initial_flow.size()) {
+      cv::resize(initial_flow, flow, dis_size, 0, 0, cv::INTER_AREA);
+      ScaleFlow(dis_size, initial_flow.size(), &flow);
+    } else {
+      flow = initial_flow.clone();
+    }
+  }
   dis->calc(ref, tgt, flow);
 
   if (options.refinement_fixed_point_iterations > 0) {

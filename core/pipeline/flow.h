@@ -7,6 +7,7 @@
 #pragma once
 
 #include <opencv2/core.hpp>
+#include <opencv2/video/tracking.hpp>
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
@@ -26,11 +27,14 @@ struct FlowOptions {
   // translation and rotation errors moved within the spread of other flow perturbations
   // (issue 3). 320 reproduces refining at the DIS resolution.
   int refinement_max_side_px = 160;
-  // DIS patch size and stride (px at the working resolution).
+  // DIS patch size and stride (px at the working resolution). Stride 6 (the fast preset's 4
+  // costs ~2x at dis_finest_scale 1) and 8 iterations keep DIS at the finer level within the
+  // budget: at 320 x 320 the flow costs ~4.5 ms against ~6.5 ms with stride 4 and 16 iterations,
+  // for the same motion errors on the eval suite (issue 3).
   int patch_size_px = 8;
-  int patch_stride_px = 4;
+  int patch_stride_px = 6;
   // Gradient-descent iterations per DIS patch.
-  int gradient_descent_iterations = 16;
+  int gradient_descent_iterations = 8;
   // Variational refinement (Eq. 9): outer fixed-point iterations (0 = DIS only), inner SOR
   // iterations, smoothness weight alpha, gray-constancy weight delta, gradient-constancy weight
   // gamma (OpenCV's names). 3 outer iterations (OpenCV's presets use 5) cost ~0.7 ms less at
@@ -42,12 +46,47 @@ struct FlowOptions {
   float refinement_alpha = 20.0f;
   float refinement_delta = 5.0f;
   float refinement_gamma = 10.0f;
+  // DIS's finest pyramid level (0 = the working resolution; the flow is upsampled bilinearly
+  // from it); -1 = the preset's (2 for ultrafast and fast, 1 for medium). 1 (160 px at the 320 px
+  // working size) instead of the fast preset's 2: the epipolar motion needs the finer flow. On
+  // the eval suite (near_light, 4 motions) the rotation error at 960 x 720 went from 6-24 % to
+  // 5-13 % and the translation error from 11-15 % to 8-11 %.
+  int dis_finest_scale = 1;
+  // Shading normalisation: > 0 computes the flow on I / Gaussian(I, sigma) with sigma this
+  // fraction of min(width, height) (NormaliseShading), which removes the smooth brightness of
+  // the near light. The light moves with the capsule, so the brightness of a wall point changes
+  // with its distance between reference and target, which breaks the gray constancy of Eq. 9;
+  // the ratio to the local mean keeps the texture and the folds' edges. 0 = the raw image.
+  double shading_sigma_fraction = 0.0;
   absl::Status Validate() const;
+};
+
+// I / Gaussian(I, sigma) (sigma = sigma_fraction x min(width, height); I + 1 so that black stays
+// finite) as CV_8UC1, ratio 1 -> 128 (contrast of +-100 % fits). sigma_fraction <= 0 returns
+// the input. At large sigma the Gaussian runs on a copy downsampled to ~6 px per sigma.
+cv::Mat NormaliseShading(const cv::Mat& gray, double sigma_fraction);
+
+// The DIS and variational-refinement instances of one caller, reused from call to call: each
+// owns ~30 working buffers of the image size, and allocating and freeing them on every call made
+// glibc return the memory to the kernel and page-fault it back in each frame (at 320 x 320 that
+// cost 3-4x the computation itself). OpenCV's DIS keeps some state from call to call (a session
+// served on a worker thread whose instances had run another session gave other poses), so the
+// workspace belongs to one session, never to a thread: a session's results then depend only on
+// its own frames.
+struct FlowWorkspace {
+  int preset = -1;
+  int preset_finest_scale = 2;
+  cv::Ptr<cv::DISOpticalFlow> dis;
+  cv::Ptr<cv::VariationalRefinement> refine;
 };
 
 // Flow from reference to target: CV_32FC2, (dx, dy) px at the input resolution, such that
 // reference pixel p corresponds to target pixel p + flow(p). Both images CV_8UC1, same size.
+// initial_flow (optional; CV_32FC2 at the input size, e.g. the reference's flow to an earlier
+// target) seeds DIS's coarsest level instead of zero, so that large displacements start near
+// their value. workspace: the caller's instances (nullptr = fresh ones for this call).
 absl::StatusOr<cv::Mat> ComputeFlow(const cv::Mat& reference_gray, const cv::Mat& target_gray,
-                                    const FlowOptions& options);
+                                    const FlowOptions& options, const cv::Mat& initial_flow = cv::Mat(),
+                                    FlowWorkspace* workspace = nullptr);
 
 }  // namespace haustra

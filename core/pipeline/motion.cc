@@ -194,6 +194,9 @@ absl::Status EpipolarOptions::Validate() const {
   if (ransac_max_iterations < 1) return absl::InvalidArgumentError("ransac_max_iterations must be >= 1");
   if (refine_iterations < 0) return absl::InvalidArgumentError("refine_iterations must be >= 0");
   if (!(refine_inlier_rad > 0.0)) return absl::InvalidArgumentError("refine_inlier_rad must be > 0");
+  if (!(start_inlier_factor >= 1.0)) return absl::InvalidArgumentError("start_inlier_factor must be >= 1");
+  if (cauchy_rounds < 0) return absl::InvalidArgumentError("cauchy_rounds must be >= 0");
+  if (!(cauchy_cutoff >= 1.0)) return absl::InvalidArgumentError("cauchy_cutoff must be >= 1");
   return absl::OkStatus();
 }
 
@@ -212,8 +215,11 @@ namespace {
 // translation.
 class EpipolarRefinement : public cv::LMSolver::Callback {
  public:
-  EpipolarRefinement(const Points3d& a, const Points3d& b, const Eigen::Isometry3d& start)
+  // w: per-ray weights of the squared errors (empty = 1).
+  EpipolarRefinement(const Points3d& a, const Points3d& b, const Eigen::Isometry3d& start,
+                     std::vector<double> w = {})
       : a_(a), b_(b), r0_(start.linear()), t0_(start.translation().normalized()) {
+    for (double v : w) sqrt_w_.push_back(std::sqrt(v));
     const Eigen::Vector3d helper = std::abs(t0_.x()) < 0.9 ? Eigen::Vector3d::UnitX() : Eigen::Vector3d::UnitY();
     e1_ = t0_.cross(helper).normalized();
     e2_ = t0_.cross(e1_);
@@ -229,6 +235,8 @@ class EpipolarRefinement : public cv::LMSolver::Callback {
   void Errors(const double* x, double* err) const {
     const Eigen::Isometry3d pose = Pose(x);
     for (size_t i = 0; i < a_.size(); ++i) err[i] = EpipolarAngleError(a_[i], b_[i], pose);
+    if (!sqrt_w_.empty())
+      for (size_t i = 0; i < a_.size(); ++i) err[i] *= sqrt_w_[i];
   }
   bool compute(cv::InputArray param, cv::OutputArray err, cv::OutputArray jac) const override {
     cv::Mat x = param.getMat();
@@ -239,18 +247,39 @@ class EpipolarRefinement : public cv::LMSolver::Callback {
     for (int k = 0; k < 5; ++k) p[k] = x.at<double>(k);
     Errors(p, e.ptr<double>());
     if (jac.needed()) {
+      // Analytic Jacobian. e = asin(a . n / |n|), n = t x c, c = R b. A rotation step d on the
+      // left (R <- exp(d) R; x[0..2] compose that way, exactly so at small |x|) moves c by
+      // d x c, so n by t x (d x c); the tangent steps of t move it by (e_k - t (t . e_k)) / |u|
+      // (u the unnormalised direction), so dn/dx_k = that x c.
       jac.create(n, 5, CV_64F);
       cv::Mat j = jac.getMat();
-      std::vector<double> plus(n), minus(n);
-      constexpr double kStep = 1e-6;
-      for (int k = 0; k < 5; ++k) {
-        double q[5];
-        std::copy(p, p + 5, q);
-        q[k] = p[k] + kStep;
-        Errors(q, plus.data());
-        q[k] = p[k] - kStep;
-        Errors(q, minus.data());
-        for (int i = 0; i < n; ++i) j.at<double>(i, k) = (plus[i] - minus[i]) / (2 * kStep);
+      const Eigen::Isometry3d pose = Pose(p);
+      const Eigen::Vector3d t = pose.translation();
+      const Eigen::Vector3d u = t0_ + p[3] * e1_ + p[4] * e2_;
+      const double inv_u = 1.0 / u.norm();
+      const Eigen::Vector3d dt1 = (e1_ - t * t.dot(e1_)) * inv_u, dt2 = (e2_ - t * t.dot(e2_)) * inv_u;
+      for (int i = 0; i < n; ++i) {
+        double* row = j.ptr<double>(i);
+        const Eigen::Vector3d c = pose.linear() * b_[i];
+        const Eigen::Vector3d nv = t.cross(c);
+        const double len = nv.norm();
+        const Eigen::Vector3d a = a_[i].normalized();
+        if (len < 1e-12) {
+          std::fill(row, row + 5, 0.0);
+          continue;
+        }
+        const double f = std::clamp(a.dot(nv) / len, -1.0, 1.0);
+        const double de_df = 1.0 / std::sqrt(std::max(1e-12, 1.0 - f * f));
+        const Eigen::Vector3d g = de_df * (a - f * nv / len) / len;  // de/dn
+        // de/dd: g . (t x (d x c)) = (d x c) . (g x t) = d . (c x (g x t)).
+        const Eigen::Vector3d drot = c.cross(g.cross(t));
+        row[0] = drot.x();
+        row[1] = drot.y();
+        row[2] = drot.z();
+        row[3] = g.dot(dt1.cross(c));
+        row[4] = g.dot(dt2.cross(c));
+        if (!sqrt_w_.empty())
+          for (int k = 0; k < 5; ++k) row[k] *= sqrt_w_[i];
       }
     }
     return true;
@@ -259,6 +288,7 @@ class EpipolarRefinement : public cv::LMSolver::Callback {
  private:
   const Points3d& a_;
   const Points3d& b_;
+  std::vector<double> sqrt_w_;
   Eigen::Matrix3d r0_;
   Eigen::Vector3d t0_, e1_, e2_;
 };
@@ -268,16 +298,22 @@ class EpipolarRefinement : public cv::LMSolver::Callback {
 Eigen::Isometry3d RefineEpipolar(const Points3d& ref_rays, const Points3d& target_rays,
                                  const Eigen::Isometry3d& start, const EpipolarOptions& options) {
   Eigen::Isometry3d pose = start;
-  for (int round = 0; round < 2; ++round) {
+  const bool cauchy = options.cauchy_rounds > 0;
+  const int rounds = cauchy ? options.cauchy_rounds : 2;
+  const double sigma = options.refine_inlier_rad;
+  for (int round = 0; round < rounds; ++round) {
     Points3d a, b;
+    std::vector<double> w;
     for (size_t i = 0; i < ref_rays.size(); ++i) {
       if (ref_rays[i].z() < options.min_ray_z || target_rays[i].z() < options.min_ray_z) continue;
-      if (std::abs(EpipolarAngleError(ref_rays[i], target_rays[i], pose)) > options.refine_inlier_rad) continue;
+      const double e = std::abs(EpipolarAngleError(ref_rays[i], target_rays[i], pose));
+      if (e > (cauchy ? options.cauchy_cutoff * sigma : sigma)) continue;
       a.push_back(ref_rays[i]);
       b.push_back(target_rays[i]);
+      if (cauchy) w.push_back(1.0 / (1.0 + (e / sigma) * (e / sigma)));
     }
     if (static_cast<int>(a.size()) < options.min_points) break;
-    auto callback = cv::makePtr<EpipolarRefinement>(a, b, pose);
+    auto callback = cv::makePtr<EpipolarRefinement>(a, b, pose, std::move(w));
     cv::Mat x = cv::Mat::zeros(5, 1, CV_64F);
     cv::LMSolver::create(callback, options.refine_iterations)->run(x);
     const Eigen::Isometry3d refined = callback->Pose(x.ptr<double>());
@@ -285,6 +321,33 @@ Eigen::Isometry3d RefineEpipolar(const Points3d& ref_rays, const Points3d& targe
     pose = refined;
   }
   return pose;
+}
+
+// The inlier statistics of an epipolar pose: rms error, median parallax (the translation
+// direction is undefined below options.min_median_parallax_rad).
+absl::StatusOr<EpipolarMotion> FinishEpipolar(const Points3d& ref_rays, const Points3d& target_rays,
+                                              const Eigen::Isometry3d& pose, std::vector<bool> inlier,
+                                              const EpipolarOptions& options) {
+  EpipolarMotion out;
+  out.ref_from_target_unit = pose;
+  out.inlier_mask = std::move(inlier);
+  std::vector<double> parallax;
+  double sum2 = 0.0;
+  for (size_t i = 0; i < ref_rays.size(); ++i) {
+    if (!out.inlier_mask[i]) continue;
+    ++out.inliers;
+    const double e = EpipolarAngleError(ref_rays[i], target_rays[i], pose);
+    sum2 += e * e;
+    const Eigen::Vector3d b = pose.linear() * target_rays[i];
+    parallax.push_back(std::acos(std::clamp(ref_rays[i].dot(b), -1.0, 1.0)));
+  }
+  if (out.inliers > 0) out.rms_error_rad = std::sqrt(sum2 / out.inliers);
+  if (parallax.empty()) return absl::FailedPreconditionError("no epipolar inlier");
+  std::nth_element(parallax.begin(), parallax.begin() + parallax.size() / 2, parallax.end());
+  out.median_parallax_rad = parallax[parallax.size() / 2];
+  if (out.median_parallax_rad < options.min_median_parallax_rad)
+    return absl::FailedPreconditionError("parallax too small for the translation direction");
+  return out;
 }
 
 }  // namespace
@@ -344,34 +407,60 @@ absl::StatusOr<EpipolarMotion> EstimateEpipolarMotion(const Points3d& ref_rays,
   Eigen::Isometry3d target_from_ref = Eigen::Isometry3d::Identity();
   target_from_ref.linear() = rot;
   target_from_ref.translation() = trans.normalized();
-  EpipolarMotion out;
-  out.ref_from_target_unit = target_from_ref.inverse();
-  out.inlier_mask.assign(ref_rays.size(), false);
-  std::vector<double> parallax;
-  double sum2 = 0.0;
+  cv::Mat refined_mask = mask.clone();
+  Eigen::Isometry3d pose = target_from_ref.inverse();
   if (options.refine_iterations > 0) {
-    out.ref_from_target_unit = RefineEpipolar(ref_rays, target_rays, out.ref_from_target_unit, options);
+    pose = RefineEpipolar(ref_rays, target_rays, pose, options);
     for (size_t k = 0; k < index.size(); ++k) {
-      const double e = EpipolarAngleError(ref_rays[index[k]], target_rays[index[k]], out.ref_from_target_unit);
-      mask.at<uint8_t>(static_cast<int>(k)) = std::abs(e) <= options.refine_inlier_rad ? 1 : 0;
+      const double e = EpipolarAngleError(ref_rays[index[k]], target_rays[index[k]], pose);
+      refined_mask.at<uint8_t>(static_cast<int>(k)) = std::abs(e) <= options.refine_inlier_rad ? 1 : 0;
     }
   }
-  for (size_t k = 0; k < index.size(); ++k) {
-    if (!mask.at<uint8_t>(static_cast<int>(k))) continue;
-    out.inlier_mask[index[k]] = true;
-    ++out.inliers;
-    const double e = EpipolarAngleError(ref_rays[index[k]], target_rays[index[k]], out.ref_from_target_unit);
-    sum2 += e * e;
-    const Eigen::Vector3d b = out.ref_from_target_unit.linear() * target_rays[index[k]];
-    parallax.push_back(std::acos(std::clamp(ref_rays[index[k]].dot(b), -1.0, 1.0)));
+  std::vector<bool> inlier(ref_rays.size(), false);
+  for (size_t k = 0; k < index.size(); ++k) inlier[index[k]] = refined_mask.at<uint8_t>(static_cast<int>(k)) != 0;
+  return FinishEpipolar(ref_rays, target_rays, pose, std::move(inlier), options);
+}
+
+absl::StatusOr<EpipolarMotion> RefineEpipolarFromStarts(const Points3d& ref_rays, const Points3d& target_rays,
+                                                        const std::vector<Eigen::Isometry3d>& starts,
+                                                        const EpipolarOptions& options) {
+  if (auto s = options.Validate(); !s.ok()) return s;
+  if (ref_rays.size() != target_rays.size()) return absl::InvalidArgumentError("ray lists differ in size");
+  if (starts.empty()) return absl::InvalidArgumentError("no start pose");
+  const double thr2 = options.refine_inlier_rad * options.refine_inlier_rad;
+  EpipolarOptions wide = options;
+  wide.refine_inlier_rad = options.start_inlier_factor * options.refine_inlier_rad;
+  wide.cauchy_rounds = 0;  // the wide stage only gathers the inliers: a hard threshold
+  double best_cost = std::numeric_limits<double>::infinity();
+  Eigen::Isometry3d best = Eigen::Isometry3d::Identity();
+  for (const auto& start : starts) {
+    if (!start.matrix().allFinite() || start.translation().norm() < 1e-12) continue;
+    // A start can be some tenths of a degree off (a 3D-3D Omega): its inliers are first taken
+    // within the wider threshold, then the refined pose re-selects them at refine_inlier_rad.
+    Eigen::Isometry3d pose = start;
+    if (options.start_inlier_factor > 1.0) pose = RefineEpipolarMotion(ref_rays, target_rays, pose, wide);
+    pose = RefineEpipolarMotion(ref_rays, target_rays, pose, options);
+    double cost = 0.0;
+    for (size_t i = 0; i < ref_rays.size(); ++i) {
+      if (ref_rays[i].z() < options.min_ray_z || target_rays[i].z() < options.min_ray_z) continue;
+      const double e = EpipolarAngleError(ref_rays[i], target_rays[i], pose);
+      cost += std::min(e * e, thr2);
+    }
+    if (cost < best_cost) {
+      best_cost = cost;
+      best = pose;
+    }
   }
-  if (out.inliers > 0) out.rms_error_rad = std::sqrt(sum2 / out.inliers);
-  if (parallax.empty()) return absl::FailedPreconditionError("no epipolar inlier");
-  std::nth_element(parallax.begin(), parallax.begin() + parallax.size() / 2, parallax.end());
-  out.median_parallax_rad = parallax[parallax.size() / 2];
-  if (out.median_parallax_rad < options.min_median_parallax_rad)
-    return absl::FailedPreconditionError("parallax too small for the translation direction");
-  return out;
+  if (!std::isfinite(best_cost)) return absl::InvalidArgumentError("no valid start pose");
+  std::vector<bool> inlier(ref_rays.size(), false);
+  int count = 0;
+  for (size_t i = 0; i < ref_rays.size(); ++i) {
+    if (ref_rays[i].z() < options.min_ray_z || target_rays[i].z() < options.min_ray_z) continue;
+    inlier[i] = std::abs(EpipolarAngleError(ref_rays[i], target_rays[i], best)) <= options.refine_inlier_rad;
+    count += inlier[i] ? 1 : 0;
+  }
+  if (count < options.min_points) return absl::FailedPreconditionError("too few epipolar inliers from the start poses");
+  return FinishEpipolar(ref_rays, target_rays, best, std::move(inlier), options);
 }
 
 }  // namespace haustra

@@ -119,6 +119,17 @@ struct EpipolarOptions {
   // Inliers of the refinement: angular epipolar error below this (radians, ~0.5 px at
   // f = 117 px). The RANSAC inliers start it, the refined model's inliers finish it.
   double refine_inlier_rad = 0.004;
+  // RefineEpipolarFromStarts: a start's first refinement takes its inliers within this multiple
+  // of refine_inlier_rad (a start a few tenths of a degree off has few inliers at the final
+  // threshold, and they lie on one side). 1 = no wide stage (a start known to be close).
+  double start_inlier_factor = 4.0;
+  // The refinement's loss: 0 = least squares on the rays within refine_inlier_rad (two rounds,
+  // the refined model re-selects them); N > 0 = N rounds of iteratively reweighted least squares
+  // with Cauchy weights 1 / (1 + (e / refine_inlier_rad)^2), rays within cauchy_cutoff x
+  // refine_inlier_rad. A hard threshold near the flow's noise level makes the minimum depend
+  // on which rays the start lets in; the Cauchy cost is smooth.
+  int cauchy_rounds = 0;
+  double cauchy_cutoff = 6.0;
   absl::Status Validate() const;
 };
 
@@ -146,6 +157,16 @@ absl::StatusOr<EpipolarMotion> EstimateEpipolarMotion(const Points3d& ref_rays,
 // the result has |t| = 1). Returns the start (normalised) when too few rays qualify.
 Eigen::Isometry3d RefineEpipolarMotion(const Points3d& ref_rays, const Points3d& target_rays,
                                        const Eigen::Isometry3d& start, const EpipolarOptions& options);
+
+// The epipolar motion without RANSAC: each start pose (e.g. the previous frame's epipolar motion
+// against the same reference, the 3D-3D Omega) is refined as RefineEpipolarMotion, first on the
+// inliers within start_inlier_factor x refine_inlier_rad, then within refine_inlier_rad; the one
+// with the least MSAC cost (errors capped at refine_inlier_rad) wins. A few LM runs instead of
+// findEssentialMat's hundreds of 5-point hypotheses on noisy rays (at 320 x 320, ~900 rays:
+// RANSAC took 70-200 ms per frame). Inliers and parallax as EstimateEpipolarMotion.
+absl::StatusOr<EpipolarMotion> RefineEpipolarFromStarts(const Points3d& ref_rays, const Points3d& target_rays,
+                                                        const std::vector<Eigen::Isometry3d>& starts,
+                                                        const EpipolarOptions& options);
 
 // Distance along the reference ray a of the point seen along the target ray b (target camera
 // coordinates), by the midpoint of the closest approach; parallax: the angle between the two

@@ -121,7 +121,7 @@ struct PipelineOptions {
   // Seed of the session's random number generator (RANSAC); results never depend on threads.
   uint64_t seed = 1;
   // Fraction of the reference's labels that must remain in common before a new reference.
-  double min_common_label_fraction = 0.5;
+  double min_common_label_fraction = 0.2;
   // Compute the optional dense depth map for each frame (costs time).
   bool dense_depth = false;
   absl::Status Validate() const;

@@ -7,6 +7,8 @@
 #include <opencv2/imgproc.hpp>
 #include <opencv2/video/tracking.hpp>
 
+#include "core/pipeline/flow.h"
+
 namespace haustra {
 
 absl::Status TrackOptions::Validate() const {
@@ -21,24 +23,7 @@ absl::Status TrackOptions::Validate() const {
 }
 
 cv::Mat FeatureTracks::TrackingImage(const cv::Mat& gray) const {
-  if (!(options_.shading_sigma_fraction > 0.0)) return gray;
-  const double sigma = options_.shading_sigma_fraction * std::min(gray.cols, gray.rows);
-  cv::Mat f, mean, out;
-  gray.convertTo(f, CV_32F, 1.0, 1.0);
-  // The shading is smooth: at large sigma (960 x 720) its Gaussian on an image downsampled to
-  // ~6 px per sigma, upsampled.
-  const int factor = std::max(1, static_cast<int>(sigma / 6.0));
-  if (factor > 1) {
-    cv::Mat small;
-    cv::resize(f, small, cv::Size((f.cols + factor - 1) / factor, (f.rows + factor - 1) / factor), 0, 0, cv::INTER_AREA);
-    cv::GaussianBlur(small, small, cv::Size(), sigma / factor);
-    cv::resize(small, mean, f.size(), 0, 0, cv::INTER_LINEAR);
-  } else {
-    cv::GaussianBlur(f, mean, cv::Size(), sigma);
-  }
-  cv::divide(f, mean, f);
-  f.convertTo(out, CV_8U, 128.0, 0.0);  // ratio 1 -> 128; texture of +-100 % fits
-  return out;
+  return NormaliseShading(gray, options_.shading_sigma_fraction);
 }
 
 void FeatureTracks::Reset(const cv::Mat& gray_in, const cv::Mat& valid_mask) {

@@ -9,3 +9,8 @@ find_package(benchmark REQUIRED)
 add_executable(pipeline_bench pipeline_bench.cc)
 haustra_target_defaults(pipeline_bench)
 target_link_libraries(pipeline_bench PRIVATE haustra::pipeline haustra::synth benchmark::benchmark)
+
+# flow_probe: the dense flow's epipolar error against the true poses (see its header comment).
+add_executable(flow_probe flow_probe.cc)
+haustra_target_defaults(flow_probe)
+target_link_libraries(flow_probe PRIVATE haustra::pipeline haustra::io absl::strings)

@@ -1,9 +1,11 @@
 // Development loop for the pipelines' accuracy: renders (once, cached) the phantom sequences of
 // Xu et al.'s four motions, runs a pipeline and prints quick scores (tests/bench/quick_score.h).
 //   bam_tune CACHE_DIR [motions=1234] [sizes=320,960] [pipelines=bam,single-frame]
-//            [depth=near_light,paper] [frames=0] [verbose=0]
+//            [depth=near_light,paper] [frames=0] [verbose=0] [seed=1]
 //            [flow_side=PX] [refine_side=PX] [fixed_point=N] [sor=N] [dis_iterations=N]
-//            [dis_stride=PX]  (FlowOptions; default: its defaults)
+//            [dis_stride=PX] [finest=N] [shading=F] [alpha=F]  (FlowOptions)
+//            [epi=0|1] [tri=0|1] [rayref=0|1] [maxflow=F] [smooth=N] [trk=0|1] ... (BamOptions)
+// Every option key defaults to the pipeline's default, so no keys = what `haustra eval` runs.
 #include <cstdio>
 #include <filesystem>
 #include <map>
@@ -21,16 +23,11 @@
 #include "core/pipeline/reconstructor.h"
 #include "core/synth/sequence_writer.h"
 #include "tests/bench/quick_score.h"
+#include "tests/bench/args.h"
 
 namespace {
 
-std::string Arg(int argc, char** argv, const std::string& key, const std::string& def) {
-  for (int i = 2; i < argc; ++i) {
-    const std::string a = argv[i];
-    if (a.rfind(key + "=", 0) == 0) return a.substr(key.size() + 1);
-  }
-  return def;
-}
+using haustra::bench::Arg;
 
 }  // namespace
 
@@ -46,12 +43,15 @@ int main(int argc, char** argv) {
   const int frames = std::stoi(Arg(argc, argv, "frames", "0"));
   const bool verbose = Arg(argc, argv, "verbose", "0") == "1";
   const bool use_light = Arg(argc, argv, "light", "0") == "1";
+  // Another phantom (folds, texture, noise: PhantomOptions::seed); its sequences are cached as
+  // <name>_s<seed>. 1 = the suite's phantom.
+  const uint64_t seed = std::stoull(Arg(argc, argv, "seed", "1"));
   std::printf("%-14s %-12s %-10s %5s %5s %5s %8s %8s %8s %8s %6s\n", "sequence", "pipeline", "depth", "vis",
               "match", "poses", "depth%", "circ%", "trans%", "rot%", "ms/f");
   for (const std::string& size : sizes) {
     const int w = size == "960" ? 960 : 320, h = size == "960" ? 720 : 320;
     for (char m : motions) {
-      const std::string name = absl::StrCat("m", std::string(1, m), "_", w, "x", h);
+      const std::string name = absl::StrCat("m", std::string(1, m), "_", w, "x", h, seed == 1 ? "" : absl::StrCat("_s", seed));
       const std::string dir = cache + "/" + name;
       if (!std::filesystem::exists(dir + "/sequence.yaml")) {
         synth::SynthOptions so;
@@ -63,6 +63,7 @@ int main(int argc, char** argv) {
         so.writer.jpeg_quality = 85;
         so.write_depth = false;
         so.phantom.parallel = true;
+        so.phantom.seed = seed;
         so.name = name;
         auto sum = synth::WriteSequence(so, dir);
         if (!sum.ok()) { std::fprintf(stderr, "%s: %s\n", name.c_str(), std::string(sum.status().message()).c_str()); return 1; }
@@ -85,9 +86,11 @@ int main(int argc, char** argv) {
           auto rec = MakeReconstructor(pipe, seq->camera, light, po);
           if (pipe == "bam") {
             BamOptions bo = *BamOptionsFrom(po);
-            bo.use_epipolar_motion = Arg(argc, argv, "epi", "1") == "1";
-            bo.triangulate_depth = Arg(argc, argv, "tri", "1") == "1";
-            bo.motion.refine_on_rays = Arg(argc, argv, "rayref", "1") == "1";
+            // Every key defaults to the pipeline's own default (BamOptions), so that a run with
+            // no keys scores the configuration that `haustra eval` runs.
+            bo.use_epipolar_motion = Arg(argc, argv, "epi", bo.use_epipolar_motion ? "1" : "0") == "1";
+            bo.triangulate_depth = Arg(argc, argv, "tri", bo.triangulate_depth ? "1" : "0") == "1";
+            bo.motion.refine_on_rays = Arg(argc, argv, "rayref", bo.motion.refine_on_rays ? "1" : "0") == "1";
             bo.max_reference_flow_fraction = std::stod(Arg(argc, argv, "maxflow", std::to_string(bo.max_reference_flow_fraction)));
             bo.epipolar.refine_iterations = std::stoi(Arg(argc, argv, "epiref", std::to_string(bo.epipolar.refine_iterations)));
             bo.epipolar_grid_fraction = std::stod(Arg(argc, argv, "grid", std::to_string(bo.epipolar_grid_fraction)));
@@ -106,6 +109,21 @@ int main(int argc, char** argv) {
             fo.patch_stride_px =
                 std::stoi(Arg(argc, argv, "dis_stride", std::to_string(fo.patch_stride_px)));
             auto num = [&](const char* key, double def) { return std::stod(Arg(argc, argv, key, std::to_string(def))); };
+            fo.dis_finest_scale = static_cast<int>(num("finest", fo.dis_finest_scale));
+            fo.shading_sigma_fraction = num("shading", fo.shading_sigma_fraction);
+            fo.refinement_alpha = static_cast<float>(num("alpha", fo.refinement_alpha));
+            bo.min_common_label_fraction = num("common", bo.min_common_label_fraction);
+            bo.epipolar_warm_start = num("warm", bo.epipolar_warm_start) != 0;
+            bo.chain_flow = num("chain", bo.chain_flow) != 0;
+            bo.epipolar_3d3d_start = num("start3", bo.epipolar_3d3d_start) != 0;
+            bo.epipolar.min_median_parallax_rad = num("epipar", bo.epipolar.min_median_parallax_rad);
+            bo.epipolar.cauchy_rounds = static_cast<int>(num("cauchy", bo.epipolar.cauchy_rounds));
+            bo.epipolar.cauchy_cutoff = num("ccut", bo.epipolar.cauchy_cutoff);
+            bo.correspondence_stride = static_cast<int>(num("qstride", bo.correspondence_stride));
+            bo.epipolar_contour_stride = static_cast<int>(num("cstride", bo.epipolar_contour_stride));
+            bo.epipolar.refine_iterations = static_cast<int>(num("epiit", bo.epipolar.refine_iterations));
+            bo.epipolar.start_inlier_factor = num("epiwide", bo.epipolar.start_inlier_factor);
+            bo.epipolar.refine_inlier_rad = num("epirin", bo.epipolar.refine_inlier_rad);
             bo.use_track_motion = num("trk", bo.use_track_motion) != 0;
             bo.track_translation_direction = num("trkdir", bo.track_translation_direction) != 0;
             bo.tracks.max_features = static_cast<int>(num("trkn", bo.tracks.max_features));

@@ -92,7 +92,9 @@ void BM_Depth(benchmark::State& state) {
 void BM_Flow(benchmark::State& state) {
   SingleThread();
   const Fixture& fx = GetFixture(state.range(0), state.range(1));
-  for (auto _ : state) benchmark::DoNotOptimize(ComputeFlow(fx.gray[0], fx.gray[kFrames - 1], FlowOptions{}));
+  FlowWorkspace workspace;  // reused, as a session does
+  for (auto _ : state)
+    benchmark::DoNotOptimize(ComputeFlow(fx.gray[0], fx.gray[kFrames - 1], FlowOptions{}, cv::Mat(), &workspace));
 }
 
 // Whole frames: one iteration is one frame of a session over the fixture's frames (a new

@@ -201,6 +201,10 @@ cv::Mat Shift(const cv::Mat& img, double dx, double dy) {
   return out;
 }
 
+cv::Mat ConstantFlowField(cv::Size size, double dx, double dy) {
+  return cv::Mat(size, CV_32FC2, cv::Scalar(dx, dy));
+}
+
 class FlowTest : public ::testing::TestWithParam<cv::Size> {};
 
 TEST_P(FlowTest, RecoversASubpixelShift) {
@@ -235,6 +239,53 @@ TEST(FlowTest, RejectsMismatchedImages) {
   cv::Mat a(32, 32, CV_8UC1), b(32, 40, CV_8UC1), c(32, 32, CV_8UC3);
   EXPECT_FALSE(ComputeFlow(a, b, {}).ok());
   EXPECT_FALSE(ComputeFlow(a, c, {}).ok());
+  // An initial flow of another size or type.
+  EXPECT_FALSE(ComputeFlow(a, a, {}, cv::Mat(16, 16, CV_32FC2, cv::Scalar(0, 0))).ok());
+  EXPECT_FALSE(ComputeFlow(a, a, {}, cv::Mat(32, 32, CV_32FC1, cv::Scalar(0))).ok());
+  FlowOptions bad;
+  bad.dis_finest_scale = 9;
+  EXPECT_FALSE(ComputeFlow(a, a, bad).ok());
+}
+
+TEST(FlowTest, AnInitialFlowNearTheTruthRecoversALargeShift) {
+  // 40 px at 320 x 320: beyond what DIS's coarse-to-fine search finds from zero on a fine
+  // texture; seeded with the flow of an earlier frame (36 px), it is recovered.
+  const cv::Mat ref = Texture(320, 320, 11);
+  const cv::Mat tgt = Shift(ref, 40.0, -28.0);
+  FlowWorkspace workspace;
+  const auto seeded = ComputeFlow(ref, tgt, FlowOptions{}, ConstantFlowField({320, 320}, 36.0, -25.0), &workspace);
+  ASSERT_TRUE(seeded.ok()) << seeded.status();
+  const cv::Rect inner(100, 100, 120, 120);
+  const cv::Scalar mean = cv::mean((*seeded)(inner));
+  EXPECT_NEAR(mean[0], 40.0, 0.5);
+  EXPECT_NEAR(mean[1], -28.0, 0.5);
+  // From zero it is not found (the initial flow is what recovers it).
+  const auto unseeded = ComputeFlow(ref, tgt, FlowOptions{});
+  ASSERT_TRUE(unseeded.ok());
+  const cv::Scalar m0 = cv::mean((*unseeded)(inner));
+  EXPECT_GT(std::hypot(m0[0] - 40.0, m0[1] + 28.0), 10.0);
+}
+
+TEST(FlowTest, ShadingNormalisationRemovesASmoothGain) {
+  // The same texture under a smooth light falloff (x 0.3 .. x 1) and without: the normalised
+  // images agree to a few gray levels, while the raw ones differ by up to 70 %.
+  const cv::Mat tex = Texture(320, 320, 3);
+  cv::Mat lit(tex.size(), CV_8UC1);
+  for (int y = 0; y < tex.rows; ++y)
+    for (int x = 0; x < tex.cols; ++x) {
+      const double r2 = (std::pow(x - 160.0, 2) + std::pow(y - 160.0, 2)) / (2 * 160.0 * 160.0);
+      lit.at<uint8_t>(y, x) = cv::saturate_cast<uint8_t>(tex.at<uint8_t>(y, x) * (1.0 - 0.7 * r2));
+    }
+  const cv::Mat a = NormaliseShading(tex, 0.05), b = NormaliseShading(lit, 0.05);
+  ASSERT_EQ(a.type(), CV_8UC1);
+  const cv::Rect inner(40, 40, 240, 240);
+  cv::Mat diff;
+  cv::absdiff(a(inner), b(inner), diff);
+  EXPECT_LT(cv::mean(diff)[0], 4.0);
+  cv::absdiff(tex(inner), lit(inner), diff);
+  EXPECT_GT(cv::mean(diff)[0], 10.0);
+  // 0 = the image itself.
+  EXPECT_EQ(NormaliseShading(tex, 0.0).data, tex.data);
 }
 
 // ---------------------------------------------------------------- Label registry
@@ -413,10 +464,12 @@ TEST(MotionTest, BestOmegaKeepsTheLeastResidual) {
 // Unit rays of points on a tube wall (radius 15 mm, 20-150 mm ahead, as in a colon) seen from
 // the reference camera and from a target camera at ref_from_target, with angular noise (rad)
 // and a fraction of gross outliers (wrong flow).
+// Outliers: the target ray moved by (0.05, -0.04, 0) (one systematic mismatch), or with
+// random_outliers by a random offset of 0.02-0.1 rad in a random direction (gross flow errors).
 void TubeRays(const Eigen::Isometry3d& ref_from_target, double noise_rad, double outlier_fraction,
-              Points3d* ref_rays, Points3d* target_rays) {
+              Points3d* ref_rays, Points3d* target_rays, bool random_outliers = false) {
   std::mt19937 rng(7);
-  std::uniform_real_distribution<double> z(20.0, 150.0), az(0.0, 2 * kPi), u(0.0, 1.0);
+  std::uniform_real_distribution<double> z(20.0, 150.0), az(0.0, 2 * kPi), u(0.0, 1.0), size(0.02, 0.1);
   std::normal_distribution<double> noise(0.0, noise_rad);
   auto jitter = [&](const Eigen::Vector3d& r) {
     return (r + Eigen::Vector3d(noise(rng), noise(rng), noise(rng))).normalized();
@@ -425,7 +478,14 @@ void TubeRays(const Eigen::Isometry3d& ref_from_target, double noise_rad, double
     const double a = az(rng);
     const Eigen::Vector3d x(15.0 * std::cos(a), 15.0 * std::sin(a), z(rng));
     Eigen::Vector3d b = (ref_from_target.inverse() * x).normalized();
-    if (u(rng) < outlier_fraction) b = (b + Eigen::Vector3d(0.05, -0.04, 0.0)).normalized();
+    if (u(rng) < outlier_fraction) {
+      if (random_outliers) {
+        const double d = az(rng), len = size(rng);
+        b = (b + len * Eigen::Vector3d(std::cos(d), std::sin(d), 0.0)).normalized();
+      } else {
+        b = (b + Eigen::Vector3d(0.05, -0.04, 0.0)).normalized();
+      }
+    }
     ref_rays->push_back(jitter(x.normalized()));
     target_rays->push_back(jitter(b));
   }
@@ -500,6 +560,49 @@ TEST(EpipolarMotionTest, RefinementFromAPerturbedStartRecoversTheTruth) {
   EXPECT_LT(RotationAngleDeg(truth.linear().transpose() * est.linear()), 0.02);  // reaches 0.007
   EXPECT_NEAR(est.translation().norm(), 1.0, 1e-9);
   EXPECT_GT(est.translation().dot(truth.translation().normalized()), std::cos(1.0 * kPi / 180.0));
+}
+
+TEST(EpipolarMotionTest, CauchyRefinementFromStartsPicksTheBestStartAndResistsOutliers) {
+  const Eigen::Isometry3d truth =
+      MakeIsometry(Eigen::Vector3d(1.0, 2.0, 0.0) * kPi / 180.0, Eigen::Vector3d(0.0, 0.0, 5.0));
+  Points3d a, b;
+  TubeRays(truth, 0.0003, 0.2, &a, &b, /*random_outliers=*/true);  // 20 % gross outliers
+  EpipolarOptions options;
+  options.cauchy_rounds = 2;
+  options.refine_iterations = 5;
+  // A close start (the previous frame's motion) and a poor one (1 deg and 20 deg off): the close
+  // one wins, and the outliers are not among the inliers.
+  const Eigen::Isometry3d close =
+      MakeIsometry(Eigen::Vector3d(1.1, 1.9, 0.05) * kPi / 180.0, Eigen::Vector3d(0.3, 0.0, 5.0));
+  const Eigen::Isometry3d poor =
+      MakeIsometry(Eigen::Vector3d(0.0, 2.5, 0.8) * kPi / 180.0, Eigen::Vector3d(1.8, 0.0, 5.0));
+  const auto est = RefineEpipolarFromStarts(a, b, {poor, close}, options);
+  ASSERT_TRUE(est.ok()) << est.status();
+  // As good as the RANSAC on the same rays (0.049 deg here; this reaches 0.051), at a few LM
+  // runs' cost.
+  const auto ransac = EstimateEpipolarMotion(a, b, options);
+  ASSERT_TRUE(ransac.ok()) << ransac.status();
+  EXPECT_LT(RotationAngleDeg(truth.linear().transpose() * est->ref_from_target_unit.linear()),
+            RotationAngleDeg(truth.linear().transpose() * ransac->ref_from_target_unit.linear()) + 0.01);
+  EXPECT_GT(est->ref_from_target_unit.translation().dot(truth.translation().normalized()),
+            std::cos(2.0 * kPi / 180.0));
+  EXPECT_GT(est->inliers, 280);  // of the ~320 true correspondences
+  EXPECT_LT(est->inliers, 340);  // the ~80 outliers (0.02-0.1 rad off) are mostly not inliers
+  // The hard-threshold refinement from the poor start alone stays far from the truth: only a
+  // few rays are within 0.23 deg of it.
+  EpipolarOptions hard;
+  hard.refine_iterations = 5;
+  const Eigen::Isometry3d from_poor = RefineEpipolarMotion(a, b, poor, hard);
+  EXPECT_GT(RotationAngleDeg(truth.linear().transpose() * from_poor.linear()),
+            RotationAngleDeg(truth.linear().transpose() * est->ref_from_target_unit.linear()));
+  // No start, or ones that are not poses: an error, not a motion.
+  EXPECT_FALSE(RefineEpipolarFromStarts(a, b, {}, options).ok());
+  Eigen::Isometry3d no_direction = Eigen::Isometry3d::Identity();
+  no_direction.translation().setZero();
+  EXPECT_FALSE(RefineEpipolarFromStarts(a, b, {no_direction}, options).ok());
+  EpipolarOptions bad = options;
+  bad.start_inlier_factor = 0.5;
+  EXPECT_FALSE(RefineEpipolarFromStarts(a, b, {close}, bad).ok());
 }
 
 // A textured image (blurred noise, as the faint vessels of the mucosa) shifted by a sub-pixel
@@ -680,6 +783,13 @@ class PhantomSessionTest : public ::testing::Test {
     }
     auto report = eval::Evaluate(*seq_, out);
     EXPECT_TRUE(report.ok()) << report.status();
+    if (report.ok()) {
+      // The figures the bounds below are set against.
+      std::printf("%s %s: matched %d scored %d depth %.1f %% circ %.1f %% trans %.3f mm rot %.3f deg\n",
+                  pipeline.c_str(), depth_model.c_str(), report->folds.matched, report->folds.scored_depth,
+                  report->folds.depth_error_pct_mean, report->folds.circumference_error_pct_mean,
+                  report->motion.translation_error_mm, report->motion.rotation_error_deg);
+    }
     return report.ok() ? *report : eval::EvalReport{};
   }
   static io::Sequence* seq_;
@@ -698,9 +808,32 @@ TEST_F(PhantomSessionTest, BamRegistersEveryFrameAndMeasuresFoldsAndMotion) {
   EXPECT_LT(report.folds.circumference_error_pct_mean, 20.0);    // reaches 18.8
   // Motion over the 20 frames; absolute bounds.
   ASSERT_TRUE(report.motion.available);
-  EXPECT_LT(report.motion.translation_error_mm, 0.75);  // reaches 0.71 (0.69 with track motion)
-  EXPECT_LT(report.motion.rotation_error_deg, 0.55);    // reaches 0.49 (0.52 with track motion)
+  // Epipolar motion (the default): reaches 0.23 mm / 0.037 deg; the 3D-3D Omega alone reached
+  // 0.71 mm / 0.49 deg.
+  EXPECT_LT(report.motion.translation_error_mm, 0.3);
+  EXPECT_LT(report.motion.rotation_error_deg, 0.08);
   EXPECT_GT(report.motion.t_est_mm.z(), 1.0);  // forward
+}
+
+// A session's results depend on its own frames only, not on what other sessions ran before on
+// the same thread (the server's workers interleave sessions): OpenCV's DIS keeps state from call
+// to call, so each session owns its flow instances (FlowWorkspace).
+TEST_F(PhantomSessionTest, BamResultsDoNotDependOnOtherSessions) {
+  PipelineOptions options;
+  auto alone = *MakeReconstructor("bam", seq_->camera, LightCalibration{}, options);
+  auto a = *MakeReconstructor("bam", seq_->camera, LightCalibration{}, options);
+  auto b = *MakeReconstructor("bam", seq_->camera, LightCalibration{}, options);
+  const int n = 8;
+  for (int i = 0; i < n; ++i) ASSERT_TRUE(alone->ProcessFrame({(*frames_)[i], i, i * 0.2}).ok());
+  for (int i = 0; i < n; ++i) {
+    // b sees the frames in reverse: other images and other flows between a's calls.
+    ASSERT_TRUE(b->ProcessFrame({(*frames_)[frames_->size() - 1 - i], i, i * 0.2}).ok());
+    ASSERT_TRUE(a->ProcessFrame({(*frames_)[i], i, i * 0.2}).ok());
+  }
+  const auto ta = a->Model().trajectory, tb = alone->Model().trajectory;
+  ASSERT_EQ(ta.size(), tb.size());
+  for (size_t i = 0; i < ta.size(); ++i)
+    EXPECT_TRUE(ta[i].world_from_frame.matrix() == tb[i].world_from_frame.matrix()) << "frame " << i;
 }
 
 TEST_F(PhantomSessionTest, SingleFrameModelIsTheReferenceFrame) {
@@ -718,8 +851,9 @@ TEST_F(PhantomSessionTest, PaperDepthModelRuns) {
   EXPECT_LT(report.folds.depth_error_pct_mean, 30.0);          // reaches 26.8
   EXPECT_LT(report.folds.circumference_error_pct_mean, 13.0);  // reaches 10.7
   ASSERT_TRUE(report.motion.available);
-  EXPECT_LT(report.motion.translation_error_mm, 0.2);  // reaches 0.10
-  EXPECT_LT(report.motion.rotation_error_deg, 0.4);    // reaches 0.33
+  // The rotation is the flow's (no depth in it); the translation's length comes from the depth.
+  EXPECT_LT(report.motion.translation_error_mm, 0.4);  // reaches 0.34 (0.10 with the 3D-3D Omega)
+  EXPECT_LT(report.motion.rotation_error_deg, 0.12);   // reaches 0.073 (0.33 with the 3D-3D Omega)
 }
 
 }  // namespace
