@@ -146,6 +146,8 @@ absl::Status EvalOptions::Validate() const {
     return absl::InvalidArgumentError("EvalOptions.min_ring_points must be >= 2");
   if (match_azimuths < 4)
     return absl::InvalidArgumentError("EvalOptions.match_azimuths must be >= 4");
+  if (!(min_closed_paired_fraction >= 0.0 && min_closed_paired_fraction <= 1.0))
+    return absl::InvalidArgumentError("EvalOptions.min_closed_paired_fraction must be in [0, 1]");
   if (min_paired_azimuths < 1 || min_paired_azimuths > match_azimuths) {
     return absl::InvalidArgumentError(
         "EvalOptions.min_paired_azimuths must be in [1, match_azimuths]");
@@ -221,13 +223,15 @@ std::optional<double> RingAngleDeg(const Points3d& gt_in_cam, bool gt_closed,
   const auto gt_rays = sampler.Sample(gt_in_cam, gt_closed);
   const auto rec_rays = sampler.Sample(rec_in_cam, rec_closed);
   double sum = 0.0;
-  int paired = 0;
+  int paired = 0, gt_sampled = 0;
   for (int k = 0; k < options.match_azimuths; ++k) {
+    if (gt_rays[k]) ++gt_sampled;
     if (!gt_rays[k] || !rec_rays[k]) continue;
     sum += AngleBetweenDeg(*gt_rays[k], *rec_rays[k]);
     ++paired;
   }
   if (paired < options.min_paired_azimuths) return std::nullopt;
+  if (rec_closed && paired < options.min_closed_paired_fraction * gt_sampled) return std::nullopt;
   return sum / paired;
 }
 

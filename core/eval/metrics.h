@@ -71,6 +71,12 @@ struct EvalOptions {
   // At least this many azimuths must hold a ray of both rings for an angle to be defined
   // (matters for open, partial rings).
   int min_paired_azimuths = 8;
+  // A closed reconstructed ring lines up with a GT ring only when it has a ray at no fewer than
+  // this fraction of the azimuths where the GT ring has one: a closed ring around the same mean
+  // ray crosses every azimuth. Without it, a large ring passing beside a small, distant GT ring
+  // (a far fold seen off-centre where the tube bends) paired on the few azimuths facing it, at
+  // a small mean angle, and took that GT ring's match. 0 = no test.
+  double min_closed_paired_fraction = 0.75;
   // Arc-length samples for ring centroids and mean rays.
   int centroid_samples = 256;
   // The % motion errors are reported only when the true ref_from_last translation is at
@@ -107,7 +113,9 @@ bool IsMatchable(const Points3d& ring_in_cam, bool closed, const EvalOptions& op
 // around the GT ring's mean ray (mean of its arc-length-resampled unit rays; a ring crossing an
 // azimuth more than once gives the crossing nearest that mean ray), and the angle between the
 // two rays averaged over the azimuths where both have one. nullopt when fewer than
-// options.min_paired_azimuths azimuths pair up. Scale-free: it depends only on the rays.
+// options.min_paired_azimuths azimuths pair up, or, for a closed reconstructed ring, fewer than
+// options.min_closed_paired_fraction of the GT ring's azimuths. Scale-free: it depends only on
+// the rays.
 std::optional<double> RingAngleDeg(const Points3d& gt_in_cam, bool gt_closed,
                                    const Points3d& rec_in_cam, bool rec_closed,
                                    const EvalOptions& options);

@@ -181,13 +181,43 @@ RegisteredFold FuseFold(int label, const std::vector<FoldObservation>& observati
     fold.points_world_mm.clear();  // too short an arc: not part of the model
     return fold;
   }
-  // Smoothing over neighbouring covered bins.
+  if (options.planar_rings && !fold.points_world_mm.empty()) {
+    // Each point moved along its ray from the observing cameras (their mean centre) onto the
+    // plane through the points' median height, perpendicular to the lumen axis: the image
+    // position of the ridge is kept, its distance (the brightness depth's error, which differs
+    // around a ring with the wall's slant and the light) becomes the plane's.
+    Eigen::Vector3d camera = Eigen::Vector3d::Zero();
+    for (const auto& o : observations) camera += o.camera_centre_world;
+    camera /= static_cast<double>(observations.size());
+    std::vector<double> h;
+    for (const auto& p : fold.points_world_mm) h.push_back((p - centre).dot(axis));
+    const Eigen::Vector3d on_plane = centre + Median(h) * axis;
+    for (auto& p : fold.points_world_mm) {
+      const Eigen::Vector3d d = p - camera;
+      const double denom = d.dot(axis);
+      if (denom < 1e-9 * d.norm()) continue;  // a ray along the plane: left as it is
+      p = camera + ((on_plane - camera).dot(axis) / denom) * d;
+    }
+  }
+  // Smoothing over neighbouring covered bins, of each point's distance from the axis and its
+  // position along it (cylindrical coordinates about the centroid and the lumen axis), at its
+  // own azimuth: the noise of the fused points (mostly the brightness depth's, along the rays)
+  // is removed without the shrinking of the ring that averaging the points themselves gives
+  // (a mean over +-theta of a circle's points lies at sin(theta) / theta of its radius).
   const int hs = options.smoothing_half_bins;
   const int m = static_cast<int>(fold.points_world_mm.size());
   if (hs > 0 && m > 2 * hs + 1) {
+    std::vector<double> az(m), radius(m), height(m);
+    for (int i = 0; i < m; ++i) {
+      const Eigen::Vector3d r = fold.points_world_mm[i] - centre;
+      const double x = r.dot(e1), y = r.dot(e2);
+      az[i] = std::atan2(y, x);
+      radius[i] = std::hypot(x, y);
+      height[i] = r.dot(axis);
+    }
     Points3d smoothed(m);
     for (int i = 0; i < m; ++i) {
-      Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+      double sum_r = 0.0, sum_h = 0.0;
       int count = 0;
       for (int k = -hs; k <= hs; ++k) {
         int j = i + k;
@@ -200,10 +230,12 @@ RegisteredFold FuseFold(int label, const std::vector<FoldObservation>& observati
         int gap = std::abs(bin_ids[j] - bin_ids[i]);
         gap = std::min(gap, bins - gap);
         if (gap > hs) continue;
-        sum += fold.points_world_mm[j];
+        sum_r += radius[j];
+        sum_h += height[j];
         ++count;
       }
-      smoothed[i] = sum / count;
+      const double r = sum_r / count, h = sum_h / count;
+      smoothed[i] = centre + h * axis + r * (std::cos(az[i]) * e1 + std::sin(az[i]) * e2);
     }
     fold.points_world_mm = std::move(smoothed);
   }
@@ -775,10 +807,15 @@ ReconstructionModel BamReconstructor::Model() const {
   for (const auto& [label, obs] : observations_) {
     if (obs.size() < std::min(min_obs, trajectory_.size())) continue;
     const auto it = refined.find(label);
-    RegisteredFold f = FuseFold(label, it != refined.end() ? it->second : obs, options_.fusion);
+    // The shape tests below compare the observations with their fusion as they are; the planar
+    // ring (FusionOptions::planar_rings) moves the points along their rays, so it is made after.
+    FusionOptions as_observed = options_.fusion;
+    as_observed.planar_rings = false;
+    const std::vector<FoldObservation>& used = it != refined.end() ? it->second : obs;
+    RegisteredFold f = FuseFold(label, used, as_observed);
     if (it != refined.end()) {
       // Span and count of the brightness observations the rings were refined with.
-      const RegisteredFold all = FuseFold(label, obs, options_.fusion);
+      const RegisteredFold all = FuseFold(label, obs, as_observed);
       f.first_frame = all.first_frame;
       f.last_frame = all.last_frame;
       f.observations = all.observations;
@@ -788,9 +825,16 @@ ReconstructionModel BamReconstructor::Model() const {
     // on the wall; an edge of shading or texture moves with the camera and the light), and the
     // ring lies at a roughly constant distance from the lumen axis (a fold around the lumen,
     // not a partial or doubled edge wandering across the wall).
-    const RingShape shape = MeasureRing(f, it != refined.end() ? it->second : obs);
+    const RingShape shape = MeasureRing(f, used);
     if (shape.residual > options_.fusion.max_fusion_residual) continue;
     if (shape.radial_spread > options_.fusion.max_radial_spread) continue;
+    if (options_.fusion.planar_rings) {
+      RegisteredFold planar = FuseFold(label, used, options_.fusion);
+      planar.first_frame = f.first_frame;
+      planar.last_frame = f.last_frame;
+      planar.observations = f.observations;
+      f = std::move(planar);
+    }
     kept.push_back(std::move(f));
     residuals.push_back(shape.residual);
   }

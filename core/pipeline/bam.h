@@ -53,6 +53,17 @@ struct FusionOptions {
   // The fused points are then averaged over this many neighbouring bins on each side (covered
   // bins only; wraps around when the ring is closed): a ridge is smooth at this scale.
   int smoothing_half_bins = 2;
+  // Planar rings: the fused points are moved along their rays (from the observing cameras'
+  // mean centre) onto the plane perpendicular to the lumen axis through their median height. A
+  // haustral fold is a ring around the lumen, roughly in the cross-section; the brightness depth
+  // errs around a ring (the wall's slant and the light differ from side to side), which made
+  // the far rings wavy along the axis (on the phantom an axial spread of 6-14 mm against the
+  // true rings' 1.4-2.5 mm) and their circumference too long. The rays keep where the ridge is
+  // seen; the plane takes the ring's median distance. Eval suite (bam, near_light, m1-m4):
+  // circumference error 320 x 320 18.2/14.4/19.2/14.3 -> 4.8/5.5/4.5/5.3 %, 960 x 720
+  // 19.0/16.8/20.5/18.7 -> 3.0/3.2/3.6/7.1 %. The shape tests of the model (max_fusion_residual,
+  // max_radial_spread) are made on the rings as observed.
+  bool planar_rings = true;
   // The model keeps a fold seen in at least max(min_observations, min_observation_fraction x the
   // session's registered frames) frames: a contour seen in a few frames only is more likely an
   // edge of texture or a specular streak than a fold.

@@ -120,6 +120,9 @@ int main(int argc, char** argv) {
             bo.epipolar.cauchy_rounds = static_cast<int>(num("cauchy", bo.epipolar.cauchy_rounds));
             bo.epipolar.cauchy_cutoff = num("ccut", bo.epipolar.cauchy_cutoff);
             bo.correspondence_stride = static_cast<int>(num("qstride", bo.correspondence_stride));
+            bo.fusion.smoothing_half_bins = static_cast<int>(num("fsmooth", bo.fusion.smoothing_half_bins));
+            bo.fusion.azimuth_bins = static_cast<int>(num("fbins", bo.fusion.azimuth_bins));
+            bo.fusion.planar_rings = num("planar", bo.fusion.planar_rings) != 0;
             bo.epipolar_contour_stride = static_cast<int>(num("cstride", bo.epipolar_contour_stride));
             bo.epipolar.refine_iterations = static_cast<int>(num("epiit", bo.epipolar.refine_iterations));
             bo.epipolar.start_inlier_factor = num("epiwide", bo.epipolar.start_inlier_factor);

@@ -186,6 +186,30 @@ TEST(RingAngle, CoaxialConesDifferByTheirHalfAngles) {
   EXPECT_NEAR(*a, 0.0, 1e-9);
 }
 
+// A closed ring that passes beside a small GT ring (a far fold seen off-centre) pairs with it
+// on a few azimuths only, at a small angle: it does not line up with it, so no angle.
+TEST(RingAngle, AClosedRingBesideASmallRingDoesNotLineUpWithIt) {
+  EvalOptions opts;
+  // GT: a ring of 2.8 deg angular radius centred 16 deg off the optical axis (at 300 mm); rec:
+  // a ring of 13 deg radius around the axis (at 80 mm), whose edge passes ~1 deg from it.
+  Points3d gt;
+  const Eigen::Vector3d centre = 300.0 * Eigen::Vector3d(std::sin(16.0 * kDeg), 0.0, std::cos(16.0 * kDeg));
+  const Eigen::Vector3d u = Eigen::Vector3d(std::cos(16.0 * kDeg), 0.0, -std::sin(16.0 * kDeg));
+  for (int i = 0; i < 90; ++i) {
+    const double a = 2.0 * M_PI * i / 90;
+    gt.push_back(centre + 300.0 * std::tan(2.8 * kDeg) * (std::cos(a) * u + std::sin(a) * Eigen::Vector3d::UnitY()));
+  }
+  const Points3d rec = Circle(80.0 * std::tan(13.0 * kDeg), 80.0);
+  opts.min_closed_paired_fraction = 0.0;  // the partial pairing alone: a small angle
+  const std::optional<double> partial = RingAngleDeg(gt, true, rec, true, opts);
+  ASSERT_TRUE(partial.has_value());
+  EXPECT_LT(*partial, 4.0);
+  opts = EvalOptions{};  // the default: a closed ring must cross 75 % of the GT's azimuths
+  EXPECT_FALSE(RingAngleDeg(gt, true, rec, true, opts).has_value());
+  // Marked open (a partial arc), it is paired on the azimuths it covers, as before.
+  EXPECT_TRUE(RingAngleDeg(gt, true, rec, false, opts).has_value());
+}
+
 TEST(MatchRings, NearestWithinFourDegreesOnePerGt) {
   const EvalOptions opts;
   const double alpha = std::atan(20.0 / 40.0);

@@ -656,6 +656,47 @@ TEST(FeatureTracksTest, OptionsAreValidated) {
   EXPECT_FALSE(bam.Validate().ok());
 }
 
+// A ring of radius 20 mm at 80 mm seen from the origin by 10 frames whose brightness depth
+// errs around the ring (x (1 + 0.12 sin(2 az + phase)), a slant error that differs per frame,
+// plus noise), each point kept on its ray.
+std::vector<FoldObservation> RingObservationsWithDepthError() {
+  std::mt19937 rng(5);
+  std::normal_distribution<double> noise(0.0, 0.02);
+  std::vector<FoldObservation> out;
+  for (int k = 0; k < 10; ++k) {
+    FoldObservation o;
+    o.frame_index = k;
+    o.closed = true;
+    for (int i = 0; i < 180; ++i) {
+      const double az = 2 * kPi * i / 180;
+      const Eigen::Vector3d p(20.0 * std::cos(az), 20.0 * std::sin(az), 80.0);
+      o.points_world_mm.push_back(p * (1.0 + 0.12 * std::sin(2 * az + 0.3 * k) + noise(rng)));
+    }
+    out.push_back(std::move(o));
+  }
+  return out;
+}
+
+TEST(FuseFoldTest, PlanarRingsTakeTheRaysOfTheRidgeAndTheDepthOfItsPlane) {
+  const auto observations = RingObservationsWithDepthError();
+  const double truth_mm = 2 * kPi * 20.0;
+  FusionOptions planar;
+  ASSERT_TRUE(planar.planar_rings);  // the default
+  const RegisteredFold a = FuseFold(3, observations, planar);
+  ASSERT_TRUE(a.closed);
+  EXPECT_EQ(a.label, 3);
+  EXPECT_EQ(a.observations, 10);
+  // On the plane z = const, at the true rays: the true circumference (the plane's depth is the
+  // median, here within ~1 % of 80 mm).
+  for (const auto& p : a.points_world_mm) EXPECT_NEAR(p.z(), 80.0, 1.5);
+  EXPECT_NEAR(a.circumference_mm, truth_mm, 0.02 * truth_mm);
+  // The same observations without: the depth error around the ring makes it wavy and long.
+  FusionOptions as_observed;
+  as_observed.planar_rings = false;
+  const RegisteredFold b = FuseFold(3, observations, as_observed);
+  EXPECT_GT(b.circumference_mm, 1.05 * truth_mm);
+}
+
 TEST(DropDoubledRingsTest, KeepsOneRingPerFoldAndFoldsThatStandApart) {
   // Folds 25 mm apart at a 17 mm radius (1.5 radii), and a second, open edge 5 mm in front of
   // the second fold (0.3 radii): one fold seen twice.
@@ -804,8 +845,9 @@ TEST_F(PhantomSessionTest, BamRegistersEveryFrameAndMeasuresFoldsAndMotion) {
   // The near folds are found (the far ones crowd within the matching angle near the lumen).
   EXPECT_GE(report.folds.matched, 4);
   EXPECT_GE(report.folds.scored_depth, 3);
-  EXPECT_LT(report.folds.depth_error_pct_mean, 10.0);            // reaches 8.6
-  EXPECT_LT(report.folds.circumference_error_pct_mean, 20.0);    // reaches 18.8
+  EXPECT_LT(report.folds.depth_error_pct_mean, 10.0);            // reaches 8.2
+  EXPECT_LT(report.folds.circumference_error_pct_mean, 7.0);     // reaches 4.5 (18.3 with
+                                                                 // the rings as observed)
   // Motion over the 20 frames; absolute bounds.
   ASSERT_TRUE(report.motion.available);
   // Epipolar motion (the default): reaches 0.23 mm / 0.037 deg; the 3D-3D Omega alone reached
@@ -841,19 +883,19 @@ TEST_F(PhantomSessionTest, SingleFrameModelIsTheReferenceFrame) {
   EXPECT_EQ(report.trajectory.frames_reconstructed, 1);
   EXPECT_GE(report.folds.matched, 3);
   EXPECT_GE(report.folds.scored_depth, 2);
-  EXPECT_LT(report.folds.depth_error_pct_mean, 13.0);  // reaches 10.8
+  EXPECT_LT(report.folds.depth_error_pct_mean, 13.0);  // reaches 11.3
 }
 
 TEST_F(PhantomSessionTest, PaperDepthModelRuns) {
   const eval::EvalReport report = Run("bam", "paper");
   EXPECT_EQ(report.trajectory.frames_reconstructed, 20);
   EXPECT_GE(report.folds.matched, 5);
-  EXPECT_LT(report.folds.depth_error_pct_mean, 30.0);          // reaches 26.8
-  EXPECT_LT(report.folds.circumference_error_pct_mean, 13.0);  // reaches 10.7
+  EXPECT_LT(report.folds.depth_error_pct_mean, 30.0);          // reaches 26.0
+  EXPECT_LT(report.folds.circumference_error_pct_mean, 6.0);   // reaches 3.2 (11.9 as observed)
   ASSERT_TRUE(report.motion.available);
   // The rotation is the flow's (no depth in it); the translation's length comes from the depth.
   EXPECT_LT(report.motion.translation_error_mm, 0.4);  // reaches 0.34 (0.10 with the 3D-3D Omega)
-  EXPECT_LT(report.motion.rotation_error_deg, 0.12);   // reaches 0.073 (0.33 with the 3D-3D Omega)
+  EXPECT_LT(report.motion.rotation_error_deg, 0.08);   // reaches 0.037 (0.33 with the 3D-3D Omega)
 }
 
 }  // namespace
