@@ -281,6 +281,8 @@ absl::Status BamOptions::Validate() const {
   if (auto s = track_epipolar.Validate(); !s.ok()) return s;
   if (epipolar_contour_stride < 1) return absl::InvalidArgumentError("epipolar_contour_stride must be >= 1");
   if (correspondence_stride < 1) return absl::InvalidArgumentError("correspondence_stride must be >= 1");
+  if (!(scale_parallax_exponent >= 0.0 && scale_parallax_exponent <= 4.0))
+    return absl::InvalidArgumentError("scale_parallax_exponent must be in [0, 4]");
   if (!(epipolar_grid_fraction > 0.0)) return absl::InvalidArgumentError("epipolar_grid_fraction must be > 0");
   if (!(min_triangulation_weight > 0.0)) return absl::InvalidArgumentError("min_triangulation_weight must be > 0");
   if (!(min_triangulation_parallax_rad >= 0.0)) return absl::InvalidArgumentError("min_triangulation_parallax_rad < 0");
@@ -709,7 +711,7 @@ absl::StatusOr<FrameResult> BamReconstructor::ProcessFrame(const FrameInput& fra
     if (epi.ok()) {
       last_epipolar_unit_ = epi->ref_from_target_unit;
       // Scale: median ratio of the brightness distance to the unit-baseline triangulation.
-      std::vector<double> ratios;
+      std::vector<double> ratios, weights;
       std::vector<double> unit_depth(contour_rays.size(), 0.0), parallax(contour_rays.size(), 0.0);
       for (size_t k = 0; k < contour_rays.size(); ++k) {
         if (!epi->inlier_mask[k]) continue;
@@ -717,10 +719,23 @@ absl::StatusOr<FrameResult> BamReconstructor::ProcessFrame(const FrameInput& fra
         unit_depth[k] = TriangulateAlongReferenceRay(c.ref_ray, c.target_ray, epi->ref_from_target_unit, &parallax[k]);
         if (unit_depth[k] <= 0.0 || parallax[k] < options_.min_triangulation_parallax_rad) continue;
         ratios.push_back(reference_folds_.at(c.label).points_cam_mm[c.point].norm() / unit_depth[k]);
+        weights.push_back(options_.parallax_weighted_scale ? std::pow(parallax[k], options_.scale_parallax_exponent) : 1.0);
       }
       if (static_cast<int>(ratios.size()) >= options_.epipolar.min_points) {
-        std::nth_element(ratios.begin(), ratios.begin() + ratios.size() / 2, ratios.end());
-        const double scale = ratios[ratios.size() / 2];
+        // Weighted median of the ratios.
+        std::vector<size_t> order(ratios.size());
+        for (size_t i = 0; i < order.size(); ++i) order[i] = i;
+        std::sort(order.begin(), order.end(), [&](size_t a, size_t b) { return ratios[a] < ratios[b]; });
+        double total = 0.0;
+        for (double w : weights) total += w;
+        double scale = ratios[order.back()], acc = 0.0;
+        for (size_t i : order) {
+          acc += weights[i];
+          if (acc >= 0.5 * total) {
+            scale = ratios[i];
+            break;
+          }
+        }
         MotionEstimate m;
         m.ref_from_target = epi->ref_from_target_unit;
         m.ref_from_target.translation() *= scale;

@@ -123,6 +123,8 @@ int main(int argc, char** argv) {
             bo.fusion.smoothing_half_bins = static_cast<int>(num("fsmooth", bo.fusion.smoothing_half_bins));
             bo.fusion.azimuth_bins = static_cast<int>(num("fbins", bo.fusion.azimuth_bins));
             bo.fusion.planar_rings = num("planar", bo.fusion.planar_rings) != 0;
+            bo.parallax_weighted_scale = num("pscale", bo.parallax_weighted_scale) != 0;
+            bo.scale_parallax_exponent = num("pexp", bo.scale_parallax_exponent);
             bo.epipolar_contour_stride = static_cast<int>(num("cstride", bo.epipolar_contour_stride));
             bo.epipolar.refine_iterations = static_cast<int>(num("epiit", bo.epipolar.refine_iterations));
             bo.epipolar.start_inlier_factor = num("epiwide", bo.epipolar.start_inlier_factor);
