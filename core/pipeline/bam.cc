@@ -704,7 +704,7 @@ absl::StatusOr<FrameResult> BamReconstructor::ProcessFrame(const FrameInput& fra
       }
       // The previous frame's motion is close (one frame's step): no wide stage for it alone.
       EpipolarOptions warm = options_.epipolar;
-      if (starts.size() == 1 && last_epipolar_unit_) warm.start_inlier_factor = 1.0;
+      if (starts.size() == 1 && last_epipolar_unit_ && !options_.epipolar_warm_wide) warm.start_inlier_factor = 1.0;
       if (!starts.empty()) epi = RefineEpipolarFromStarts(ref_rays, target_rays, starts, warm);
     }
     if (!epi.ok()) epi = EstimateEpipolarMotion(ref_rays, target_rays, options_.epipolar);

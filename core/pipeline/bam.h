@@ -113,11 +113,10 @@ struct BamOptions {
   FlowOptions flow;
   RegistryOptions registry;
   MotionOptions motion;
-  // The epipolar motion's options: Cauchy-weighted refinement (two rounds, 5 LM iterations each:
-  // started from the previous frame's motion it converges in a few).
+  // The epipolar motion's options: 5 LM iterations per refinement (started from the previous
+  // frame's motion it converges in a few).
   EpipolarOptions epipolar = [] {
     EpipolarOptions o;
-    o.cauchy_rounds = 2;
     o.refine_iterations = 5;
     return o;
   }();
@@ -144,6 +143,16 @@ struct BamOptions {
   bool epipolar_warm_start = true;
   // With a previous epipolar motion, also start from the 3D-3D Omega (twice the cost).
   bool epipolar_3d3d_start = false;
+  // The previous frame's motion is refined with the wide stage too (EpipolarOptions::
+  // start_inlier_factor: inliers gathered at 4 x refine_inlier_rad, then re-selected); false =
+  // at refine_inlier_rad only, which needs the Cauchy loss (EpipolarOptions::cauchy_rounds) to
+  // stay stable: with the hard threshold alone the inliers the previous motion selects keep it
+  // where it is, and one sequence drifted to 250 % rotation error. On the eval suite
+  // (near_light, rotation %) wide + hard threshold against no wide + 2 Cauchy rounds: 320 x 320
+  // 6.3/7.6/6.6/12.3 vs 6.7/5.7/7.0/12.5, 960 x 720 8.5/6.6/6.9/3.0 vs 12.8/9.3/6.5/4.1; on a
+  // second phantom (bam_tune seed=2) 21.6/14.8/15.4/14.1 vs 20.1/18.7/17.0/19.6 and
+  // 24.5/37.9/32.9/26.2 vs 27.6/30.2/30.7/24.5: the same within the spread.
+  bool epipolar_warm_wide = true;
   // Each frame's flow from the reference starts from the previous frame's flow from the same
   // reference (ComputeFlow's initial_flow) instead of zero: the displacement grows frame by frame
   // while DIS's coarse-to-fine search starts from zero at its coarsest level.

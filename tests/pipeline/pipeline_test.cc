@@ -850,10 +850,10 @@ TEST_F(PhantomSessionTest, BamRegistersEveryFrameAndMeasuresFoldsAndMotion) {
                                                                  // the rings as observed)
   // Motion over the 20 frames; absolute bounds.
   ASSERT_TRUE(report.motion.available);
-  // Epipolar motion (the default): reaches 0.25 mm / 0.037 deg; the 3D-3D Omega alone reached
-  // 0.71 mm / 0.49 deg.
-  EXPECT_LT(report.motion.translation_error_mm, 0.3);
-  EXPECT_LT(report.motion.rotation_error_deg, 0.08);
+  // Epipolar motion (the default): reaches 0.31 mm / 0.074 deg (0.25 / 0.037 with the Cauchy
+  // refinement instead of the wide stage); the 3D-3D Omega alone reached 0.71 mm / 0.49 deg.
+  EXPECT_LT(report.motion.translation_error_mm, 0.35);
+  EXPECT_LT(report.motion.rotation_error_deg, 0.09);
   EXPECT_GT(report.motion.t_est_mm.z(), 1.0);  // forward
 }
 
@@ -894,10 +894,10 @@ TEST_F(PhantomSessionTest, PaperDepthModelRuns) {
   EXPECT_LT(report.folds.circumference_error_pct_mean, 6.0);   // reaches 2.8 (11.9 as observed)
   ASSERT_TRUE(report.motion.available);
   // The rotation is the flow's (no depth in it); the translation's length comes from the depth.
-  // Reaches 0.41 (0.34 with the plain median for the translation's length, 0.10 with the 3D-3D
-  // Omega): over these 20 frames the paper model's depth errs by 25 %.
-  EXPECT_LT(report.motion.translation_error_mm, 0.45);
-  EXPECT_LT(report.motion.rotation_error_deg, 0.08);   // reaches 0.037 (0.33 with the 3D-3D Omega)
+  // Reaches 0.34 (0.10 with the 3D-3D Omega): over these 20 frames the paper model's depth errs
+  // by 25 %.
+  EXPECT_LT(report.motion.translation_error_mm, 0.4);
+  EXPECT_LT(report.motion.rotation_error_deg, 0.09);   // reaches 0.074 (0.33 with the 3D-3D Omega)
 }
 
 }  // namespace
