@@ -1,9 +1,11 @@
 // The `bam` pipeline (Xu et al., "brightness and motion"): per frame the single-frame stages
 // (lumen, contours, back-projection, brightness depth), then against the session's reference
 // frame the optical flow (Eq. 8-9), the label registry, the rigid motion Omega = ref_from_frame
-// (Eq. 10-11), the best Omega (Eq. 12) and the registered model (Eq. 13 read as fusion: every
-// observation of a label mapped into the world frame with its frame's pose, combined per azimuth
-// around the lumen axis by a median, so that single-frame depth errors average out).
+// (by default from the flow's epipolar geometry, its length from the brightness depth; Eq. 10-11's
+// 3D-3D registration as the start and the fallback), the best Omega (Eq. 12) and the registered
+// model (Eq. 13 read as fusion: every observation of a label mapped into the world frame with its
+// frame's pose, combined per azimuth around the lumen axis by a median, so that single-frame
+// depth errors average out, each ring then laid on its plane across the lumen).
 //
 // Long sessions: when fewer than PipelineOptions::min_common_label_fraction of the reference's
 // labels are found in a registered frame, that frame becomes the next reference; poses chain into
