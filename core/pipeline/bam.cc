@@ -707,7 +707,11 @@ absl::StatusOr<FrameResult> BamReconstructor::ProcessFrame(const FrameInput& fra
       if (starts.size() == 1 && last_epipolar_unit_ && !options_.epipolar_warm_wide) warm.start_inlier_factor = 1.0;
       if (!starts.empty()) epi = RefineEpipolarFromStarts(ref_rays, target_rays, starts, warm);
     }
-    if (!epi.ok()) epi = EstimateEpipolarMotion(ref_rays, target_rays, options_.epipolar);
+    // The RANSAC when there was no start, or the starts found too few inliers; not when the
+    // parallax is too small (the rays' property: the RANSAC would fail the same way, after
+    // 70-200 ms).
+    if (!epi.ok() && epi.status().code() != absl::StatusCode::kOutOfRange)
+      epi = EstimateEpipolarMotion(ref_rays, target_rays, options_.epipolar);
     if (epi.ok()) {
       last_epipolar_unit_ = epi->ref_from_target_unit;
       // Scale: median ratio of the brightness distance to the unit-baseline triangulation.

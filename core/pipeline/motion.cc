@@ -346,7 +346,7 @@ absl::StatusOr<EpipolarMotion> FinishEpipolar(const Points3d& ref_rays, const Po
   std::nth_element(parallax.begin(), parallax.begin() + parallax.size() / 2, parallax.end());
   out.median_parallax_rad = parallax[parallax.size() / 2];
   if (out.median_parallax_rad < options.min_median_parallax_rad)
-    return absl::FailedPreconditionError("parallax too small for the translation direction");
+    return absl::OutOfRangeError("parallax too small for the translation direction");
   return out;
 }
 

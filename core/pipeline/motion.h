@@ -148,6 +148,9 @@ double EpipolarAngleError(const Eigen::Vector3d& a_ref, const Eigen::Vector3d& b
                           const Eigen::Isometry3d& ref_from_target);
 
 // ref_rays[i] <-> target_rays[i] (unit rays, the same world point seen from both cameras).
+// OutOfRange when the inliers' median parallax is below min_median_parallax_rad (no translation
+// direction: a property of the rays, whatever the estimator); FailedPrecondition for too few
+// rays or inliers.
 absl::StatusOr<EpipolarMotion> EstimateEpipolarMotion(const Points3d& ref_rays,
                                                       const Points3d& target_rays,
                                                       const EpipolarOptions& options);

@@ -528,6 +528,13 @@ TEST(EpipolarMotionTest, EpipolarErrorIsZeroOnTheTruthAndTooLittleParallaxIsAnEr
   TubeRays(MakeIsometry(Eigen::Vector3d(0.0, 1.0, 0.0) * kPi / 180.0, Eigen::Vector3d(0.0, 0.0, 1e-4)),
            0.0002, 0.0, &c, &d);
   EXPECT_FALSE(EstimateEpipolarMotion(c, d, EpipolarOptions{}).ok());
+  // Refined from a start, the rays fit the rotation but give no direction: OutOfRange, so that
+  // the pipeline does not retry with a RANSAC that would fail too, after 70-200 ms.
+  const Eigen::Isometry3d start =
+      MakeIsometry(Eigen::Vector3d(0.0, 1.0, 0.0) * kPi / 180.0, Eigen::Vector3d(0.0, 0.0, 1.0));
+  const auto warm = RefineEpipolarFromStarts(c, d, {start}, EpipolarOptions{});
+  ASSERT_FALSE(warm.ok());
+  EXPECT_EQ(warm.status().code(), absl::StatusCode::kOutOfRange) << warm.status();
 }
 
 
