@@ -9,6 +9,8 @@
 #include <random>
 #include <utility>
 
+#include <opencv2/imgproc.hpp>
+
 #include "absl/strings/str_cat.h"
 
 namespace haustra {
@@ -281,6 +283,7 @@ absl::Status BamOptions::Validate() const {
   if (auto s = track_epipolar.Validate(); !s.ok()) return s;
   if (epipolar_contour_stride < 1) return absl::InvalidArgumentError("epipolar_contour_stride must be >= 1");
   if (correspondence_stride < 1) return absl::InvalidArgumentError("correspondence_stride must be >= 1");
+  if (epipolar_corners < 0) return absl::InvalidArgumentError("epipolar_corners must be >= 0");
   if (!(scale_parallax_exponent >= 0.0 && scale_parallax_exponent <= 4.0))
     return absl::InvalidArgumentError("scale_parallax_exponent must be in [0, 4]");
   if (!(epipolar_grid_fraction > 0.0)) return absl::InvalidArgumentError("epipolar_grid_fraction must be > 0");
@@ -371,8 +374,10 @@ class BamReconstructor : public Reconstructor {
   // (distance, weight) samples from the targets.
   struct Samples { std::vector<std::vector<std::pair<double, double>>> per_point; };
   std::map<int, Samples> triangulated_;
+  // The epipolar points besides the contours (a grid, or the reference's corners) and their rays.
   std::vector<Eigen::Vector2d> grid_px_;
   std::vector<Eigen::Vector3d> grid_rays_;
+  cv::Mat corner_mask_;
   Eigen::Vector3d reference_lumen_ray_ = Eigen::Vector3d::UnitZ();
   // The triangulated rings of finished references, in the world frame.
   std::map<int, std::vector<FoldObservation>> refined_;
@@ -556,6 +561,32 @@ void BamReconstructor::MakeReference(const FrameFolds& folds, FrameResult* r) {
   }
   reference_lumen_ray_ = folds.lumen_ray;
   reference_gray_ = folds.gray.clone();
+  if (options_.epipolar_corners > 0) {
+    // The epipolar points of this reference: its corners (the flow is surest where the texture
+    // varies in two directions), inside the valid image and away from specular highlights.
+    const int min_side = std::min(camera_.width_px(), camera_.height_px());
+    if (corner_mask_.empty()) {
+      const int border = std::max(1, static_cast<int>(std::lround(0.03 * min_side)));
+      cv::erode(valid_mask_, corner_mask_,
+                cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(2 * border + 1, 2 * border + 1)));
+    }
+    cv::Mat mask = corner_mask_.clone(), bright;
+    cv::threshold(reference_gray_, bright, 249, 255, cv::THRESH_BINARY);
+    cv::dilate(bright, bright, cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(7, 7)));
+    mask.setTo(0, bright);
+    std::vector<cv::Point2f> corners;
+    cv::goodFeaturesToTrack(reference_gray_, corners, options_.epipolar_corners, 0.01,
+                            std::max(2.0, options_.epipolar_grid_fraction * min_side), mask);
+    grid_px_.clear();
+    grid_rays_.clear();
+    for (const auto& c : corners) {
+      const Eigen::Vector2d px(c.x, c.y);
+      const auto ray = camera_.Unproject(px);
+      if (!ray) continue;
+      grid_px_.push_back(px);
+      grid_rays_.push_back(*ray);
+    }
+  }
   if (options_.use_track_motion) tracks_.Reset(reference_gray_, valid_mask_);
   reference_lumen_px_ = folds.lumen.centre_px;
   reference_index_ = r->index;

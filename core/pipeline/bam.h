@@ -138,6 +138,14 @@ struct BamOptions {
   // Every this many reference contour points also enter the epipolar geometry (neighbours on a
   // contour are ~1 px apart, so their flow errors are nearly the same).
   int epipolar_contour_stride = 3;
+  // > 0: instead of the grid, up to this many corners of each reference
+  // (cv::goodFeaturesToTrack, at least epipolar_grid_fraction x min(width, height) apart).
+  // Measured with 300 corners 0.03 apart, rotation error %, near_light: eval suite 320 x 320
+  // 6.3/7.6/6.6/12.3 -> 6.1/10.4/3.6/11.6, 960 x 720 8.5/6.6/6.9/3.0 -> 5.5/11.8/7.1/7.9; a
+  // second phantom (bam_tune seed=2) 21.6/14.8/15.4/14.1 -> 14.7/14.4/13.9/15.8 and
+  // 24.5/37.9/32.9/26.2 -> 22.8/28.4/25.5/16.3. Better on the other phantom, mixed on the
+  // suite's: off until it is better on both.
+  int epipolar_corners = 0;
   // The epipolar motion starts from the previous frame's epipolar motion against the same
   // reference and from the 3D-3D Omega, each refined by LM (RefineEpipolarFromStarts); the
   // RANSAC (EstimateEpipolarMotion) runs only when neither start gives a motion. false = RANSAC

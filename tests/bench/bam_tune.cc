@@ -125,6 +125,7 @@ int main(int argc, char** argv) {
             bo.fusion.planar_rings = num("planar", bo.fusion.planar_rings) != 0;
             bo.parallax_weighted_scale = num("pscale", bo.parallax_weighted_scale) != 0;
             bo.epipolar_warm_wide = num("wwide", bo.epipolar_warm_wide) != 0;
+            bo.epipolar_corners = static_cast<int>(num("corners", bo.epipolar_corners));
             bo.scale_parallax_exponent = num("pexp", bo.scale_parallax_exponent);
             bo.epipolar_contour_stride = static_cast<int>(num("cstride", bo.epipolar_contour_stride));
             bo.epipolar.refine_iterations = static_cast<int>(num("epiit", bo.epipolar.refine_iterations));

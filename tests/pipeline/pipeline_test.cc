@@ -809,10 +809,12 @@ class PhantomSessionTest : public ::testing::Test {
     delete seq_;
     delete frames_;
   }
-  static eval::EvalReport Run(const std::string& pipeline, const std::string& depth_model) {
+  static eval::EvalReport Run(const std::string& pipeline, const std::string& depth_model,
+                              const BamOptions* bam = nullptr) {
     PipelineOptions options;
     options.depth_model = depth_model;
-    auto rec = *MakeReconstructor(pipeline, seq_->camera, LightCalibration{}, options);
+    auto rec = bam != nullptr ? *MakeBamReconstructor(seq_->camera, LightCalibration{}, *bam)
+                              : *MakeReconstructor(pipeline, seq_->camera, LightCalibration{}, options);
     for (size_t i = 0; i < frames_->size(); ++i) {
       auto r = rec->ProcessFrame({(*frames_)[i], static_cast<int64_t>(i), seq_->frames[i].timestamp_s});
       EXPECT_TRUE(r.ok()) << r.status();
@@ -883,6 +885,19 @@ TEST_F(PhantomSessionTest, BamResultsDoNotDependOnOtherSessions) {
   ASSERT_EQ(ta.size(), tb.size());
   for (size_t i = 0; i < ta.size(); ++i)
     EXPECT_TRUE(ta[i].world_from_frame.matrix() == tb[i].world_from_frame.matrix()) << "frame " << i;
+}
+
+TEST_F(PhantomSessionTest, BamWithCornerEpipolarPointsRegistersEveryFrame) {
+  BamOptions options = *BamOptionsFrom(PipelineOptions{});
+  options.epipolar_corners = 300;
+  options.epipolar_grid_fraction = 0.03;
+  const eval::EvalReport report = Run("bam", "near_light", &options);
+  EXPECT_EQ(report.trajectory.frames_reconstructed, 20);
+  ASSERT_TRUE(report.motion.available);
+  EXPECT_LT(report.motion.translation_error_mm, 0.33);  // reaches 0.29
+  EXPECT_LT(report.motion.rotation_error_deg, 0.06);    // reaches 0.046
+  options.epipolar_corners = -1;
+  EXPECT_FALSE(MakeBamReconstructor(seq_->camera, LightCalibration{}, options).ok());
 }
 
 TEST_F(PhantomSessionTest, SingleFrameModelIsTheReferenceFrame) {
