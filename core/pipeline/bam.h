@@ -143,8 +143,8 @@ struct BamOptions {
   // Measured with 300 corners 0.03 apart, rotation error %, near_light: eval suite 320 x 320
   // 6.3/7.6/6.6/12.3 -> 6.1/10.4/3.6/11.6, 960 x 720 8.5/6.6/6.9/3.0 -> 5.5/11.8/7.1/7.9; a
   // second phantom (bam_tune seed=2) 21.6/14.8/15.4/14.1 -> 14.7/14.4/13.9/15.8 and
-  // 24.5/37.9/32.9/26.2 -> 22.8/28.4/25.5/16.3. Better on the other phantom, mixed on the
-  // suite's: off until it is better on both.
+  // 24.5/37.9/32.9/26.2 -> 22.8/28.4/25.5/16.3; a third (seed=3, 320 x 320)
+  // 14.8/19.9/8.5/22.0 -> 19.8/41.7/11.8/35.2. Not better overall: off.
   int epipolar_corners = 0;
   // The epipolar motion starts from the previous frame's epipolar motion against the same
   // reference and from the 3D-3D Omega, each refined by LM (RefineEpipolarFromStarts); the
