@@ -57,6 +57,9 @@ struct FlowOptions {
   // the near light. The light moves with the capsule, so the brightness of a wall point changes
   // with its distance between reference and target, which breaks the gray constancy of Eq. 9;
   // the ratio to the local mean keeps the texture and the folds' edges. 0 = the raw image.
+  // Off: on the phantom it did not help (tests/bench/flow_probe, m2 320 x 320, frame 0 -> 49,
+  // 0.03: median epipolar error 0.53 -> 0.55 deg, 90th percentile 2.0 -> 2.0 deg; DIS's mean
+  // normalisation already absorbs most of the change), and it costs ~2.5 ms per frame.
   double shading_sigma_fraction = 0.0;
   absl::Status Validate() const;
 };
