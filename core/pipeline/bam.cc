@@ -31,6 +31,20 @@ double Median(std::vector<double> v) {
   return 0.5 * (hi + *std::max_element(v.begin(), v.begin() + mid));
 }
 
+// The weighted median of (value, weight) pairs: the least value at which the weights reach half
+// of their total.
+double WeightedMedian(std::vector<std::pair<double, double>> value_weight) {
+  std::sort(value_weight.begin(), value_weight.end());
+  double total = 0.0;
+  for (const auto& vw : value_weight) total += vw.second;
+  double acc = 0.0;
+  for (const auto& [v, w] : value_weight) {
+    acc += w;
+    if (acc >= 0.5 * total) return v;
+  }
+  return value_weight.back().first;
+}
+
 // Shape of a fused ring about the lumen axis (the line through the ring's centroid along the
 // observations' mean lumen direction): the relative spread of the fused points' distances to
 // that axis (std / mean) and the median distance of the observations' points to the fused
@@ -116,9 +130,10 @@ absl::Status FusionOptions::Validate() const {
 }
 
 RegisteredFold FuseFold(int label, const std::vector<FoldObservation>& observations,
-                        const FusionOptions& options) {
+                        const FusionOptions& options, RegisteredFold* as_observed) {
   RegisteredFold fold;
   fold.label = label;
+  if (as_observed != nullptr) *as_observed = fold;
   if (observations.empty()) return fold;
   Eigen::Vector3d axis = Eigen::Vector3d::Zero(), centre = Eigen::Vector3d::Zero();
   size_t total = 0;
@@ -134,7 +149,10 @@ RegisteredFold FuseFold(int label, const std::vector<FoldObservation>& observati
     any_closed = any_closed || o.closed;
   }
   fold.observations = static_cast<int>(observations.size());
-  if (total == 0) return fold;
+  if (total == 0) {
+    if (as_observed != nullptr) *as_observed = fold;
+    return fold;
+  }
   centre /= static_cast<double>(total);
   axis = axis.norm() > 1e-12 ? axis.normalized() : Eigen::Vector3d::UnitZ();
   const Eigen::Vector3d helper = std::abs(axis.x()) < 0.9 ? Eigen::Vector3d::UnitX() : Eigen::Vector3d::UnitY();
@@ -181,37 +199,21 @@ RegisteredFold FuseFold(int label, const std::vector<FoldObservation>& observati
   fold.closed = any_closed && covered >= options.closed_coverage * bins;
   if (covered < options.min_coverage * bins) {
     fold.points_world_mm.clear();  // too short an arc: not part of the model
+    if (as_observed != nullptr) *as_observed = fold;
     return fold;
-  }
-  if (options.planar_rings && !fold.points_world_mm.empty()) {
-    // Each point moved along its ray from the observing cameras (their mean centre) onto the
-    // plane through the points' median height, perpendicular to the lumen axis: the image
-    // position of the ridge is kept, its distance (the brightness depth's error, which differs
-    // around a ring with the wall's slant and the light) becomes the plane's.
-    Eigen::Vector3d camera = Eigen::Vector3d::Zero();
-    for (const auto& o : observations) camera += o.camera_centre_world;
-    camera /= static_cast<double>(observations.size());
-    std::vector<double> h;
-    for (const auto& p : fold.points_world_mm) h.push_back((p - centre).dot(axis));
-    const Eigen::Vector3d on_plane = centre + Median(h) * axis;
-    for (auto& p : fold.points_world_mm) {
-      const Eigen::Vector3d d = p - camera;
-      const double denom = d.dot(axis);
-      if (denom < 1e-9 * d.norm()) continue;  // a ray along the plane: left as it is
-      p = camera + ((on_plane - camera).dot(axis) / denom) * d;
-    }
   }
   // Smoothing over neighbouring covered bins, of each point's distance from the axis and its
   // position along it (cylindrical coordinates about the centroid and the lumen axis), at its
   // own azimuth: the noise of the fused points (mostly the brightness depth's, along the rays)
   // is removed without the shrinking of the ring that averaging the points themselves gives
   // (a mean over +-theta of a circle's points lies at sin(theta) / theta of its radius).
-  const int hs = options.smoothing_half_bins;
-  const int m = static_cast<int>(fold.points_world_mm.size());
-  if (hs > 0 && m > 2 * hs + 1) {
+  auto smooth = [&](Points3d* points) {
+    const int hs = options.smoothing_half_bins;
+    const int m = static_cast<int>(points->size());
+    if (!(hs > 0 && m > 2 * hs + 1)) return;
     std::vector<double> az(m), radius(m), height(m);
     for (int i = 0; i < m; ++i) {
-      const Eigen::Vector3d r = fold.points_world_mm[i] - centre;
+      const Eigen::Vector3d r = (*points)[i] - centre;
       const double x = r.dot(e1), y = r.dot(e2);
       az[i] = std::atan2(y, x);
       radius[i] = std::hypot(x, y);
@@ -239,9 +241,34 @@ RegisteredFold FuseFold(int label, const std::vector<FoldObservation>& observati
       const double r = sum_r / count, h = sum_h / count;
       smoothed[i] = centre + h * axis + r * (std::cos(az[i]) * e1 + std::sin(az[i]) * e2);
     }
-    fold.points_world_mm = std::move(smoothed);
+    *points = std::move(smoothed);
+  };
+  if (options.planar_rings && as_observed != nullptr) {
+    *as_observed = fold;
+    smooth(&as_observed->points_world_mm);
+    as_observed->circumference_mm = PolylineLength(as_observed->points_world_mm, as_observed->closed);
   }
+  if (options.planar_rings && !fold.points_world_mm.empty()) {
+    // Each point moved along its ray from the observing cameras (their mean centre) onto the
+    // plane through the points' median height, perpendicular to the lumen axis: the image
+    // position of the ridge is kept, its distance (the brightness depth's error, which differs
+    // around a ring with the wall's slant and the light) becomes the plane's.
+    Eigen::Vector3d camera = Eigen::Vector3d::Zero();
+    for (const auto& o : observations) camera += o.camera_centre_world;
+    camera /= static_cast<double>(observations.size());
+    std::vector<double> h;
+    for (const auto& p : fold.points_world_mm) h.push_back((p - centre).dot(axis));
+    const Eigen::Vector3d on_plane = centre + Median(h) * axis;
+    for (auto& p : fold.points_world_mm) {
+      const Eigen::Vector3d d = p - camera;
+      const double denom = d.dot(axis);
+      if (denom < 1e-9 * d.norm()) continue;  // a ray along the plane: left as it is
+      p = camera + ((on_plane - camera).dot(axis) / denom) * d;
+    }
+  }
+  smooth(&fold.points_world_mm);
   fold.circumference_mm = PolylineLength(fold.points_world_mm, fold.closed);
+  if (!options.planar_rings && as_observed != nullptr) *as_observed = fold;
   return fold;
 }
 
@@ -404,17 +431,11 @@ std::map<int, FoldObservation> BamReconstructor::RefinedObservations() const {
     std::vector<bool> valid(n, false);
     int refined = 0;
     for (size_t i = 0; i < n; ++i) {
-      auto s = samples.per_point[i];
+      const auto& s = samples.per_point[i];
       double total = 0.0;
       for (const auto& [d, w] : s) total += w;
       if (total < options_.min_triangulation_weight) continue;
-      // Weighted median.
-      std::sort(s.begin(), s.end());
-      double acc = 0.0;
-      for (const auto& [d, w] : s) {
-        acc += w;
-        if (acc >= 0.5 * total) { depth[i] = d; break; }
-      }
+      depth[i] = WeightedMedian(s);
       valid[i] = true;
       ++refined;
     }
@@ -745,32 +766,20 @@ absl::StatusOr<FrameResult> BamReconstructor::ProcessFrame(const FrameInput& fra
       epi = EstimateEpipolarMotion(ref_rays, target_rays, options_.epipolar);
     if (epi.ok()) {
       last_epipolar_unit_ = epi->ref_from_target_unit;
-      // Scale: median ratio of the brightness distance to the unit-baseline triangulation.
-      std::vector<double> ratios, weights;
+      // Scale: weighted median ratio of the brightness distance to the unit-baseline
+      // triangulation (BamOptions::scale_parallax_exponent).
+      std::vector<std::pair<double, double>> ratios;  // (ratio, weight)
       std::vector<double> unit_depth(contour_rays.size(), 0.0), parallax(contour_rays.size(), 0.0);
       for (size_t k = 0; k < contour_rays.size(); ++k) {
         if (!epi->inlier_mask[k]) continue;
         const auto& c = contour_rays[k];
         unit_depth[k] = TriangulateAlongReferenceRay(c.ref_ray, c.target_ray, epi->ref_from_target_unit, &parallax[k]);
         if (unit_depth[k] <= 0.0 || parallax[k] < options_.min_triangulation_parallax_rad) continue;
-        ratios.push_back(reference_folds_.at(c.label).points_cam_mm[c.point].norm() / unit_depth[k]);
-        weights.push_back(options_.parallax_weighted_scale ? std::pow(parallax[k], options_.scale_parallax_exponent) : 1.0);
+        ratios.emplace_back(reference_folds_.at(c.label).points_cam_mm[c.point].norm() / unit_depth[k],
+                            std::pow(parallax[k], options_.scale_parallax_exponent));
       }
       if (static_cast<int>(ratios.size()) >= options_.epipolar.min_points) {
-        // Weighted median of the ratios.
-        std::vector<size_t> order(ratios.size());
-        for (size_t i = 0; i < order.size(); ++i) order[i] = i;
-        std::sort(order.begin(), order.end(), [&](size_t a, size_t b) { return ratios[a] < ratios[b]; });
-        double total = 0.0;
-        for (double w : weights) total += w;
-        double scale = ratios[order.back()], acc = 0.0;
-        for (size_t i : order) {
-          acc += weights[i];
-          if (acc >= 0.5 * total) {
-            scale = ratios[i];
-            break;
-          }
-        }
+        const double scale = WeightedMedian(std::move(ratios));
         MotionEstimate m;
         m.ref_from_target = epi->ref_from_target_unit;
         m.ref_from_target.translation() *= scale;
@@ -857,34 +866,29 @@ ReconstructionModel BamReconstructor::Model() const {
   for (const auto& [label, obs] : observations_) {
     if (obs.size() < std::min(min_obs, trajectory_.size())) continue;
     const auto it = refined.find(label);
-    // The shape tests below compare the observations with their fusion as they are; the planar
-    // ring (FusionOptions::planar_rings) moves the points along their rays, so it is made after.
-    FusionOptions as_observed = options_.fusion;
-    as_observed.planar_rings = false;
+    // The shape tests below compare the observations with their fusion as they are (the planar
+    // ring, FusionOptions::planar_rings, moves the points along their rays).
     const std::vector<FoldObservation>& used = it != refined.end() ? it->second : obs;
-    RegisteredFold f = FuseFold(label, used, as_observed);
+    RegisteredFold observed;
+    RegisteredFold f = FuseFold(label, used, options_.fusion, &observed);
     if (it != refined.end()) {
       // Span and count of the brightness observations the rings were refined with.
-      const RegisteredFold all = FuseFold(label, obs, as_observed);
-      f.first_frame = all.first_frame;
-      f.last_frame = all.last_frame;
-      f.observations = all.observations;
+      f.first_frame = obs.front().frame_index;
+      f.last_frame = obs.front().frame_index;
+      for (const auto& o : obs) {
+        f.first_frame = std::min(f.first_frame, o.frame_index);
+        f.last_frame = std::max(f.last_frame, o.frame_index);
+      }
+      f.observations = static_cast<int>(obs.size());
     }
     if (f.points_world_mm.size() < 3) continue;
     // Trustworthy rings only: the observations agree on one curve in the world (a ridge is fixed
     // on the wall; an edge of shading or texture moves with the camera and the light), and the
     // ring lies at a roughly constant distance from the lumen axis (a fold around the lumen,
     // not a partial or doubled edge wandering across the wall).
-    const RingShape shape = MeasureRing(f, used);
+    const RingShape shape = MeasureRing(observed, used);
     if (shape.residual > options_.fusion.max_fusion_residual) continue;
     if (shape.radial_spread > options_.fusion.max_radial_spread) continue;
-    if (options_.fusion.planar_rings) {
-      RegisteredFold planar = FuseFold(label, used, options_.fusion);
-      planar.first_frame = f.first_frame;
-      planar.last_frame = f.last_frame;
-      planar.observations = f.observations;
-      f = std::move(planar);
-    }
     kept.push_back(std::move(f));
     residuals.push_back(shape.residual);
   }

@@ -99,8 +99,10 @@ struct FusionOptions {
 };
 
 // Fuses the observations of one label into a registered fold (points ordered by azimuth).
+// as_observed (optional): the same ring without the planar step (FusionOptions::planar_rings),
+// from the same binning.
 RegisteredFold FuseFold(int label, const std::vector<FoldObservation>& observations,
-                        const FusionOptions& options);
+                        const FusionOptions& options, RegisteredFold* as_observed = nullptr);
 
 // The doubled-ring test of the model (FusionOptions::max_duplicate_distance_fraction): strongest
 // first (closed before open, then the least fusion residual, residuals[i] of folds[i]), a ring
@@ -171,12 +173,11 @@ struct BamOptions {
   // brightness distance / unit-baseline triangulated distance, each weighted by its
   // parallax^scale_parallax_exponent (a triangulation's precision grows with its parallax: the
   // near folds, which the camera passes, weigh more than the far ones near the lumen, whose
-  // brightness depth is also the least sure). false = the plain median. Measured on the
+  // brightness depth is also the least sure). 0 = the plain median. Measured on the
   // phantom's 4 motions at 320 x 320 over two phantoms (bam_tune seed=1,2), translation error
   // mean / max %: plain 9.8 / 16.6 (near_light), 8.3 / 10.6 (paper); exponent 1: 6.9 / 9.8 and
   // 7.8 / 9.6; exponent 2: 5.9 / 8.8 and 13.2 / 37 (the paper model's depth at the periphery,
   // which parallax^2 trusts most, is its worst).
-  bool parallax_weighted_scale = true;
   double scale_parallax_exponent = 1.0;
   // Motion from sparse feature tracks (FeatureTracks: corners of the reference carried frame to
   // frame by Lucas-Kanade on the shading-normalised image, each step a small baseline, then

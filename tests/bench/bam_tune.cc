@@ -123,7 +123,6 @@ int main(int argc, char** argv) {
             bo.fusion.smoothing_half_bins = static_cast<int>(num("fsmooth", bo.fusion.smoothing_half_bins));
             bo.fusion.azimuth_bins = static_cast<int>(num("fbins", bo.fusion.azimuth_bins));
             bo.fusion.planar_rings = num("planar", bo.fusion.planar_rings) != 0;
-            bo.parallax_weighted_scale = num("pscale", bo.parallax_weighted_scale) != 0;
             bo.epipolar_warm_wide = num("wwide", bo.epipolar_warm_wide) != 0;
             bo.epipolar_corners = static_cast<int>(num("corners", bo.epipolar_corners));
             bo.scale_parallax_exponent = num("pexp", bo.scale_parallax_exponent);
