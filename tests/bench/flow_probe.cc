@@ -8,11 +8,27 @@
 // each flow with the previous target's flow (every frame is computed). FlowOptions keys:
 // preset, side, refine_side, fixed_point, sor, alpha, delta, gamma, iterations, stride, patch,
 // finest, shading.
+// Other modes: compose=1 (the flow from the reference is the previous one composed with a
+// frame-to-frame flow), compose=2 (that composition seeds the direct flow), fill=1 (pixels
+// outside the valid image take the nearest valid pixel's value), warm=1 with chain=1 (the
+// pipeline's estimator: each frame's epipolar motion refined from the previous frame's;
+// warm_iterations, warm_inlier, warm_cauchy), with the Cauchy cost of its pose.
+// When the sequence has gt/depth (haustra synth writes it unless --no-depth; bam_tune's cached
+// renders have none), each target also prints the flow's error against the true flow (reference
+// depth and true pose; only points whose true target is inside the valid image) in five rings
+// of image radius: the mean radial and tangential error (px) and the median magnitude. Radial
+// errors of a forward motion lie along the epipolar lines, so the epipolar error does not show
+// them. What it found (issue 3): DIS underestimates the outer rings' outward flow, where the
+// near wall is stretched as the capsule approaches it (m4 320 x 320, frame 0 -> 49: ring 3
+// -21 px of ~35 px true, ring 0 +0.4 px); composing frame-to-frame flows keeps the outer rings
+// (-3 px) but drifts in the centre (median 5.8 px), and neither a larger patch, the finest DIS
+// level, shading normalisation nor filling the border removes it.
 #include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <string>
+#include <optional>
 #include <vector>
 
 #include <opencv2/core.hpp>
@@ -60,18 +76,50 @@ int main(int argc, char** argv) {
   fo.dis_finest_scale = static_cast<int>(num("finest", fo.dis_finest_scale));
   fo.shading_sigma_fraction = num("shading", fo.shading_sigma_fraction);
   const bool chain = num("chain", 0) != 0;
+  // compose=1: the flow from the reference is the previous one composed with the frame-to-frame
+  // flow (one flow per frame, short baselines); compose=2: that composition seeds the direct flow.
+  const int compose = static_cast<int>(num("compose", 0));
+  // warm=1: also the pipeline's warm-started estimator over every frame (needs chain=1).
+  const bool warm_chain = num("warm", 0) != 0;
+  std::optional<Eigen::Isometry3d> warm_pose;
   std::vector<int> targets;
   for (auto s : absl::StrSplit(Arg(argc, argv, "targets", "4,8,16,32,49"), ',')) targets.push_back(std::stoi(std::string(s)));
   const int last = *std::max_element(targets.begin(), targets.end());
 
   const Camera& cam = seq->camera;
   const cv::Mat mask = cam.ValidMask();
+  // fill=1: pixels outside the valid image take the value of the nearest valid pixel, so that
+  // the image circle's static edge does not pin the flow near it to zero.
+  cv::Mat fill_map;
+  if (num("fill", 0) != 0) {
+    cv::Mat sites = mask == 0, dist, labels;
+    cv::distanceTransform(sites, dist, labels, cv::DIST_L2, cv::DIST_MASK_5, cv::DIST_LABEL_PIXEL);
+    std::vector<cv::Point2f> where(static_cast<size_t>(mask.total()) + 1);
+    for (int y = 0; y < mask.rows; ++y)
+      for (int x = 0; x < mask.cols; ++x)
+        if (mask.at<uint8_t>(y, x) != 0) where[labels.at<int>(y, x)] = cv::Point2f(x, y);
+    fill_map.create(mask.size(), CV_32FC2);
+    for (int y = 0; y < mask.rows; ++y)
+      for (int x = 0; x < mask.cols; ++x) {
+        const cv::Point2f p = mask.at<uint8_t>(y, x) != 0 ? cv::Point2f(x, y) : where[labels.at<int>(y, x)];
+        fill_map.at<cv::Vec2f>(y, x) = cv::Vec2f(p.x, p.y);
+      }
+  }
   auto gray = [&](int i) {
     cv::Mat im = *io::ReadFrame(*seq, i), g;
     if (im.channels() == 3) cv::cvtColor(im, g, cv::COLOR_BGR2GRAY); else g = im;
+    if (!fill_map.empty()) {
+      cv::Mat f;
+      cv::remap(g, f, fill_map, cv::noArray(), cv::INTER_NEAREST);
+      g = f;
+    }
     return g;
   };
   const cv::Mat ref = gray(0);
+  cv::Mat ref_depth;
+  if (seq->has_gt_depth) {
+    if (auto d = io::ReadGtDepth(*seq, 0); d.ok()) ref_depth = *d;
+  }
   const double step = std::max(2.0, 0.03 * std::min(cam.width_px(), cam.height_px()));
   std::vector<Eigen::Vector2d> grid;
   for (double y = step / 2; y < cam.height_px(); y += step)
@@ -80,22 +128,104 @@ int main(int argc, char** argv) {
   EpipolarOptions eo;
   const Eigen::Isometry3d w0 = (*seq->gt_poses)[0].world_from_cam;
   cv::Mat flow;
-  FlowWorkspace workspace;
+  FlowWorkspace workspace, step_workspace;
+  cv::Mat previous = ref, last_step;
   double total_ms = 0.0;
   int computed = 0;
   std::printf("%4s %9s %9s %9s %9s %9s %8s\n", "t", "epi50deg", "epi90deg", "rotRANSAC", "rotLMgt", "tdir_deg", "ms");
   for (int t = 1; t <= last; ++t) {
     const bool wanted = std::find(targets.begin(), targets.end(), t) != targets.end();
-    if (!chain && !wanted) continue;
+    if (!chain && !compose && !wanted) continue;
     const cv::Mat tgt = gray(t);
     const auto t0 = std::chrono::steady_clock::now();
-    auto f = ComputeFlow(ref, tgt, fo, chain ? flow : cv::Mat(), &workspace);
+    absl::StatusOr<cv::Mat> f;
+    if (compose) {
+      auto step_flow = ComputeFlow(previous, tgt, fo, chain ? last_step : cv::Mat(), &step_workspace);
+      if (!step_flow.ok()) return 1;
+      last_step = *step_flow;
+      cv::Mat composed;
+      if (flow.empty()) {
+        composed = step_flow->clone();
+      } else {
+        cv::Mat map(flow.size(), CV_32FC2);
+        for (int y = 0; y < flow.rows; ++y)
+          for (int x = 0; x < flow.cols; ++x) map.at<cv::Vec2f>(y, x) = flow.at<cv::Vec2f>(y, x) + cv::Vec2f(x, y);
+        cv::Mat warped;
+        cv::remap(*step_flow, warped, map, cv::noArray(), cv::INTER_LINEAR, cv::BORDER_REPLICATE);
+        composed = flow + warped;
+      }
+      f = compose == 2 ? ComputeFlow(ref, tgt, fo, composed, &workspace) : absl::StatusOr<cv::Mat>(composed);
+      previous = tgt;
+    } else {
+      f = ComputeFlow(ref, tgt, fo, chain ? flow : cv::Mat(), &workspace);
+    }
     total_ms += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
     ++computed;
     if (!f.ok()) { std::fprintf(stderr, "%s\n", std::string(f.status().message()).c_str()); return 1; }
     flow = *f;
-    if (!wanted) continue;
     const Eigen::Isometry3d gt = w0.inverse() * (*seq->gt_poses)[t].world_from_cam;  // ref_from_target
+    double rot_warm = -1.0;
+    if (warm_chain) {
+      // The pipeline's estimator: each frame refined from the previous frame's motion (the
+      // first from the RANSAC), BamOptions' epipolar settings.
+      Points3d wa, wb;
+      for (const auto& px : grid) {
+        const cv::Vec2f d = flow.at<cv::Vec2f>(static_cast<int>(px.y()), static_cast<int>(px.x()));
+        const auto ra = cam.Unproject(px);
+        const auto rb = cam.Unproject(px + Eigen::Vector2d(d[0], d[1]));
+        if (ra && rb) { wa.push_back(*ra); wb.push_back(*rb); }
+      }
+      EpipolarOptions po;
+      po.refine_iterations = static_cast<int>(num("warm_iterations", 5));
+      po.refine_inlier_rad = num("warm_inlier", po.refine_inlier_rad);
+      po.cauchy_rounds = static_cast<int>(num("warm_cauchy", 0));
+      absl::StatusOr<EpipolarMotion> e = absl::FailedPreconditionError("none");
+      if (warm_pose) e = RefineEpipolarFromStarts(wa, wb, {*warm_pose}, po);
+      if (!e.ok() && e.status().code() != absl::StatusCode::kOutOfRange) e = EstimateEpipolarMotion(wa, wb, po);
+      if (e.ok()) {
+        warm_pose = e->ref_from_target_unit;
+        rot_warm = RotationVector(warm_pose->linear().transpose() * gt.linear()).norm() * 180.0 / M_PI;
+      }
+    }
+    if (!wanted) continue;
+    if (warm_chain) std::printf("     warm chain rotation error %.3f deg\n", rot_warm);
+    if (!ref_depth.empty()) {
+      // The flow's error against the true flow (reference depth, true pose), per ring of the
+      // image radius about the principal point: mean radial and tangential error (px) and the
+      // median error magnitude; and near depth edges (occlusion of the wall by a fold).
+      const Eigen::Isometry3d target_from_ref = gt.inverse();
+      const Eigen::Vector2d c(cam.width_px() / 2.0, cam.height_px() / 2.0);
+      const double rmax = 0.5 * std::min(cam.width_px(), cam.height_px());
+      constexpr int kRings = 5;
+      std::vector<double> rad[kRings], tan_[kRings], mag[kRings], edge_mag, flat_mag;
+      cv::Mat dx, dy;
+      cv::Sobel(ref_depth, dx, CV_32F, 1, 0);
+      cv::Sobel(ref_depth, dy, CV_32F, 0, 1);
+      for (const auto& px : grid) {
+        const int x = static_cast<int>(px.x()), y = static_cast<int>(px.y());
+        const float d = ref_depth.at<float>(y, x);
+        if (!(d > 0)) continue;
+        const auto ray = cam.Unproject(Eigen::Vector2d(x, y));
+        if (!ray) continue;
+        const auto q = cam.Project(target_from_ref * (ray->normalized() * d));
+        if (!q || q->x() < 0 || q->y() < 0 || q->x() >= mask.cols - 1 || q->y() >= mask.rows - 1 ||
+            mask.at<uint8_t>(static_cast<int>(q->y()), static_cast<int>(q->x())) == 0) continue;
+        const cv::Vec2f f = flow.at<cv::Vec2f>(y, x);
+        const Eigen::Vector2d e = Eigen::Vector2d(x + f[0], y + f[1]) - *q;
+        const Eigen::Vector2d u = (Eigen::Vector2d(x, y) - c).normalized();
+        const double r = (Eigen::Vector2d(x, y) - c).norm() / rmax;
+        const int k = std::min(kRings - 1, static_cast<int>(r * kRings));
+        rad[k].push_back(e.dot(u));
+        tan_[k].push_back(e.x() * -u.y() + e.y() * u.x());
+        mag[k].push_back(e.norm());
+        const double g = std::hypot(dx.at<float>(y, x), dy.at<float>(y, x)) / 8.0 / d;  // relative depth change per px
+        (g > 0.02 ? edge_mag : flat_mag).push_back(e.norm());
+      }
+      auto mean = [](const std::vector<double>& v) { double s = 0; for (double a : v) s += a; return v.empty() ? 0.0 : s / v.size(); };
+      std::printf("     gt-flow px: ");
+      for (int k = 0; k < kRings; ++k) std::printf("r%d rad %+.2f tan %+.2f |e| %.2f (%zu)  ", k, mean(rad[k]), mean(tan_[k]), Percentile(mag[k], 0.5), mag[k].size());
+      std::printf(" edge |e| %.2f (%zu) flat %.2f (%zu)\n", Percentile(edge_mag, 0.5), edge_mag.size(), Percentile(flat_mag, 0.5), flat_mag.size());
+    }
     Points3d a, b;
     std::vector<double> err;
     for (const auto& px : grid) {
@@ -125,6 +255,7 @@ int main(int argc, char** argv) {
       return c;
     };
     const double rot_lm = RotationVector(lm.linear().transpose() * gt.linear()).norm() * 180.0 / M_PI;
+    if (warm_pose) std::printf("     warm cost %.1f\n", cost(*warm_pose));
     std::printf("%4d %9.3f %9.3f %9.3f %9.3f %9.2f %8.2f  cost gt %.1f lm %.1f ransac %.1f\n", t, Percentile(err, 0.5),
                 Percentile(err, 0.9), rot_ransac, rot_lm, tdir, total_ms / computed, cost(gt), cost(lm),
                 est.ok() ? cost(est->ref_from_target_unit) : -1.0);
