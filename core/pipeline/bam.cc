@@ -313,6 +313,7 @@ absl::Status BamOptions::Validate() const {
   if (epipolar_corners < 0) return absl::InvalidArgumentError("epipolar_corners must be >= 0");
   if (!(scale_parallax_exponent >= 0.0 && scale_parallax_exponent <= 4.0))
     return absl::InvalidArgumentError("scale_parallax_exponent must be in [0, 4]");
+  if (!(epipolar_grid_max_off_axis_deg > 0.0)) return absl::InvalidArgumentError("epipolar_grid_max_off_axis_deg must be > 0");
   if (!(epipolar_grid_fraction > 0.0)) return absl::InvalidArgumentError("epipolar_grid_fraction must be > 0");
   if (!(min_triangulation_weight > 0.0)) return absl::InvalidArgumentError("min_triangulation_weight must be > 0");
   if (!(min_triangulation_parallax_rad >= 0.0)) return absl::InvalidArgumentError("min_triangulation_parallax_rad < 0");
@@ -354,7 +355,7 @@ class BamReconstructor : public Reconstructor {
         const Eigen::Vector2d px(x, y);
         if (valid_mask_.at<uint8_t>(static_cast<int>(y), static_cast<int>(x)) == 0) continue;
         const auto ray = camera.Unproject(px);
-        if (!ray) continue;
+        if (!ray || ray->normalized().z() < std::cos(options_.epipolar_grid_max_off_axis_deg * M_PI / 180.0)) continue;
         grid_px_.push_back(px);
         grid_rays_.push_back(*ray);
       }
@@ -737,6 +738,7 @@ absl::StatusOr<FrameResult> BamReconstructor::ProcessFrame(const FrameInput& fra
         const auto t_ray = camera_.Unproject(ref.points_px[i] + FlowAt(*flow, ref.points_px[i]));
         if (!t_ray) continue;
         contour_rays.push_back({label, static_cast<int>(i), ref.points_cam_mm[i].normalized(), *t_ray});
+        if (!options_.epipolar_from_contours) continue;
         ref_rays.push_back(contour_rays.back().ref_ray);
         target_rays.push_back(*t_ray);
       }
@@ -766,6 +768,15 @@ absl::StatusOr<FrameResult> BamReconstructor::ProcessFrame(const FrameInput& fra
       epi = EstimateEpipolarMotion(ref_rays, target_rays, options_.epipolar);
     if (epi.ok()) {
       last_epipolar_unit_ = epi->ref_from_target_unit;
+      if (!options_.epipolar_from_contours) {
+        // The contour rays did not enter the fit: their inliers under it, first in the mask.
+        std::vector<bool> mask(contour_rays.size());
+        for (size_t k = 0; k < contour_rays.size(); ++k)
+          mask[k] = std::abs(EpipolarAngleError(contour_rays[k].ref_ray, contour_rays[k].target_ray,
+                                                epi->ref_from_target_unit)) < options_.epipolar.refine_inlier_rad;
+        mask.insert(mask.end(), epi->inlier_mask.begin(), epi->inlier_mask.end());
+        epi->inlier_mask = std::move(mask);
+      }
       // Scale: weighted median ratio of the brightness distance to the unit-baseline
       // triangulation (BamOptions::scale_parallax_exponent).
       std::vector<std::pair<double, double>> ratios;  // (ratio, weight)

@@ -132,13 +132,38 @@ struct BamOptions {
   // suite (tests/eval_suite.sh, near_light, m1-m4), with the warm start, the chained flow and
   // DIS at the finer level: rotation error 320 x 320 20.6/25.9/18.9/23.2 -> 6.7/5.7/7.0/12.5 %,
   // 960 x 720 31/125/31/77 -> 12.8/9.3/6.5/4.1 %; translation 13.2/12.1/13.6/12.5 ->
-  // 4.7/8.3/5.5/9.5 % and 13.9/19.9/11.9/17.5 -> 8.3/11.0/8.5/9.6 %.
+  // 4.7/8.3/5.5/9.5 % and 13.9/19.9/11.9/17.5 -> 8.3/11.0/8.5/9.6 % (later figures: see
+  // epipolar_grid_max_off_axis_deg and epipolar_from_contours).
   bool use_epipolar_motion = true;
-  // Grid of flow samples (besides the contour points) for the epipolar geometry: spacing as a
-  // fraction of min(width, height).
+  // Grid of flow samples for the epipolar geometry: spacing as a fraction of min(width, height).
   double epipolar_grid_fraction = 0.05;
-  // Every this many reference contour points also enter the epipolar geometry (neighbours on a
-  // contour are ~1 px apart, so their flow errors are nearly the same).
+  // Only grid rays (not epipolar_corners' corners) at most this far off the optical axis enter
+  // the epipolar geometry; 180 = all.
+  // Near the rim of the fisheye image the wall is near and is stretched radially as the capsule
+  // approaches it, which DIS's translational patches do not follow: measured against the true
+  // flow (tests/bench/flow_probe on sequences with gt/depth; m4 320 x 320, frame 0 -> 49) the
+  // outward flow of the outer ring (0.6-0.8 of the image radius) falls 21 px short of ~35 px,
+  // the centre's is within 0.4 px. Radial errors lie along the epipolar lines of a forward
+  // motion, so the epipolar error hides them, yet the rim's coherent error pulled the epipolar
+  // minimum away from the truth: per image ring, cost(true pose) - cost(estimate) was positive
+  // only in the outer two rings (e.g. +165 in the rim against -44 inside, m2 960 x 720, second
+  // phantom, frame 49). An angle of the rays (not a fraction of the image) because the stretch
+  // is a property of the angle off the direction of travel.
+  double epipolar_grid_max_off_axis_deg = 50.0;
+  // The reference contour points enter the epipolar fit; false = only the grid, and the
+  // contour points' inliers under the fitted motion still give the translation's length. The
+  // ridges are occlusion edges (the fold in front of the wall behind it), where the smoothed
+  // flow mixes the two motions; they are also densest on the near folds, at the rim. With both
+  // changes (50 deg, no contour points), measured with bam_tune over the 4 motions, rotation
+  // error mean / max %: 320 x 320 on three phantoms (seed 1-3) 13.6 / 21.6 -> 10.6 / 20.5, 960 x
+  // 720 on two 18.3 / 37.9 -> 9.9 / 17.3; translation 6.5 / 10.4 -> 5.9 / 8.9 and 10.2 / 16.2 ->
+  // 9.6 / 11.4. Without the contour points but with the whole grid the rim dominates (320 x 320
+  // rotation 41 % mean); with the contour points and the grid within 55 deg, 14.6 %; 40 deg
+  // leaves too few rays (12.9 % mean, 38.9 % max).
+  bool epipolar_from_contours = false;
+  // Every this many reference contour points are carried by the flow for the translation's
+  // length (and, with epipolar_from_contours, the epipolar fit); neighbours on a contour are
+  // ~1 px apart, so their flow errors are nearly the same.
   int epipolar_contour_stride = 3;
   // > 0: instead of the grid, up to this many corners of each reference
   // (cv::goodFeaturesToTrack, at least epipolar_grid_fraction x min(width, height) apart).

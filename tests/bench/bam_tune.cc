@@ -4,7 +4,8 @@
 //            [depth=near_light,paper] [frames=0] [verbose=0] [seed=1]
 //            [flow_side=PX] [refine_side=PX] [fixed_point=N] [sor=N] [dis_iterations=N]
 //            [dis_stride=PX] [finest=N] [shading=F] [alpha=F]  (FlowOptions)
-//            [epi=0|1] [tri=0|1] [rayref=0|1] [maxflow=F] [smooth=N] [trk=0|1] ... (BamOptions)
+//            [epi=0|1] [tri=0|1] [rayref=0|1] [maxflow=F] [smooth=N] [trk=0|1] [gridang=DEG]
+//            [epicontours=0|1] ... (BamOptions)
 // Every option key defaults to the pipeline's default, so no keys = what `haustra eval` runs.
 #include <cstdio>
 #include <filesystem>
@@ -93,6 +94,8 @@ int main(int argc, char** argv) {
             bo.motion.refine_on_rays = Arg(argc, argv, "rayref", bo.motion.refine_on_rays ? "1" : "0") == "1";
             bo.max_reference_flow_fraction = std::stod(Arg(argc, argv, "maxflow", std::to_string(bo.max_reference_flow_fraction)));
             bo.epipolar.refine_iterations = std::stoi(Arg(argc, argv, "epiref", std::to_string(bo.epipolar.refine_iterations)));
+            bo.epipolar_grid_max_off_axis_deg = std::stod(Arg(argc, argv, "gridang", std::to_string(bo.epipolar_grid_max_off_axis_deg)));
+            bo.epipolar_from_contours = Arg(argc, argv, "epicontours", bo.epipolar_from_contours ? "1" : "0") != "0";
             bo.epipolar_grid_fraction = std::stod(Arg(argc, argv, "grid", std::to_string(bo.epipolar_grid_fraction)));
             bo.epipolar.ransac_threshold = std::stod(Arg(argc, argv, "epithr", std::to_string(bo.epipolar.ransac_threshold)));
             bo.pose_smoothing_frames = std::stoi(Arg(argc, argv, "smooth", std::to_string(bo.pose_smoothing_frames)));

@@ -81,6 +81,9 @@ int main(int argc, char** argv) {
   const int compose = static_cast<int>(num("compose", 0));
   // warm=1: also the pipeline's warm-started estimator over every frame (needs chain=1).
   const bool warm_chain = num("warm", 0) != 0;
+  // prewarp=1: each target is warped onto the reference by the previous flow first (every frame
+  // is computed).
+  const bool prewarp = num("prewarp", 0) != 0;
   std::optional<Eigen::Isometry3d> warm_pose;
   std::vector<int> targets;
   for (auto s : absl::StrSplit(Arg(argc, argv, "targets", "4,8,16,32,49"), ',')) targets.push_back(std::stoi(std::string(s)));
@@ -122,9 +125,13 @@ int main(int argc, char** argv) {
   }
   const double step = std::max(2.0, 0.03 * std::min(cam.width_px(), cam.height_px()));
   std::vector<Eigen::Vector2d> grid;
+  // maxang: only grid rays at most this far off the optical axis (degrees).
+  const double max_angle_deg = num("maxang", 180.0);
   for (double y = step / 2; y < cam.height_px(); y += step)
     for (double x = step / 2; x < cam.width_px(); x += step)
-      if (mask.at<uint8_t>(static_cast<int>(y), static_cast<int>(x)) != 0) grid.emplace_back(x, y);
+      if (mask.at<uint8_t>(static_cast<int>(y), static_cast<int>(x)) != 0 &&
+          std::acos(cam.Unproject(Eigen::Vector2d(x, y)).value_or(Eigen::Vector3d::UnitZ()).normalized().z()) * 180.0 / M_PI <= max_angle_deg)
+        grid.emplace_back(x, y);
   EpipolarOptions eo;
   const Eigen::Isometry3d w0 = (*seq->gt_poses)[0].world_from_cam;
   cv::Mat flow;
@@ -135,7 +142,7 @@ int main(int argc, char** argv) {
   std::printf("%4s %9s %9s %9s %9s %9s %8s\n", "t", "epi50deg", "epi90deg", "rotRANSAC", "rotLMgt", "tdir_deg", "ms");
   for (int t = 1; t <= last; ++t) {
     const bool wanted = std::find(targets.begin(), targets.end(), t) != targets.end();
-    if (!chain && !compose && !wanted) continue;
+    if (!chain && !compose && !prewarp && !wanted) continue;
     const cv::Mat tgt = gray(t);
     const auto t0 = std::chrono::steady_clock::now();
     absl::StatusOr<cv::Mat> f;
@@ -156,6 +163,22 @@ int main(int argc, char** argv) {
       }
       f = compose == 2 ? ComputeFlow(ref, tgt, fo, composed, &workspace) : absl::StatusOr<cv::Mat>(composed);
       previous = tgt;
+    } else if (prewarp && !flow.empty()) {
+      // The target warped onto the reference by the previous flow F0, the residual flow r from
+      // the reference to it, then F(p) = r(p) + F0(p + r(p)).
+      cv::Mat map(flow.size(), CV_32FC2);
+      for (int y = 0; y < flow.rows; ++y)
+        for (int x = 0; x < flow.cols; ++x) map.at<cv::Vec2f>(y, x) = flow.at<cv::Vec2f>(y, x) + cv::Vec2f(x, y);
+      cv::Mat warped;
+      cv::remap(tgt, warped, map, cv::noArray(), cv::INTER_LINEAR, cv::BORDER_REPLICATE);
+      auto r = ComputeFlow(ref, warped, fo, cv::Mat(), &workspace);
+      if (!r.ok()) return 1;
+      cv::Mat map2(flow.size(), CV_32FC2);
+      for (int y = 0; y < flow.rows; ++y)
+        for (int x = 0; x < flow.cols; ++x) map2.at<cv::Vec2f>(y, x) = r->at<cv::Vec2f>(y, x) + cv::Vec2f(x, y);
+      cv::Mat f0;
+      cv::remap(flow, f0, map2, cv::noArray(), cv::INTER_LINEAR, cv::BORDER_REPLICATE);
+      f = absl::StatusOr<cv::Mat>(cv::Mat(*r + f0));
     } else {
       f = ComputeFlow(ref, tgt, fo, chain ? flow : cv::Mat(), &workspace);
     }
@@ -197,7 +220,7 @@ int main(int argc, char** argv) {
       const Eigen::Vector2d c(cam.width_px() / 2.0, cam.height_px() / 2.0);
       const double rmax = 0.5 * std::min(cam.width_px(), cam.height_px());
       constexpr int kRings = 5;
-      std::vector<double> rad[kRings], tan_[kRings], mag[kRings], edge_mag, flat_mag;
+      std::vector<double> ex[kRings], ey[kRings], rad[kRings], tan_[kRings], mag[kRings], edge_mag, flat_mag;
       cv::Mat dx, dy;
       cv::Sobel(ref_depth, dx, CV_32F, 1, 0);
       cv::Sobel(ref_depth, dy, CV_32F, 0, 1);
@@ -216,6 +239,8 @@ int main(int argc, char** argv) {
         const double r = (Eigen::Vector2d(x, y) - c).norm() / rmax;
         const int k = std::min(kRings - 1, static_cast<int>(r * kRings));
         rad[k].push_back(e.dot(u));
+        ex[k].push_back(e.x());
+        ey[k].push_back(e.y());
         tan_[k].push_back(e.x() * -u.y() + e.y() * u.x());
         mag[k].push_back(e.norm());
         const double g = std::hypot(dx.at<float>(y, x), dy.at<float>(y, x)) / 8.0 / d;  // relative depth change per px
@@ -224,9 +249,12 @@ int main(int argc, char** argv) {
       auto mean = [](const std::vector<double>& v) { double s = 0; for (double a : v) s += a; return v.empty() ? 0.0 : s / v.size(); };
       std::printf("     gt-flow px: ");
       for (int k = 0; k < kRings; ++k) std::printf("r%d rad %+.2f tan %+.2f |e| %.2f (%zu)  ", k, mean(rad[k]), mean(tan_[k]), Percentile(mag[k], 0.5), mag[k].size());
-      std::printf(" edge |e| %.2f (%zu) flat %.2f (%zu)\n", Percentile(edge_mag, 0.5), edge_mag.size(), Percentile(flat_mag, 0.5), flat_mag.size());
+      std::printf("\n     mean error (x, y) px per ring:");
+      for (int k = 0; k < kRings; ++k) std::printf("  r%d %+.2f %+.2f", k, mean(ex[k]), mean(ey[k]));
+      std::printf("\n     edge |e| %.2f (%zu) flat %.2f (%zu)\n", Percentile(edge_mag, 0.5), edge_mag.size(), Percentile(flat_mag, 0.5), flat_mag.size());
     }
     Points3d a, b;
+    std::vector<int> ring_of;
     std::vector<double> err;
     for (const auto& px : grid) {
       const cv::Vec2f d = flow.at<cv::Vec2f>(static_cast<int>(px.y()), static_cast<int>(px.x()));
@@ -235,6 +263,8 @@ int main(int argc, char** argv) {
       if (!ra || !rb) continue;
       a.push_back(*ra);
       b.push_back(*rb);
+      ring_of.push_back(std::min(4, static_cast<int>(5.0 * (px - Eigen::Vector2d(cam.width_px() / 2.0, cam.height_px() / 2.0)).norm() /
+                                                       (0.5 * std::min(cam.width_px(), cam.height_px())))));
       err.push_back(std::abs(EpipolarAngleError(*ra, *rb, gt)) * 180.0 / M_PI);
     }
     double rot_ransac = -1, tdir = -1;
@@ -255,7 +285,17 @@ int main(int argc, char** argv) {
       return c;
     };
     const double rot_lm = RotationVector(lm.linear().transpose() * gt.linear()).norm() * 180.0 / M_PI;
-    if (warm_pose) std::printf("     warm cost %.1f\n", cost(*warm_pose));
+    if (warm_pose) {
+      // Which rings pull the warm pose from the truth: per ring, cost(true) - cost(warm).
+      double gain[5] = {0, 0, 0, 0, 0};
+      const double sg = eo.refine_inlier_rad;
+      for (size_t i = 0; i < a.size(); ++i) {
+        const double eg = EpipolarAngleError(a[i], b[i], gt) / sg, ew = EpipolarAngleError(a[i], b[i], *warm_pose) / sg;
+        gain[ring_of[i]] += std::log1p(eg * eg) - std::log1p(ew * ew);
+      }
+      std::printf("     warm cost %.1f; cost(true) - cost(warm) per ring: %.1f %.1f %.1f %.1f %.1f\n", cost(*warm_pose),
+                  gain[0], gain[1], gain[2], gain[3], gain[4]);
+    }
     std::printf("%4d %9.3f %9.3f %9.3f %9.3f %9.2f %8.2f  cost gt %.1f lm %.1f ransac %.1f\n", t, Percentile(err, 0.5),
                 Percentile(err, 0.9), rot_ransac, rot_lm, tdir, total_ms / computed, cost(gt), cost(lm),
                 est.ok() ? cost(est->ref_from_target_unit) : -1.0);

@@ -859,10 +859,13 @@ TEST_F(PhantomSessionTest, BamRegistersEveryFrameAndMeasuresFoldsAndMotion) {
                                                                  // the rings as observed)
   // Motion over the 20 frames; absolute bounds.
   ASSERT_TRUE(report.motion.available);
-  // Epipolar motion (the default): reaches 0.31 mm / 0.074 deg (0.25 / 0.037 with the Cauchy
-  // refinement instead of the wide stage); the 3D-3D Omega alone reached 0.71 mm / 0.49 deg.
+  // Epipolar motion (the default): reaches 0.31 mm / 0.110 deg. With the contour points and the
+  // whole grid in the fit it reached 0.31 / 0.074 (the test below): on this short, small motion
+  // (0.8 deg) the fewer rays are noisier, while over the eval suite's 50 frames and on other
+  // phantoms leaving out the rim and the ridges lowers the rotation error (BamOptions::
+  // epipolar_from_contours). The 3D-3D Omega alone reached 0.71 mm / 0.49 deg.
   EXPECT_LT(report.motion.translation_error_mm, 0.35);
-  EXPECT_LT(report.motion.rotation_error_deg, 0.09);
+  EXPECT_LT(report.motion.rotation_error_deg, 0.13);
   EXPECT_GT(report.motion.t_est_mm.z(), 1.0);  // forward
 }
 
@@ -891,6 +894,7 @@ TEST_F(PhantomSessionTest, BamWithCornerEpipolarPointsRegistersEveryFrame) {
   BamOptions options = *BamOptionsFrom(PipelineOptions{});
   options.epipolar_corners = 300;
   options.epipolar_grid_fraction = 0.03;
+  options.epipolar_from_contours = true;  // as measured in bam.h
   const eval::EvalReport report = Run("bam", "near_light", &options);
   EXPECT_EQ(report.trajectory.frames_reconstructed, 20);
   ASSERT_TRUE(report.motion.available);
@@ -898,6 +902,40 @@ TEST_F(PhantomSessionTest, BamWithCornerEpipolarPointsRegistersEveryFrame) {
   EXPECT_LT(report.motion.rotation_error_deg, 0.06);    // reaches 0.046
   options.epipolar_corners = -1;
   EXPECT_FALSE(MakeBamReconstructor(seq_->camera, LightCalibration{}, options).ok());
+}
+
+// The epipolar fit as before the rim and the ridges were left out (BamOptions::
+// epipolar_grid_max_off_axis_deg, epipolar_from_contours): still registers every frame.
+TEST_F(PhantomSessionTest, BamWithContourPointsAndTheWholeGridRegistersEveryFrame) {
+  BamOptions options = *BamOptionsFrom(PipelineOptions{});
+  options.epipolar_from_contours = true;
+  options.epipolar_grid_max_off_axis_deg = 180.0;
+  const eval::EvalReport report = Run("bam", "near_light", &options);
+  EXPECT_EQ(report.trajectory.frames_reconstructed, 20);
+  ASSERT_TRUE(report.motion.available);
+  EXPECT_LT(report.motion.translation_error_mm, 0.35);  // reaches 0.31
+  EXPECT_LT(report.motion.rotation_error_deg, 0.09);    // reaches 0.074
+  options.epipolar_grid_max_off_axis_deg = 0.0;
+  EXPECT_FALSE(MakeBamReconstructor(seq_->camera, LightCalibration{}, options).ok());
+}
+
+// Grid rays only within 5 deg of the axis and no contour points: too few rays for the epipolar
+// motion, so every frame falls back to the 3D-3D Omega (the option reaches the fit).
+TEST_F(PhantomSessionTest, BamFallsBackTo3d3dWhenTooFewEpipolarRays) {
+  BamOptions options = *BamOptionsFrom(PipelineOptions{});
+  options.epipolar_grid_max_off_axis_deg = 5.0;
+  options.epipolar_from_contours = false;
+  auto rec = MakeBamReconstructor(seq_->camera, LightCalibration{}, options);
+  ASSERT_TRUE(rec.ok()) << rec.status();
+  int registered = 0;
+  for (int i = 0; i < 6; ++i) {
+    auto r = (*rec)->ProcessFrame({(*frames_)[i], i, seq_->frames[i].timestamp_s});
+    ASSERT_TRUE(r.ok()) << r.status();
+    if (i == 0 || r->status != FrameStatus::kOk) continue;
+    ++registered;
+    EXPECT_NE(r->message.find("3D-3D motion"), std::string::npos) << r->message;
+  }
+  EXPECT_EQ(registered, 5);
 }
 
 TEST_F(PhantomSessionTest, SingleFrameModelIsTheReferenceFrame) {
@@ -916,10 +954,10 @@ TEST_F(PhantomSessionTest, PaperDepthModelRuns) {
   EXPECT_LT(report.folds.circumference_error_pct_mean, 6.0);   // reaches 2.8 (11.9 as observed)
   ASSERT_TRUE(report.motion.available);
   // The rotation is the flow's (no depth in it); the translation's length comes from the depth.
-  // Reaches 0.34 (0.10 with the 3D-3D Omega): over these 20 frames the paper model's depth errs
-  // by 25 %.
-  EXPECT_LT(report.motion.translation_error_mm, 0.4);
-  EXPECT_LT(report.motion.rotation_error_deg, 0.09);   // reaches 0.074 (0.33 with the 3D-3D Omega)
+  // The 3D-3D Omega reached 0.10: over these 20 frames the paper model's depth errs by 25 %.
+  EXPECT_LT(report.motion.translation_error_mm, 0.46);  // reaches 0.43 (0.34 with the contour
+                                                        // points in the epipolar fit)
+  EXPECT_LT(report.motion.rotation_error_deg, 0.13);   // reaches 0.110 (0.33 with the 3D-3D Omega)
 }
 
 }  // namespace
