@@ -313,6 +313,7 @@ absl::Status BamOptions::Validate() const {
   if (epipolar_corners < 0) return absl::InvalidArgumentError("epipolar_corners must be >= 0");
   if (!(scale_parallax_exponent >= 0.0 && scale_parallax_exponent <= 4.0))
     return absl::InvalidArgumentError("scale_parallax_exponent must be in [0, 4]");
+  if (epipolar_lumen_start < 0 || epipolar_lumen_start > 2) return absl::InvalidArgumentError("epipolar_lumen_start must be 0, 1 or 2");
   if (!(epipolar_grid_max_off_axis_deg > 0.0)) return absl::InvalidArgumentError("epipolar_grid_max_off_axis_deg must be > 0");
   if (!(epipolar_grid_fraction > 0.0)) return absl::InvalidArgumentError("epipolar_grid_fraction must be > 0");
   if (!(min_triangulation_weight > 0.0)) return absl::InvalidArgumentError("min_triangulation_weight must be > 0");
@@ -755,6 +756,12 @@ absl::StatusOr<FrameResult> BamReconstructor::ProcessFrame(const FrameInput& fra
       if (last_epipolar_unit_) starts.push_back(*last_epipolar_unit_);
       if (!last_epipolar_unit_ || options_.epipolar_3d3d_start) {
         if (const auto& m3 = omega_3d3d(); m3.ok()) starts.push_back(m3->ref_from_target);
+      }
+      if (options_.epipolar_lumen_start == 2 || (options_.epipolar_lumen_start == 1 && !last_epipolar_unit_)) {
+        // No rotation, translation towards the reference's lumen.
+        Eigen::Isometry3d lumen = Eigen::Isometry3d::Identity();
+        lumen.translation() = reference_lumen_ray_.normalized();
+        starts.push_back(lumen);
       }
       // The previous frame's motion is close (one frame's step): no wide stage for it alone.
       EpipolarOptions warm = options_.epipolar;

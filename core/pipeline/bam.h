@@ -178,6 +178,18 @@ struct BamOptions {
   // RANSAC (EstimateEpipolarMotion) runs only when neither start gives a motion. false = RANSAC
   // on every frame.
   bool epipolar_warm_start = true;
+  // Also start from no rotation and a translation towards the reference's lumen (the capsule
+  // travels along the lumen): 0 = never, 1 = when there is no previous motion against this
+  // reference (its first target), 2 = every frame. The first target's start decides the valley
+  // of the cost that the later frames' warm starts stay in: a start with a rotation traded for
+  // a sideways translation (the two look alike over a short baseline) stays wrong. On
+  // simcol3d-10 (SimCol3D's renderer, a 92 deg pinhole; not ours) the first target's 3D-3D
+  // start gave an 18 deg wrong translation direction and a -1.7 deg pitch, which persisted:
+  // rotation error 2.28 -> 0.80 deg (1.02 deg true), translation 12.9 -> 4.0 %, ATE 0.62 ->
+  // 0.31 mm with 1 (2: 1.37 deg, 9.4 %, 0.36 mm). On the phantoms (bam_tune, 320 x 320 seeds
+  // 1-3, 960 x 720 seeds 1-2) the rotation and translation errors are unchanged with 1: the
+  // MSAC cost picks the 3D-3D start's motion there.
+  int epipolar_lumen_start = 1;
   // With a previous epipolar motion, also start from the 3D-3D Omega (twice the cost).
   bool epipolar_3d3d_start = false;
   // The previous frame's motion is refined with the wide stage too (EpipolarOptions::

@@ -12,7 +12,11 @@
 // frame-to-frame flow), compose=2 (that composition seeds the direct flow), fill=1 (pixels
 // outside the valid image take the nearest valid pixel's value), warm=1 with chain=1 (the
 // pipeline's estimator: each frame's epipolar motion refined from the previous frame's;
-// warm_iterations, warm_inlier, warm_cauchy), with the Cauchy cost of its pose.
+// warm_iterations, warm_inlier, warm_cauchy), with the Cauchy cost of its pose and, per ring of
+// image radius, cost(true pose) - cost(its pose): which rays pull it from the truth.
+// compose=3 takes the rim (rays beyond hybrid_deg, default 50) from the composition and the
+// rest from the direct flow; prewarp=1 warps each target onto the reference by the previous
+// flow before the flow; maxang=DEG keeps only grid rays within DEG of the axis.
 // When the sequence has gt/depth (haustra synth writes it unless --no-depth; bam_tune's cached
 // renders have none), each target also prints the flow's error against the true flow (reference
 // depth and true pose; only points whose true target is inside the valid image) in five rings
@@ -22,7 +26,10 @@
 // near wall is stretched as the capsule approaches it (m4 320 x 320, frame 0 -> 49: ring 3
 // -21 px of ~35 px true, ring 0 +0.4 px); composing frame-to-frame flows keeps the outer rings
 // (-3 px) but drifts in the centre (median 5.8 px), and neither a larger patch, the finest DIS
-// level, shading normalisation nor filling the border removes it.
+// level, shading normalisation nor filling the border removes it. The warm-started pose has
+// a lower cost than the LM minimum nearest the truth, and only the outer two rings favour it,
+// hence BamOptions::epipolar_grid_max_off_axis_deg. The rim from the composition (compose=3)
+// and the pre-warped target (prewarp=1) both drift.
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -136,6 +143,13 @@ int main(int argc, char** argv) {
   const Eigen::Isometry3d w0 = (*seq->gt_poses)[0].world_from_cam;
   cv::Mat flow;
   FlowWorkspace workspace, step_workspace;
+  // compose=3: the rim (rays more than hybrid_deg off the axis) from the composition.
+  cv::Mat composed_state, direct_state, rim_mask(mask.size(), CV_8UC1, cv::Scalar(0));
+  for (int y = 0; y < mask.rows; ++y)
+    for (int x = 0; x < mask.cols; ++x) {
+      const auto ray = cam.Unproject(Eigen::Vector2d(x, y));
+      if (ray && std::acos(ray->normalized().z()) * 180.0 / M_PI > num("hybrid_deg", 50.0)) rim_mask.at<uint8_t>(y, x) = 255;
+    }
   cv::Mat previous = ref, last_step;
   double total_ms = 0.0;
   int computed = 0;
@@ -150,18 +164,30 @@ int main(int argc, char** argv) {
       auto step_flow = ComputeFlow(previous, tgt, fo, chain ? last_step : cv::Mat(), &step_workspace);
       if (!step_flow.ok()) return 1;
       last_step = *step_flow;
+      const cv::Mat& base = compose == 3 ? composed_state : flow;
       cv::Mat composed;
-      if (flow.empty()) {
+      if (base.empty()) {
         composed = step_flow->clone();
       } else {
-        cv::Mat map(flow.size(), CV_32FC2);
-        for (int y = 0; y < flow.rows; ++y)
-          for (int x = 0; x < flow.cols; ++x) map.at<cv::Vec2f>(y, x) = flow.at<cv::Vec2f>(y, x) + cv::Vec2f(x, y);
+        cv::Mat map(base.size(), CV_32FC2);
+        for (int y = 0; y < base.rows; ++y)
+          for (int x = 0; x < base.cols; ++x) map.at<cv::Vec2f>(y, x) = base.at<cv::Vec2f>(y, x) + cv::Vec2f(x, y);
         cv::Mat warped;
         cv::remap(*step_flow, warped, map, cv::noArray(), cv::INTER_LINEAR, cv::BORDER_REPLICATE);
-        composed = flow + warped;
+        composed = base + warped;
       }
-      f = compose == 2 ? ComputeFlow(ref, tgt, fo, composed, &workspace) : absl::StatusOr<cv::Mat>(composed);
+      if (compose == 3) {
+        // The direct (chained) flow inside hybrid_deg of the axis, the composition outside it.
+        composed_state = composed;
+        auto direct = ComputeFlow(ref, tgt, fo, direct_state, &workspace);
+        if (!direct.ok()) return 1;
+        direct_state = *direct;
+        cv::Mat hybrid = direct->clone();
+        composed.copyTo(hybrid, rim_mask);
+        f = absl::StatusOr<cv::Mat>(hybrid);
+      } else {
+        f = compose == 2 ? ComputeFlow(ref, tgt, fo, composed, &workspace) : absl::StatusOr<cv::Mat>(composed);
+      }
       previous = tgt;
     } else if (prewarp && !flow.empty()) {
       // The target warped onto the reference by the previous flow F0, the residual flow r from

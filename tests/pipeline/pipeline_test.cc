@@ -2,6 +2,7 @@
 // geometry with known truth, and the assembled pipelines on rendered phantom sequences.
 #include <algorithm>
 #include <cmath>
+#include <filesystem>
 #include <limits>
 #include <random>
 #include <vector>
@@ -752,7 +753,7 @@ TEST(ReconstructorTest, BadFramesGiveAStatusAndTheSessionGoesOn) {
               absl::StatusCode::kInvalidArgument);
     // Black, saturated and featureless frames: a result that says so.
     int64_t index = 0;
-    for (const cv::Scalar value : {cv::Scalar(0), cv::Scalar(255), cv::Scalar(90)}) {
+    for (const cv::Scalar& value : {cv::Scalar(0), cv::Scalar(255), cv::Scalar(90)}) {
       auto r = rec->ProcessFrame({cv::Mat(320, 320, CV_8UC1, value), index, index * 0.2});
       ASSERT_TRUE(r.ok()) << r.status();
       EXPECT_TRUE(r->status == FrameStatus::kBadImage || r->status == FrameStatus::kNoLumen) << FrameStatusName(r->status);
@@ -936,6 +937,44 @@ TEST_F(PhantomSessionTest, BamFallsBackTo3d3dWhenTooFewEpipolarRays) {
     EXPECT_NE(r->message.find("3D-3D motion"), std::string::npos) << r->message;
   }
   EXPECT_EQ(registered, 5);
+}
+
+// SimCol3D (another renderer, a pinhole camera; ../shared/data/real/simcol3d-10, with true
+// poses): the first target's lumen start (BamOptions::epipolar_lumen_start) keeps the motion out
+// of the rotation-for-translation valley its 3D-3D start led into.
+TEST(SharedData, BamOnSimCol3dFollowsTheTrueRotation) {
+  const std::string dir = std::string(HAUSTRA_SHARED_DATA_DIR) + "/real/simcol3d-10";
+  if (!std::filesystem::exists(dir + "/camera.yaml")) GTEST_SKIP() << "shared data not found at " << dir;
+  auto seq = io::ReadSequence(dir);
+  ASSERT_TRUE(seq.ok()) << seq.status();
+  auto run = [&](int lumen_start) {
+    BamOptions options = *BamOptionsFrom(PipelineOptions{});
+    options.epipolar_lumen_start = lumen_start;
+    auto rec = MakeBamReconstructor(seq->camera, LightCalibration{}, options);
+    EXPECT_TRUE(rec.ok()) << rec.status();
+    for (size_t i = 0; i < seq->frames.size(); ++i) {
+      auto image = io::ReadFrame(*seq, static_cast<int>(i));
+      EXPECT_TRUE(image.ok()) << image.status();
+      auto r = (*rec)->ProcessFrame({*image, static_cast<int64_t>(i), seq->frames[i].timestamp_s});
+      EXPECT_TRUE(r.ok()) << r.status();
+    }
+    eval::Reconstruction out;
+    for (const auto& p : (*rec)->Model().trajectory) out.trajectory.push_back({p.timestamp_s, p.world_from_frame});
+    auto report = eval::Evaluate(*seq, out);
+    EXPECT_TRUE(report.ok()) << report.status();
+    std::printf("simcol3d-10, lumen start %d: %d frames, rotation error %.3f deg, translation %.1f %%\n", lumen_start,
+                report->trajectory.frames_reconstructed, report->motion.rotation_error_deg,
+                report->motion.translation_error_pct.value_or(-1.0));
+    return *report;
+  };
+  const eval::EvalReport report = run(BamOptions().epipolar_lumen_start);
+  EXPECT_GE(report.trajectory.frames_reconstructed, 9);
+  ASSERT_TRUE(report.motion.available);
+  EXPECT_LT(report.motion.rotation_error_deg, 1.0);      // reaches 0.80 (1.02 deg true)
+  ASSERT_TRUE(report.motion.translation_error_pct.has_value());
+  EXPECT_LT(*report.motion.translation_error_pct, 6.0);  // reaches 4.0
+  // Without the lumen start the first target's start leads astray (2.28 deg, 12.9 %).
+  EXPECT_GT(run(0).motion.rotation_error_deg, 1.5);
 }
 
 TEST_F(PhantomSessionTest, SingleFrameModelIsTheReferenceFrame) {
