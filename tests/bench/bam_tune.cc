@@ -5,7 +5,7 @@
 //            [flow_side=PX] [refine_side=PX] [fixed_point=N] [sor=N] [dis_iterations=N]
 //            [dis_stride=PX] [finest=N] [shading=F] [alpha=F]  (FlowOptions)
 //            [epi=0|1] [tri=0|1] [rayref=0|1] [maxflow=F] [smooth=N] [trk=0|1] [gridang=DEG]
-//            [epicontours=0|1] [epiinl=RAD] [lumenstart=0|1|2] ... (BamOptions)
+//            [epicontours=0|1] [epiinl=RAD] [lumenstart=0|1|2] [epi3d=0|1] ... (BamOptions)
 // Every option key defaults to the pipeline's default, so no keys = what `haustra eval` runs.
 #include <cstdio>
 #include <filesystem>
@@ -100,6 +100,7 @@ int main(int argc, char** argv) {
             bo.epipolar.ransac_threshold = std::stod(Arg(argc, argv, "epithr", std::to_string(bo.epipolar.ransac_threshold)));
             bo.epipolar.refine_inlier_rad = std::stod(Arg(argc, argv, "epiinl", std::to_string(bo.epipolar.refine_inlier_rad)));
             bo.epipolar_lumen_start = std::stoi(Arg(argc, argv, "lumenstart", std::to_string(bo.epipolar_lumen_start)));
+            bo.epipolar_3d3d_start = Arg(argc, argv, "epi3d", bo.epipolar_3d3d_start ? "1" : "0") == "1";
             bo.pose_smoothing_frames = std::stoi(Arg(argc, argv, "smooth", std::to_string(bo.pose_smoothing_frames)));
             FlowOptions& fo = bo.flow;
             fo.max_side_px = std::stoi(Arg(argc, argv, "flow_side", std::to_string(fo.max_side_px)));
