@@ -133,8 +133,12 @@ RegisteredFold FuseFold(int label, const std::vector<FoldObservation>& observati
                         const FusionOptions& options, RegisteredFold* as_observed) {
   RegisteredFold fold;
   fold.label = label;
-  if (as_observed != nullptr) *as_observed = fold;
-  if (observations.empty()) return fold;
+  // Before the planar step the ring as observed is the fold itself.
+  auto unplanar = [&]() {
+    if (as_observed != nullptr) *as_observed = fold;
+    return fold;
+  };
+  if (observations.empty()) return unplanar();
   Eigen::Vector3d axis = Eigen::Vector3d::Zero(), centre = Eigen::Vector3d::Zero();
   size_t total = 0;
   fold.first_frame = observations.front().frame_index;
@@ -149,10 +153,7 @@ RegisteredFold FuseFold(int label, const std::vector<FoldObservation>& observati
     any_closed = any_closed || o.closed;
   }
   fold.observations = static_cast<int>(observations.size());
-  if (total == 0) {
-    if (as_observed != nullptr) *as_observed = fold;
-    return fold;
-  }
+  if (total == 0) return unplanar();
   centre /= static_cast<double>(total);
   axis = axis.norm() > 1e-12 ? axis.normalized() : Eigen::Vector3d::UnitZ();
   const Eigen::Vector3d helper = std::abs(axis.x()) < 0.9 ? Eigen::Vector3d::UnitX() : Eigen::Vector3d::UnitY();
@@ -199,8 +200,7 @@ RegisteredFold FuseFold(int label, const std::vector<FoldObservation>& observati
   fold.closed = any_closed && covered >= options.closed_coverage * bins;
   if (covered < options.min_coverage * bins) {
     fold.points_world_mm.clear();  // too short an arc: not part of the model
-    if (as_observed != nullptr) *as_observed = fold;
-    return fold;
+    return unplanar();
   }
   // Smoothing over neighbouring covered bins, of each point's distance from the axis and its
   // position along it (cylindrical coordinates about the centroid and the lumen axis), at its
@@ -268,8 +268,7 @@ RegisteredFold FuseFold(int label, const std::vector<FoldObservation>& observati
   }
   smooth(&fold.points_world_mm);
   fold.circumference_mm = PolylineLength(fold.points_world_mm, fold.closed);
-  if (!options.planar_rings && as_observed != nullptr) *as_observed = fold;
-  return fold;
+  return options.planar_rings ? fold : unplanar();
 }
 
 std::vector<RegisteredFold> DropDoubledRings(std::vector<RegisteredFold> folds,
@@ -351,12 +350,13 @@ class BamReconstructor : public Reconstructor {
         tracks_(options_.tracks),
         rng_(static_cast<std::mt19937::result_type>(options_.seed)) {
     const double step = std::max(2.0, options_.epipolar_grid_fraction * std::min(camera.width_px(), camera.height_px()));
+    const double min_ray_z = std::cos(options_.epipolar_grid_max_off_axis_deg * M_PI / 180.0);
     for (double y = step / 2; y < camera.height_px(); y += step) {
       for (double x = step / 2; x < camera.width_px(); x += step) {
         const Eigen::Vector2d px(x, y);
         if (valid_mask_.at<uint8_t>(static_cast<int>(y), static_cast<int>(x)) == 0) continue;
         const auto ray = camera.Unproject(px);
-        if (!ray || ray->normalized().z() < std::cos(options_.epipolar_grid_max_off_axis_deg * M_PI / 180.0)) continue;
+        if (!ray || ray->normalized().z() < min_ray_z) continue;
         grid_px_.push_back(px);
         grid_rays_.push_back(*ray);
       }
@@ -777,10 +777,12 @@ absl::StatusOr<FrameResult> BamReconstructor::ProcessFrame(const FrameInput& fra
       last_epipolar_unit_ = epi->ref_from_target_unit;
       if (!options_.epipolar_from_contours) {
         // The contour rays did not enter the fit: their inliers under it, first in the mask.
-        std::vector<bool> mask(contour_rays.size());
-        for (size_t k = 0; k < contour_rays.size(); ++k)
-          mask[k] = std::abs(EpipolarAngleError(contour_rays[k].ref_ray, contour_rays[k].target_ray,
-                                                epi->ref_from_target_unit)) < options_.epipolar.refine_inlier_rad;
+        Points3d contour_ref, contour_target;
+        for (const auto& c : contour_rays) {
+          contour_ref.push_back(c.ref_ray);
+          contour_target.push_back(c.target_ray);
+        }
+        std::vector<bool> mask = EpipolarInliers(contour_ref, contour_target, epi->ref_from_target_unit, options_.epipolar);
         mask.insert(mask.end(), epi->inlier_mask.begin(), epi->inlier_mask.end());
         epi->inlier_mask = std::move(mask);
       }

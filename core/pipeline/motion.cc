@@ -208,6 +208,16 @@ double EpipolarAngleError(const Eigen::Vector3d& a, const Eigen::Vector3d& b_tar
   return std::asin(std::clamp(a.dot(n) / (len * a.norm()), -1.0, 1.0));
 }
 
+std::vector<bool> EpipolarInliers(const Points3d& ref_rays, const Points3d& target_rays,
+                                  const Eigen::Isometry3d& ref_from_target, const EpipolarOptions& options) {
+  std::vector<bool> inlier(ref_rays.size(), false);
+  for (size_t i = 0; i < ref_rays.size(); ++i) {
+    if (ref_rays[i].z() < options.min_ray_z || target_rays[i].z() < options.min_ray_z) continue;
+    inlier[i] = std::abs(EpipolarAngleError(ref_rays[i], target_rays[i], ref_from_target)) <= options.refine_inlier_rad;
+  }
+  return inlier;
+}
+
 namespace {
 
 // The rotation and translation direction of ref_from_target as 5 parameters about a start
@@ -407,17 +417,14 @@ absl::StatusOr<EpipolarMotion> EstimateEpipolarMotion(const Points3d& ref_rays,
   Eigen::Isometry3d target_from_ref = Eigen::Isometry3d::Identity();
   target_from_ref.linear() = rot;
   target_from_ref.translation() = trans.normalized();
-  cv::Mat refined_mask = mask.clone();
   Eigen::Isometry3d pose = target_from_ref.inverse();
+  std::vector<bool> inlier(ref_rays.size(), false);
   if (options.refine_iterations > 0) {
     pose = RefineEpipolar(ref_rays, target_rays, pose, options);
-    for (size_t k = 0; k < index.size(); ++k) {
-      const double e = EpipolarAngleError(ref_rays[index[k]], target_rays[index[k]], pose);
-      refined_mask.at<uint8_t>(static_cast<int>(k)) = std::abs(e) <= options.refine_inlier_rad ? 1 : 0;
-    }
+    inlier = EpipolarInliers(ref_rays, target_rays, pose, options);
+  } else {
+    for (size_t k = 0; k < index.size(); ++k) inlier[index[k]] = mask.at<uint8_t>(static_cast<int>(k)) != 0;
   }
-  std::vector<bool> inlier(ref_rays.size(), false);
-  for (size_t k = 0; k < index.size(); ++k) inlier[index[k]] = refined_mask.at<uint8_t>(static_cast<int>(k)) != 0;
   return FinishEpipolar(ref_rays, target_rays, pose, std::move(inlier), options);
 }
 
@@ -452,14 +459,8 @@ absl::StatusOr<EpipolarMotion> RefineEpipolarFromStarts(const Points3d& ref_rays
     }
   }
   if (!std::isfinite(best_cost)) return absl::InvalidArgumentError("no valid start pose");
-  std::vector<bool> inlier(ref_rays.size(), false);
-  int count = 0;
-  for (size_t i = 0; i < ref_rays.size(); ++i) {
-    if (ref_rays[i].z() < options.min_ray_z || target_rays[i].z() < options.min_ray_z) continue;
-    inlier[i] = std::abs(EpipolarAngleError(ref_rays[i], target_rays[i], best)) <= options.refine_inlier_rad;
-    count += inlier[i] ? 1 : 0;
-  }
-  if (count < options.min_points) return absl::FailedPreconditionError("too few epipolar inliers from the start poses");
+  std::vector<bool> inlier = EpipolarInliers(ref_rays, target_rays, best, options);
+  if (std::count(inlier.begin(), inlier.end(), true) < options.min_points) return absl::FailedPreconditionError("too few epipolar inliers from the start poses");
   return FinishEpipolar(ref_rays, target_rays, best, std::move(inlier), options);
 }
 

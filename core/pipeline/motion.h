@@ -147,6 +147,11 @@ struct EpipolarMotion {
 double EpipolarAngleError(const Eigen::Vector3d& a_ref, const Eigen::Vector3d& b_target,
                           const Eigen::Isometry3d& ref_from_target);
 
+// The rays (reference and target both at z >= options.min_ray_z) whose angular epipolar error
+// under ref_from_target is at most options.refine_inlier_rad: the inliers of the refinements.
+std::vector<bool> EpipolarInliers(const Points3d& ref_rays, const Points3d& target_rays,
+                                  const Eigen::Isometry3d& ref_from_target, const EpipolarOptions& options);
+
 // ref_rays[i] <-> target_rays[i] (unit rays, the same world point seen from both cameras).
 // OutOfRange when the inliers' median parallax is below min_median_parallax_rad (no translation
 // direction: a property of the rays, whatever the estimator); FailedPrecondition for too few

@@ -52,6 +52,15 @@ namespace {
 
 using haustra::bench::Arg;
 
+// src warped by a flow: out(p) = src(p + flow(p)) (bilinear, replicated border).
+cv::Mat WarpByFlow(const cv::Mat& src, const cv::Mat& flow) {
+  cv::Mat map(flow.size(), CV_32FC2), out;
+  for (int y = 0; y < flow.rows; ++y)
+    for (int x = 0; x < flow.cols; ++x) map.at<cv::Vec2f>(y, x) = flow.at<cv::Vec2f>(y, x) + cv::Vec2f(x, y);
+  cv::remap(src, out, map, cv::noArray(), cv::INTER_LINEAR, cv::BORDER_REPLICATE);
+  return out;
+}
+
 double Percentile(std::vector<double> v, double q) {
   if (v.empty()) return 0.0;
   const size_t k = std::min(v.size() - 1, static_cast<size_t>(q * v.size()));
@@ -130,26 +139,38 @@ int main(int argc, char** argv) {
   if (seq->has_gt_depth) {
     if (auto d = io::ReadGtDepth(*seq, 0); d.ok()) ref_depth = *d;
   }
+  // Degrees off the optical axis of a pixel's ray (0 when it does not unproject).
+  auto off_axis_deg = [&](const Eigen::Vector2d& px) {
+    return std::acos(cam.Unproject(px).value_or(Eigen::Vector3d::UnitZ()).normalized().z()) * 180.0 / M_PI;
+  };
+  // Ring of image radius about the image centre (0 .. kRings - 1).
+  constexpr int kRings = 5;
+  const Eigen::Vector2d centre_px(cam.width_px() / 2.0, cam.height_px() / 2.0);
+  const double rim_px = 0.5 * std::min(cam.width_px(), cam.height_px());
+  auto ring_of = [&](const Eigen::Vector2d& px) {
+    return std::min(kRings - 1, static_cast<int>(kRings * (px - centre_px).norm() / rim_px));
+  };
   const double step = std::max(2.0, 0.03 * std::min(cam.width_px(), cam.height_px()));
   std::vector<Eigen::Vector2d> grid;
   // maxang: only grid rays at most this far off the optical axis (degrees).
   const double max_angle_deg = num("maxang", 180.0);
   for (double y = step / 2; y < cam.height_px(); y += step)
     for (double x = step / 2; x < cam.width_px(); x += step)
-      if (mask.at<uint8_t>(static_cast<int>(y), static_cast<int>(x)) != 0 &&
-          std::acos(cam.Unproject(Eigen::Vector2d(x, y)).value_or(Eigen::Vector3d::UnitZ()).normalized().z()) * 180.0 / M_PI <= max_angle_deg)
+      if (mask.at<uint8_t>(static_cast<int>(y), static_cast<int>(x)) != 0 && off_axis_deg({x, y}) <= max_angle_deg)
         grid.emplace_back(x, y);
   EpipolarOptions eo;
   const Eigen::Isometry3d w0 = (*seq->gt_poses)[0].world_from_cam;
   cv::Mat flow;
   FlowWorkspace workspace, step_workspace;
   // compose=3: the rim (rays more than hybrid_deg off the axis) from the composition.
-  cv::Mat composed_state, direct_state, rim_mask(mask.size(), CV_8UC1, cv::Scalar(0));
-  for (int y = 0; y < mask.rows; ++y)
-    for (int x = 0; x < mask.cols; ++x) {
-      const auto ray = cam.Unproject(Eigen::Vector2d(x, y));
-      if (ray && std::acos(ray->normalized().z()) * 180.0 / M_PI > num("hybrid_deg", 50.0)) rim_mask.at<uint8_t>(y, x) = 255;
-    }
+  cv::Mat composed_state, direct_state, rim_mask;
+  if (compose == 3) {
+    const double hybrid_deg = num("hybrid_deg", 50.0);
+    rim_mask = cv::Mat(mask.size(), CV_8UC1, cv::Scalar(0));
+    for (int y = 0; y < mask.rows; ++y)
+      for (int x = 0; x < mask.cols; ++x)
+        if (cam.Unproject(Eigen::Vector2d(x, y)) && off_axis_deg({x, y}) > hybrid_deg) rim_mask.at<uint8_t>(y, x) = 255;
+  }
   cv::Mat previous = ref, last_step;
   double total_ms = 0.0;
   int computed = 0;
@@ -165,17 +186,7 @@ int main(int argc, char** argv) {
       if (!step_flow.ok()) return 1;
       last_step = *step_flow;
       const cv::Mat& base = compose == 3 ? composed_state : flow;
-      cv::Mat composed;
-      if (base.empty()) {
-        composed = step_flow->clone();
-      } else {
-        cv::Mat map(base.size(), CV_32FC2);
-        for (int y = 0; y < base.rows; ++y)
-          for (int x = 0; x < base.cols; ++x) map.at<cv::Vec2f>(y, x) = base.at<cv::Vec2f>(y, x) + cv::Vec2f(x, y);
-        cv::Mat warped;
-        cv::remap(*step_flow, warped, map, cv::noArray(), cv::INTER_LINEAR, cv::BORDER_REPLICATE);
-        composed = base + warped;
-      }
+      const cv::Mat composed = base.empty() ? step_flow->clone() : cv::Mat(base + WarpByFlow(*step_flow, base));
       if (compose == 3) {
         // The direct (chained) flow inside hybrid_deg of the axis, the composition outside it.
         composed_state = composed;
@@ -192,19 +203,9 @@ int main(int argc, char** argv) {
     } else if (prewarp && !flow.empty()) {
       // The target warped onto the reference by the previous flow F0, the residual flow r from
       // the reference to it, then F(p) = r(p) + F0(p + r(p)).
-      cv::Mat map(flow.size(), CV_32FC2);
-      for (int y = 0; y < flow.rows; ++y)
-        for (int x = 0; x < flow.cols; ++x) map.at<cv::Vec2f>(y, x) = flow.at<cv::Vec2f>(y, x) + cv::Vec2f(x, y);
-      cv::Mat warped;
-      cv::remap(tgt, warped, map, cv::noArray(), cv::INTER_LINEAR, cv::BORDER_REPLICATE);
-      auto r = ComputeFlow(ref, warped, fo, cv::Mat(), &workspace);
+      auto r = ComputeFlow(ref, WarpByFlow(tgt, flow), fo, cv::Mat(), &workspace);
       if (!r.ok()) return 1;
-      cv::Mat map2(flow.size(), CV_32FC2);
-      for (int y = 0; y < flow.rows; ++y)
-        for (int x = 0; x < flow.cols; ++x) map2.at<cv::Vec2f>(y, x) = r->at<cv::Vec2f>(y, x) + cv::Vec2f(x, y);
-      cv::Mat f0;
-      cv::remap(flow, f0, map2, cv::noArray(), cv::INTER_LINEAR, cv::BORDER_REPLICATE);
-      f = absl::StatusOr<cv::Mat>(cv::Mat(*r + f0));
+      f = absl::StatusOr<cv::Mat>(cv::Mat(*r + WarpByFlow(flow, *r)));
     } else {
       f = ComputeFlow(ref, tgt, fo, chain ? flow : cv::Mat(), &workspace);
     }
@@ -213,24 +214,29 @@ int main(int argc, char** argv) {
     if (!f.ok()) { std::fprintf(stderr, "%s\n", std::string(f.status().message()).c_str()); return 1; }
     flow = *f;
     const Eigen::Isometry3d gt = w0.inverse() * (*seq->gt_poses)[t].world_from_cam;  // ref_from_target
+    // The grid's rays in the reference and, through the flow, in the target.
+    Points3d a, b;
+    std::vector<int> ring;
+    for (const auto& px : grid) {
+      const cv::Vec2f d = flow.at<cv::Vec2f>(static_cast<int>(px.y()), static_cast<int>(px.x()));
+      const auto ra = cam.Unproject(px);
+      const auto rb = cam.Unproject(px + Eigen::Vector2d(d[0], d[1]));
+      if (!ra || !rb) continue;
+      a.push_back(*ra);
+      b.push_back(*rb);
+      ring.push_back(ring_of(px));
+    }
     double rot_warm = -1.0;
     if (warm_chain) {
       // The pipeline's estimator: each frame refined from the previous frame's motion (the
       // first from the RANSAC), BamOptions' epipolar settings.
-      Points3d wa, wb;
-      for (const auto& px : grid) {
-        const cv::Vec2f d = flow.at<cv::Vec2f>(static_cast<int>(px.y()), static_cast<int>(px.x()));
-        const auto ra = cam.Unproject(px);
-        const auto rb = cam.Unproject(px + Eigen::Vector2d(d[0], d[1]));
-        if (ra && rb) { wa.push_back(*ra); wb.push_back(*rb); }
-      }
       EpipolarOptions po;
       po.refine_iterations = static_cast<int>(num("warm_iterations", 5));
       po.refine_inlier_rad = num("warm_inlier", po.refine_inlier_rad);
       po.cauchy_rounds = static_cast<int>(num("warm_cauchy", 0));
       absl::StatusOr<EpipolarMotion> e = absl::FailedPreconditionError("none");
-      if (warm_pose) e = RefineEpipolarFromStarts(wa, wb, {*warm_pose}, po);
-      if (!e.ok() && e.status().code() != absl::StatusCode::kOutOfRange) e = EstimateEpipolarMotion(wa, wb, po);
+      if (warm_pose) e = RefineEpipolarFromStarts(a, b, {*warm_pose}, po);
+      if (!e.ok() && e.status().code() != absl::StatusCode::kOutOfRange) e = EstimateEpipolarMotion(a, b, po);
       if (e.ok()) {
         warm_pose = e->ref_from_target_unit;
         rot_warm = RotationVector(warm_pose->linear().transpose() * gt.linear()).norm() * 180.0 / M_PI;
@@ -243,9 +249,6 @@ int main(int argc, char** argv) {
       // image radius about the principal point: mean radial and tangential error (px) and the
       // median error magnitude; and near depth edges (occlusion of the wall by a fold).
       const Eigen::Isometry3d target_from_ref = gt.inverse();
-      const Eigen::Vector2d c(cam.width_px() / 2.0, cam.height_px() / 2.0);
-      const double rmax = 0.5 * std::min(cam.width_px(), cam.height_px());
-      constexpr int kRings = 5;
       std::vector<double> ex[kRings], ey[kRings], rad[kRings], tan_[kRings], mag[kRings], edge_mag, flat_mag;
       cv::Mat dx, dy;
       cv::Sobel(ref_depth, dx, CV_32F, 1, 0);
@@ -261,9 +264,8 @@ int main(int argc, char** argv) {
             mask.at<uint8_t>(static_cast<int>(q->y()), static_cast<int>(q->x())) == 0) continue;
         const cv::Vec2f f = flow.at<cv::Vec2f>(y, x);
         const Eigen::Vector2d e = Eigen::Vector2d(x + f[0], y + f[1]) - *q;
-        const Eigen::Vector2d u = (Eigen::Vector2d(x, y) - c).normalized();
-        const double r = (Eigen::Vector2d(x, y) - c).norm() / rmax;
-        const int k = std::min(kRings - 1, static_cast<int>(r * kRings));
+        const Eigen::Vector2d u = (Eigen::Vector2d(x, y) - centre_px).normalized();
+        const int k = ring_of(Eigen::Vector2d(x, y));
         rad[k].push_back(e.dot(u));
         ex[k].push_back(e.x());
         ey[k].push_back(e.y());
@@ -279,20 +281,8 @@ int main(int argc, char** argv) {
       for (int k = 0; k < kRings; ++k) std::printf("  r%d %+.2f %+.2f", k, mean(ex[k]), mean(ey[k]));
       std::printf("\n     edge |e| %.2f (%zu) flat %.2f (%zu)\n", Percentile(edge_mag, 0.5), edge_mag.size(), Percentile(flat_mag, 0.5), flat_mag.size());
     }
-    Points3d a, b;
-    std::vector<int> ring_of;
     std::vector<double> err;
-    for (const auto& px : grid) {
-      const cv::Vec2f d = flow.at<cv::Vec2f>(static_cast<int>(px.y()), static_cast<int>(px.x()));
-      const auto ra = cam.Unproject(px);
-      const auto rb = cam.Unproject(px + Eigen::Vector2d(d[0], d[1]));
-      if (!ra || !rb) continue;
-      a.push_back(*ra);
-      b.push_back(*rb);
-      ring_of.push_back(std::min(4, static_cast<int>(5.0 * (px - Eigen::Vector2d(cam.width_px() / 2.0, cam.height_px() / 2.0)).norm() /
-                                                       (0.5 * std::min(cam.width_px(), cam.height_px())))));
-      err.push_back(std::abs(EpipolarAngleError(*ra, *rb, gt)) * 180.0 / M_PI);
-    }
+    for (size_t i = 0; i < a.size(); ++i) err.push_back(std::abs(EpipolarAngleError(a[i], b[i], gt)) * 180.0 / M_PI);
     double rot_ransac = -1, tdir = -1;
     auto est = EstimateEpipolarMotion(a, b, eo);
     if (est.ok()) {
@@ -301,24 +291,21 @@ int main(int argc, char** argv) {
     }
     eo.cauchy_rounds = static_cast<int>(num("cauchy", 0));
     const Eigen::Isometry3d lm = RefineEpipolarMotion(a, b, gt, eo);
+    // The Cauchy cost of ray i under a pose, and its sum.
+    auto term = [&](size_t i, const Eigen::Isometry3d& pose) {
+      const double e = EpipolarAngleError(a[i], b[i], pose) / eo.refine_inlier_rad;
+      return std::log1p(e * e);
+    };
     auto cost = [&](const Eigen::Isometry3d& pose) {
       double c = 0.0;
-      const double sg = eo.refine_inlier_rad;
-      for (size_t i = 0; i < a.size(); ++i) {
-        const double e = EpipolarAngleError(a[i], b[i], pose) / sg;
-        c += std::log1p(e * e);
-      }
+      for (size_t i = 0; i < a.size(); ++i) c += term(i, pose);
       return c;
     };
     const double rot_lm = RotationVector(lm.linear().transpose() * gt.linear()).norm() * 180.0 / M_PI;
     if (warm_pose) {
       // Which rings pull the warm pose from the truth: per ring, cost(true) - cost(warm).
-      double gain[5] = {0, 0, 0, 0, 0};
-      const double sg = eo.refine_inlier_rad;
-      for (size_t i = 0; i < a.size(); ++i) {
-        const double eg = EpipolarAngleError(a[i], b[i], gt) / sg, ew = EpipolarAngleError(a[i], b[i], *warm_pose) / sg;
-        gain[ring_of[i]] += std::log1p(eg * eg) - std::log1p(ew * ew);
-      }
+      double gain[kRings] = {0, 0, 0, 0, 0};
+      for (size_t i = 0; i < a.size(); ++i) gain[ring[i]] += term(i, gt) - term(i, *warm_pose);
       std::printf("     warm cost %.1f; cost(true) - cost(warm) per ring: %.1f %.1f %.1f %.1f %.1f\n", cost(*warm_pose),
                   gain[0], gain[1], gain[2], gain[3], gain[4]);
     }

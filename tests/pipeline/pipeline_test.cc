@@ -855,7 +855,7 @@ TEST_F(PhantomSessionTest, BamRegistersEveryFrameAndMeasuresFoldsAndMotion) {
   // The near folds are found (the far ones crowd within the matching angle near the lumen).
   EXPECT_GE(report.folds.matched, 4);
   EXPECT_GE(report.folds.scored_depth, 3);
-  EXPECT_LT(report.folds.depth_error_pct_mean, 10.0);            // reaches 8.2
+  EXPECT_LT(report.folds.depth_error_pct_mean, 10.0);            // reaches 8.1
   EXPECT_LT(report.folds.circumference_error_pct_mean, 7.0);     // reaches 4.5 (18.3 with
                                                                  // the rings as observed)
   // Motion over the 20 frames; absolute bounds.
@@ -989,13 +989,14 @@ TEST_F(PhantomSessionTest, PaperDepthModelRuns) {
   const eval::EvalReport report = Run("bam", "paper");
   EXPECT_EQ(report.trajectory.frames_reconstructed, 20);
   EXPECT_GE(report.folds.matched, 5);
-  EXPECT_LT(report.folds.depth_error_pct_mean, 30.0);          // reaches 25.5
-  EXPECT_LT(report.folds.circumference_error_pct_mean, 6.0);   // reaches 2.8 (11.9 as observed)
+  EXPECT_LT(report.folds.depth_error_pct_mean, 30.0);          // reaches 25.6
+  EXPECT_LT(report.folds.circumference_error_pct_mean, 6.0);   // reaches 2.9 (11.9 as observed)
   ASSERT_TRUE(report.motion.available);
   // The rotation is the flow's (no depth in it); the translation's length comes from the depth.
   // The 3D-3D Omega reached 0.10: over these 20 frames the paper model's depth errs by 25 %.
-  EXPECT_LT(report.motion.translation_error_mm, 0.46);  // reaches 0.43 (0.34 with the contour
-                                                        // points in the epipolar fit)
+  EXPECT_LT(report.motion.translation_error_mm, 0.46);  // reaches 0.41 (0.34 with the contour
+                                                        // points in the epipolar fit and no
+                                                        // lumen start)
   EXPECT_LT(report.motion.rotation_error_deg, 0.13);   // reaches 0.110 (0.33 with the 3D-3D Omega)
 }
 
