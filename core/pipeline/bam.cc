@@ -787,17 +787,41 @@ absl::StatusOr<FrameResult> BamReconstructor::ProcessFrame(const FrameInput& fra
         epi->inlier_mask = std::move(mask);
       }
       // Scale: weighted median ratio of the brightness distance to the unit-baseline
-      // triangulation (BamOptions::scale_parallax_exponent).
-      std::vector<std::pair<double, double>> ratios;  // (ratio, weight)
+      // triangulation (BamOptions::scale_parallax_exponent, scale_from_matched_contours).
+      // (ratio, weight) on the flow rays and on the matched contour rays.
+      std::vector<std::pair<double, double>> flow_ratios, matched_ratios;
+      auto add_ratio = [&](const Eigen::Vector3d& ref_mm, double unit_depth, double parallax,
+                           std::vector<std::pair<double, double>>* ratios) {
+        if (unit_depth <= 0.0 || parallax < options_.min_triangulation_parallax_rad) return;
+        ratios->emplace_back(ref_mm.norm() / unit_depth, std::pow(parallax, options_.scale_parallax_exponent));
+      };
       std::vector<double> unit_depth(contour_rays.size(), 0.0), parallax(contour_rays.size(), 0.0);
       for (size_t k = 0; k < contour_rays.size(); ++k) {
         if (!epi->inlier_mask[k]) continue;
         const auto& c = contour_rays[k];
         unit_depth[k] = TriangulateAlongReferenceRay(c.ref_ray, c.target_ray, epi->ref_from_target_unit, &parallax[k]);
-        if (unit_depth[k] <= 0.0 || parallax[k] < options_.min_triangulation_parallax_rad) continue;
-        ratios.emplace_back(reference_folds_.at(c.label).points_cam_mm[c.point].norm() / unit_depth[k],
-                            std::pow(parallax[k], options_.scale_parallax_exponent));
+        add_ratio(reference_folds_.at(c.label).points_cam_mm[c.point], unit_depth[k], parallax[k], &flow_ratios);
       }
+      if (options_.scale_from_matched_contours) {
+        // The 3D-3D correspondences' rays: the reference point's and its matched target point's.
+        Points3d ref_rays_matched, target_rays_matched;
+        for (size_t i = 0; i < q.size(); ++i) {
+          ref_rays_matched.push_back(q[i].normalized());
+          target_rays_matched.push_back(p[i].normalized());
+        }
+        const std::vector<bool> inliers =
+            EpipolarInliers(ref_rays_matched, target_rays_matched, epi->ref_from_target_unit, options_.epipolar);
+        for (size_t i = 0; i < q.size(); ++i) {
+          if (!inliers[i]) continue;
+          double pair_parallax = 0.0;
+          const double d = TriangulateAlongReferenceRay(ref_rays_matched[i], target_rays_matched[i],
+                                                        epi->ref_from_target_unit, &pair_parallax);
+          add_ratio(q[i], d, pair_parallax, &matched_ratios);
+        }
+      }
+      // The flow rays where too few contour points matched.
+      std::vector<std::pair<double, double>>& ratios =
+          static_cast<int>(matched_ratios.size()) >= options_.epipolar.min_points ? matched_ratios : flow_ratios;
       if (static_cast<int>(ratios.size()) >= options_.epipolar.min_points) {
         const double scale = WeightedMedian(std::move(ratios));
         MotionEstimate m;

@@ -216,6 +216,20 @@ struct BamOptions {
   // 7.8 / 9.6; exponent 2: 5.9 / 8.8 and 13.2 / 37 (the paper model's depth at the periphery,
   // which parallax^2 trusts most, is its worst).
   double scale_parallax_exponent = 1.0;
+  // The unit-baseline triangulation of that scale: true = on the ray of the target's own fold
+  // contour point that the flow-displaced reference point matched (FoldCorrespondences, within
+  // correspondence_distance_fraction), false = on the flow-displaced point's ray itself. DIS
+  // falls short of the radial stretch near the rim (see epipolar_grid_max_off_axis_deg), where the
+  // near fold, which weighs most, lies: a short flow is a small parallax, a long triangulated
+  // distance and a short translation. The target's contour is detected in the target image, so
+  // the matched ray carries the true radial displacement. Measured (bam_tune, the 4 motions,
+  // translation error mean / max %): near_light 320 x 320 seeds 1-3 5.9 / 8.9 -> 3.6 / 5.5,
+  // 960 x 720 seeds 1-2 9.6 / 11.4 -> 3.7 / 6.7; paper 320 x 320 seeds 1-2 6.9 / 7.8 -> 2.9 / 5.7,
+  // 960 x 720 seed 1 4.0 / 5.0 -> 1.6 / 2.0. The 3D-3D alternative (the median of q - R p along
+  // the direction, both brightness distances) gave 10.2 / 16.7 at 320 x 320. Where fewer than
+  // epipolar.min_points contour points match, the flow rays give it (on simcol3d-10 two
+  // frames, which would otherwise fall back to the 3D-3D Omega: 17 deg of rotation error).
+  bool scale_from_matched_contours = true;
   // Motion from sparse feature tracks (FeatureTracks: corners of the reference carried frame to
   // frame by Lucas-Kanade on the shading-normalised image, each step a small baseline, then
   // re-registered on the reference): the rotation and the direction of the translation from the

@@ -855,19 +855,34 @@ TEST_F(PhantomSessionTest, BamRegistersEveryFrameAndMeasuresFoldsAndMotion) {
   // The near folds are found (the far ones crowd within the matching angle near the lumen).
   EXPECT_GE(report.folds.matched, 4);
   EXPECT_GE(report.folds.scored_depth, 3);
-  EXPECT_LT(report.folds.depth_error_pct_mean, 10.0);            // reaches 8.1
-  EXPECT_LT(report.folds.circumference_error_pct_mean, 7.0);     // reaches 4.5 (18.3 with
+  EXPECT_LT(report.folds.depth_error_pct_mean, 10.0);            // reaches 8.4
+  EXPECT_LT(report.folds.circumference_error_pct_mean, 7.0);     // reaches 5.0 (18.3 with
                                                                  // the rings as observed)
   // Motion over the 20 frames; absolute bounds.
   ASSERT_TRUE(report.motion.available);
-  // Epipolar motion (the default): reaches 0.31 mm / 0.110 deg. With the contour points and the
+  // Epipolar motion (the default): reaches 0.18 mm / 0.110 deg (the translation's length from
+  // the matched contour rays; 0.31 mm from the flow rays, the test below). With the contour points and the
   // whole grid in the fit it reached 0.31 / 0.074 (the test below): on this short, small motion
   // (0.8 deg) the fewer rays are noisier, while over the eval suite's 50 frames and on other
   // phantoms leaving out the rim and the ridges lowers the rotation error (BamOptions::
   // epipolar_from_contours). The 3D-3D Omega alone reached 0.71 mm / 0.49 deg.
-  EXPECT_LT(report.motion.translation_error_mm, 0.35);
+  EXPECT_LT(report.motion.translation_error_mm, 0.22);
   EXPECT_LT(report.motion.rotation_error_deg, 0.13);
   EXPECT_GT(report.motion.t_est_mm.z(), 1.0);  // forward
+}
+
+// The translation's length triangulated on the flow rays (BamOptions::
+// scale_from_matched_contours = false): DIS's short flow at the rim, where the near fold lies,
+// shortens it; the same rotation.
+TEST_F(PhantomSessionTest, BamTranslationLengthFromTheFlowRaysIsShorter) {
+  BamOptions options = *BamOptionsFrom(PipelineOptions{});
+  options.scale_from_matched_contours = false;
+  const eval::EvalReport report = Run("bam", "near_light", &options);
+  EXPECT_EQ(report.trajectory.frames_reconstructed, 20);
+  ASSERT_TRUE(report.motion.available);
+  EXPECT_GT(report.motion.translation_error_mm, 0.25);  // reaches 0.31 (0.18 matched)
+  EXPECT_LT(report.motion.t_est_mm.norm(), report.motion.t_gt_mm.norm());  // too short
+  EXPECT_LT(report.motion.rotation_error_deg, 0.13);    // reaches 0.110, as with the default
 }
 
 // A session's results depend on its own frames only, not on what other sessions ran before on
@@ -899,7 +914,7 @@ TEST_F(PhantomSessionTest, BamWithCornerEpipolarPointsRegistersEveryFrame) {
   const eval::EvalReport report = Run("bam", "near_light", &options);
   EXPECT_EQ(report.trajectory.frames_reconstructed, 20);
   ASSERT_TRUE(report.motion.available);
-  EXPECT_LT(report.motion.translation_error_mm, 0.33);  // reaches 0.29
+  EXPECT_LT(report.motion.translation_error_mm, 0.21);  // reaches 0.17
   EXPECT_LT(report.motion.rotation_error_deg, 0.06);    // reaches 0.046
   options.epipolar_corners = -1;
   EXPECT_FALSE(MakeBamReconstructor(seq_->camera, LightCalibration{}, options).ok());
@@ -914,7 +929,7 @@ TEST_F(PhantomSessionTest, BamWithContourPointsAndTheWholeGridRegistersEveryFram
   const eval::EvalReport report = Run("bam", "near_light", &options);
   EXPECT_EQ(report.trajectory.frames_reconstructed, 20);
   ASSERT_TRUE(report.motion.available);
-  EXPECT_LT(report.motion.translation_error_mm, 0.35);  // reaches 0.31
+  EXPECT_LT(report.motion.translation_error_mm, 0.23);  // reaches 0.19
   EXPECT_LT(report.motion.rotation_error_deg, 0.09);    // reaches 0.074
   options.epipolar_grid_max_off_axis_deg = 0.0;
   EXPECT_FALSE(MakeBamReconstructor(seq_->camera, LightCalibration{}, options).ok());
@@ -972,7 +987,7 @@ TEST(SharedData, BamOnSimCol3dFollowsTheTrueRotation) {
   ASSERT_TRUE(report.motion.available);
   EXPECT_LT(report.motion.rotation_error_deg, 1.0);      // reaches 0.80 (1.02 deg true)
   ASSERT_TRUE(report.motion.translation_error_pct.has_value());
-  EXPECT_LT(*report.motion.translation_error_pct, 6.0);  // reaches 4.0
+  EXPECT_LT(*report.motion.translation_error_pct, 6.0);  // reaches 4.1
   // Without the lumen start the first target's start leads astray (2.28 deg, 12.9 %).
   EXPECT_GT(run(0).motion.rotation_error_deg, 1.5);
 }
@@ -989,14 +1004,13 @@ TEST_F(PhantomSessionTest, PaperDepthModelRuns) {
   const eval::EvalReport report = Run("bam", "paper");
   EXPECT_EQ(report.trajectory.frames_reconstructed, 20);
   EXPECT_GE(report.folds.matched, 5);
-  EXPECT_LT(report.folds.depth_error_pct_mean, 30.0);          // reaches 25.6
-  EXPECT_LT(report.folds.circumference_error_pct_mean, 6.0);   // reaches 2.9 (11.9 as observed)
+  EXPECT_LT(report.folds.depth_error_pct_mean, 30.0);          // reaches 26.4
+  EXPECT_LT(report.folds.circumference_error_pct_mean, 6.0);   // reaches 4.2 (11.9 as observed)
   ASSERT_TRUE(report.motion.available);
   // The rotation is the flow's (no depth in it); the translation's length comes from the depth.
   // The 3D-3D Omega reached 0.10: over these 20 frames the paper model's depth errs by 25 %.
-  EXPECT_LT(report.motion.translation_error_mm, 0.46);  // reaches 0.41 (0.34 with the contour
-                                                        // points in the epipolar fit and no
-                                                        // lumen start)
+  EXPECT_LT(report.motion.translation_error_mm, 0.25);  // reaches 0.21 (0.41 with the length
+                                                        // from the flow rays)
   EXPECT_LT(report.motion.rotation_error_deg, 0.13);   // reaches 0.110 (0.33 with the 3D-3D Omega)
 }
 
