@@ -16,7 +16,14 @@
 // image radius, cost(true pose) - cost(its pose): which rays pull it from the truth.
 // compose=3 takes the rim (rays beyond hybrid_deg, default 50) from the composition and the
 // rest from the direct flow; prewarp=1 warps each target onto the reference by the previous
-// flow before the flow; maxang=DEG keeps only grid rays within DEG of the axis.
+// flow before the flow; maxang=DEG keeps only grid rays within DEG of the axis. oracle=DEG (with
+// gt/depth) gives the rays beyond DEG the true flow: on a noise-free m2 (seed 3, 320 x 320) the
+// warm chain's frame-49 rotation error is 0.49 deg with the rim left out (maxang=50) and 0.27
+// with the true rim, so a right rim flow is worth having. Neither cv::findTransformECC (affine
+// patches of the reference, each frame started from the previous frame's warp: rim error 22 ->
+// 5 px, but ~60 ms per frame at 320 x 320) nor the variational refinement alone chained from the
+// previous flow (the rim lags further: -32 px) gave it, nor derotating the target by the previous
+// frame's rotation before the flow (the rim still -21 px; frame-49 error 0.49 -> 0.86 deg).
 // When the sequence has gt/depth (haustra synth writes it unless --no-depth; bam_tune's cached
 // renders have none), each target also prints the flow's error against the true flow (reference
 // depth and true pose; only points whose true target is inside the valid image) in five rings
@@ -217,10 +224,20 @@ int main(int argc, char** argv) {
     // The grid's rays in the reference and, through the flow, in the target.
     Points3d a, b;
     std::vector<int> ring;
+    const double oracle_deg = num("oracle", 0.0);
     for (const auto& px : grid) {
       const cv::Vec2f d = flow.at<cv::Vec2f>(static_cast<int>(px.y()), static_cast<int>(px.x()));
       const auto ra = cam.Unproject(px);
-      const auto rb = cam.Unproject(px + Eigen::Vector2d(d[0], d[1]));
+      auto rb = cam.Unproject(px + Eigen::Vector2d(d[0], d[1]));
+      if (oracle_deg > 0.0 && !ref_depth.empty() && ra && off_axis_deg(px) > oracle_deg) {
+        // oracle=DEG: rays beyond DEG off the axis take the true flow (what would a right rim
+        // flow give?); skipped where the true target leaves the image.
+        const float z = ref_depth.at<float>(static_cast<int>(px.y()), static_cast<int>(px.x()));
+        const auto q = z > 0 ? cam.Project(gt.inverse() * (ra->normalized() * z)) : std::nullopt;
+        if (!q || q->x() < 0 || q->y() < 0 || q->x() >= mask.cols - 1 || q->y() >= mask.rows - 1 ||
+            mask.at<uint8_t>(static_cast<int>(q->y()), static_cast<int>(q->x())) == 0) continue;
+        rb = cam.Unproject(*q);
+      }
       if (!ra || !rb) continue;
       a.push_back(*ra);
       b.push_back(*rb);
