@@ -395,6 +395,8 @@ class BamReconstructor : public Reconstructor {
   // The last epipolar motion (unit translation) against the current reference: the next frame's
   // start (BamOptions::epipolar_warm_start).
   std::optional<Eigen::Isometry3d> last_epipolar_unit_;
+  // Frames registered by the epipolar motion against the current reference.
+  int epipolar_successes_ = 0;
   // The last flow from the current reference (BamOptions::chain_flow).
   cv::Mat last_flow_;
   FlowWorkspace flow_workspace_;
@@ -617,6 +619,7 @@ void BamReconstructor::MakeReference(const FrameFolds& folds, FrameResult* r) {
   has_reference_ = true;
   best_.Reset();
   last_epipolar_unit_.reset();
+  epipolar_successes_ = 0;
   last_flow_.release();
   raw_poses_.clear();
   raw_poses_.push_back({r->timestamp_s, Eigen::Vector3d::Zero(), Eigen::Vector3d::Zero()});
@@ -726,6 +729,10 @@ absl::StatusOr<FrameResult> BamReconstructor::ProcessFrame(const FrameInput& fra
   std::vector<ContourRay> contour_rays;
   bool epipolar_used = false;
   bool tracks_used = false;
+  // The epipolar motion, which had registered frames against this reference, failed for another
+  // reason than too little parallax (BamOptions::new_reference_when_tracking_lost).
+  bool epipolar_lost = false;
+  std::string epipolar_failure;  // why the epipolar motion was not used (the frame's message)
   if (options_.use_track_motion) {
     auto m = TrackMotion(q, p, motion);
     if (m.ok()) {
@@ -773,7 +780,11 @@ absl::StatusOr<FrameResult> BamReconstructor::ProcessFrame(const FrameInput& fra
     // 70-200 ms).
     if (!epi.ok() && epi.status().code() != absl::StatusCode::kOutOfRange)
       epi = EstimateEpipolarMotion(ref_rays, target_rays, options_.epipolar);
+    // Lost unless it works (cleared below) or there was too little parallax.
+    epipolar_lost = epipolar_successes_ > 0 && (epi.ok() || epi.status().code() != absl::StatusCode::kOutOfRange);
+    if (!epi.ok()) epipolar_failure = std::string(epi.status().message());
     if (epi.ok()) {
+      epipolar_failure = "too few contour points for the translation's length";
       last_epipolar_unit_ = epi->ref_from_target_unit;
       if (!options_.epipolar_from_contours) {
         // The contour rays did not enter the fit: their inliers under it, first in the mask.
@@ -835,6 +846,8 @@ absl::StatusOr<FrameResult> BamReconstructor::ProcessFrame(const FrameInput& fra
         m.rms_residual = q.empty() ? 0.0 : std::sqrt(sum / q.size());
         motion = m;
         epipolar_used = true;
+        epipolar_lost = false;
+        ++epipolar_successes_;
         if (options_.triangulate_depth) {
           for (size_t k = 0; k < contour_rays.size(); ++k) {
             if (unit_depth[k] <= 0.0 || parallax[k] < options_.min_triangulation_parallax_rad) continue;
@@ -869,7 +882,8 @@ absl::StatusOr<FrameResult> BamReconstructor::ProcessFrame(const FrameInput& fra
   r.message = absl::StrCat(common, " of ", reference_folds_.size(), " reference folds in common",
                            tracks_used     ? ", track motion"
                            : epipolar_used ? ", epipolar motion"
-                                           : ", 3D-3D motion",
+                           : epipolar_failure.empty() ? ", 3D-3D motion"
+                                                      : absl::StrCat(", 3D-3D motion (epipolar: ", epipolar_failure, ")"),
                            options_.use_track_motion ? absl::StrCat(", ", tracks_.size(), " tracks") : "");
 
   const double common_fraction =
@@ -885,7 +899,8 @@ absl::StatusOr<FrameResult> BamReconstructor::ProcessFrame(const FrameInput& fra
   const bool large_flow = median_flow_px > options_.max_reference_flow_fraction * min_side;
   // Record before a possible switch (the observations are in the world frame either way).
   Record(r, folds->lumen_ray);
-  if (common_fraction < options_.min_common_label_fraction || large_flow) {
+  const bool lost = options_.new_reference_when_tracking_lost && epipolar_lost;
+  if (common_fraction < options_.min_common_label_fraction || large_flow || lost) {
     const size_t previous_folds = reference_folds_.size();
     MakeReference(*folds, &r);  // ref_from_frame becomes the identity; world_from_frame chains
     r.message = absl::StrCat("new reference (", common, " of the previous reference's ",

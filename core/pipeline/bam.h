@@ -296,6 +296,18 @@ struct BamOptions {
   // contour points exceeds this fraction of min(width, height): large displacements are where
   // the flow is least reliable, so poses chain over moderate steps instead.
   double max_reference_flow_fraction = 1.0;
+  // A registered frame also becomes the next reference when the epipolar motion, which had
+  // registered frames against the current reference, fails for another reason than too little
+  // parallax (the flow from a reference left far behind has too few inliers, or too few contour
+  // points match for the translation's length): the frame keeps its 3D-3D Omega and the next
+  // frames are registered against it. Measured on a phantom that goes 40 mm forward and back
+  // with a 60 deg roll (haustra synth --motion long --frames 120 --distance-mm 40, 320 x 320):
+  // without it every frame from the 18th fell back to the 3D-3D Omega, ATE 13.4 -> 2.3 mm, RPE
+  // 5.25 mm / 6.2 deg -> 0.91 mm / 1.0 deg per frame, travel distance 413 -> 36 % (with the
+  // epipolar motion's cheirality, EstimateEpipolarMotion: the backward half had been lost too).
+  // Every 50-frame phantom sequence of bam_tune (320 x 320 seeds 1-3, 960 x 720 seeds 1-2) is
+  // unchanged: none loses its epipolar motion.
+  bool new_reference_when_tracking_lost = true;
   uint64_t seed = 1;
   absl::Status Validate() const;
 };

@@ -341,6 +341,18 @@ absl::StatusOr<EpipolarMotion> FinishEpipolar(const Points3d& ref_rays, const Po
   EpipolarMotion out;
   out.ref_from_target_unit = pose;
   out.inlier_mask = std::move(inlier);
+  // Cheirality: the angular epipolar error is the same for t and -t (a refinement started
+  // forwards stays forwards when the capsule backs away), so the sign is the one that puts more
+  // of the inliers in front of both cameras.
+  Eigen::Isometry3d flipped = pose;
+  flipped.translation() = -pose.translation();
+  int in_front = 0, in_front_flipped = 0;
+  for (size_t i = 0; i < ref_rays.size(); ++i) {
+    if (!out.inlier_mask[i]) continue;
+    if (TriangulateAlongReferenceRay(ref_rays[i], target_rays[i], pose) > 0.0) ++in_front;
+    if (TriangulateAlongReferenceRay(ref_rays[i], target_rays[i], flipped) > 0.0) ++in_front_flipped;
+  }
+  if (in_front_flipped > in_front) out.ref_from_target_unit = flipped;
   std::vector<double> parallax;
   double sum2 = 0.0;
   for (size_t i = 0; i < ref_rays.size(); ++i) {

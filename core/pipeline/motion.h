@@ -155,7 +155,9 @@ std::vector<bool> EpipolarInliers(const Points3d& ref_rays, const Points3d& targ
 // ref_rays[i] <-> target_rays[i] (unit rays, the same world point seen from both cameras).
 // OutOfRange when the inliers' median parallax is below min_median_parallax_rad (no translation
 // direction: a property of the rays, whatever the estimator); FailedPrecondition for too few
-// rays or inliers.
+// rays or inliers. The translation's sign (the epipolar error is the same for t and -t) is the
+// one that puts more inliers in front of both cameras, here and in RefineEpipolarFromStarts (a
+// refinement started forwards would otherwise stay forwards when the capsule backs away).
 absl::StatusOr<EpipolarMotion> EstimateEpipolarMotion(const Points3d& ref_rays,
                                                       const Points3d& target_rays,
                                                       const EpipolarOptions& options);

@@ -5,7 +5,7 @@
 //            [flow_side=PX] [refine_side=PX] [fixed_point=N] [sor=N] [dis_iterations=N]
 //            [dis_stride=PX] [finest=N] [shading=F] [alpha=F]  (FlowOptions)
 //            [epi=0|1] [tri=0|1] [rayref=0|1] [maxflow=F] [smooth=N] [trk=0|1] [gridang=DEG]
-//            [epicontours=0|1] [epiinl=RAD] [lumenstart=0|1|2] [epi3d=0|1] [scalematched=0|1] ... (BamOptions)
+//            [epicontours=0|1] [epiinl=RAD] [lumenstart=0|1|2] [epi3d=0|1] [scalematched=0|1] [lostref=0|1] ... (BamOptions)
 // Every option key defaults to the pipeline's default, so no keys = what `haustra eval` runs.
 #include <cstdio>
 #include <filesystem>
@@ -133,6 +133,7 @@ int main(int argc, char** argv) {
             bo.epipolar_corners = static_cast<int>(num("corners", bo.epipolar_corners));
             bo.scale_parallax_exponent = num("pexp", bo.scale_parallax_exponent);
             bo.scale_from_matched_contours = Arg(argc, argv, "scalematched", bo.scale_from_matched_contours ? "1" : "0") == "1";
+            bo.new_reference_when_tracking_lost = num("lostref", bo.new_reference_when_tracking_lost) != 0;
             bo.epipolar_contour_stride = static_cast<int>(num("cstride", bo.epipolar_contour_stride));
             bo.epipolar.refine_iterations = static_cast<int>(num("epiit", bo.epipolar.refine_iterations));
             bo.epipolar.start_inlier_factor = num("epiwide", bo.epipolar.start_inlier_factor);

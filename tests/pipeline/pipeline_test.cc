@@ -570,6 +570,26 @@ TEST(EpipolarMotionTest, RefinementFromAPerturbedStartRecoversTheTruth) {
   EXPECT_GT(est.translation().dot(truth.translation().normalized()), std::cos(1.0 * kPi / 180.0));
 }
 
+// The epipolar error is the same for t and -t: a refinement started forwards on a backward
+// motion ends at -t (the mirror minimum), and the cheirality check of RefineEpipolarFromStarts
+// gives back the sign that puts the points in front of both cameras.
+TEST(EpipolarMotionTest, BackwardMotionFromAForwardStartGetsTheTranslationSign) {
+  const Eigen::Isometry3d truth =
+      MakeIsometry(Eigen::Vector3d(0.0, 0.3, 0.0) * kPi / 180.0, Eigen::Vector3d(0.0, 0.0, -5.0));
+  Points3d a, b;
+  TubeRays(truth, 0.0003, 0.0, &a, &b);
+  const Eigen::Isometry3d forward = MakeIsometry(Eigen::Vector3d::Zero(), Eigen::Vector3d(0.0, 0.0, 1.0));
+  EpipolarOptions options;
+  options.refine_iterations = 10;
+  options.refine_inlier_rad = 0.01;
+  const Eigen::Vector3d truth_dir = truth.translation().normalized();
+  EXPECT_LT(RefineEpipolarMotion(a, b, forward, options).translation().dot(truth_dir), -0.99);  // mirrored
+  const auto est = RefineEpipolarFromStarts(a, b, {forward}, options);
+  ASSERT_TRUE(est.ok()) << est.status();
+  EXPECT_GT(est->ref_from_target_unit.translation().dot(truth_dir), std::cos(1.0 * kPi / 180.0));
+  EXPECT_LT(RotationAngleDeg(truth.linear().transpose() * est->ref_from_target_unit.linear()), 0.02);
+}
+
 TEST(EpipolarMotionTest, CauchyRefinementFromStartsPicksTheBestStartAndResistsOutliers) {
   const Eigen::Isometry3d truth =
       MakeIsometry(Eigen::Vector3d(1.0, 2.0, 0.0) * kPi / 180.0, Eigen::Vector3d(0.0, 0.0, 5.0));
@@ -952,6 +972,54 @@ TEST_F(PhantomSessionTest, BamFallsBackTo3d3dWhenTooFewEpipolarRays) {
     EXPECT_NE(r->message.find("3D-3D motion"), std::string::npos) << r->message;
   }
   EXPECT_EQ(registered, 5);
+}
+
+// A fast forward motion (24 mm in 30 frames, 3x the suite's speed): the flow from a reference
+// left far behind loses the epipolar motion. With BamOptions::new_reference_when_tracking_lost
+// the frame where it is lost becomes the next reference, and no frame falls back to the 3D-3D
+// Omega after the epipolar motion has worked; without it the later frames do.
+TEST(PhantomLongTest, LostEpipolarMotionStartsANewReference) {
+  synth::PhantomOptions po;
+  po.parallel = true;
+  auto phantom = synth::Phantom::Create(po);
+  ASSERT_TRUE(phantom.ok());
+  synth::TrajectoryOptions to;
+  to.motion = "custom";
+  to.num_frames = 30;
+  to.translation_mm = Eigen::Vector3d(0.0, 0.0, 24.0);
+  to.rotation_deg = Eigen::Vector3d(0.0, 2.0, 0.0);
+  auto traj = synth::MakeTrajectory(to, phantom->centreline());
+  ASSERT_TRUE(traj.ok());
+  const Camera camera = PhantomCamera();
+  const auto rays = synth::CameraRays::Create(camera);
+  std::vector<cv::Mat> frames;
+  for (int i = 0; i < to.num_frames; ++i) {
+    auto f = phantom->Render(*rays, traj->world_from_cam[i], 2000 + i);
+    ASSERT_TRUE(f.ok());
+    frames.push_back(synth::JpegRoundTrip(f->image, 85));
+  }
+  auto run = [&](bool switch_when_lost, int* fallbacks, int* switches) {
+    BamOptions options = *BamOptionsFrom(PipelineOptions{});
+    options.new_reference_when_tracking_lost = switch_when_lost;
+    auto rec = MakeBamReconstructor(camera, LightCalibration{}, options);
+    ASSERT_TRUE(rec.ok()) << rec.status();
+    bool tracked = false;
+    *fallbacks = *switches = 0;
+    for (int i = 0; i < to.num_frames; ++i) {
+      auto r = (*rec)->ProcessFrame({frames[i], i, traj->timestamps_s[i]});
+      ASSERT_TRUE(r.ok()) << r.status();
+      EXPECT_TRUE(r->has_pose) << "frame " << i << ": " << r->message;
+      if (r->message.find("epipolar motion") != std::string::npos && r->message.find("3D-3D") == std::string::npos) tracked = true;
+      if (r->message.find("new reference") != std::string::npos) ++*switches;
+      if (tracked && r->message.find("3D-3D motion (epipolar") != std::string::npos) ++*fallbacks;
+    }
+  };
+  int fallbacks = 0, switches = 0;
+  run(true, &fallbacks, &switches);
+  EXPECT_EQ(fallbacks, 0);
+  EXPECT_GE(switches, 1);  // reaches 2 (frames 14 and 27)
+  run(false, &fallbacks, &switches);
+  EXPECT_GE(fallbacks, 5);
 }
 
 // SimCol3D (another renderer, a pinhole camera; ../shared/data/real/simcol3d-10, with true
