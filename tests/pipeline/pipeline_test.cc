@@ -795,6 +795,33 @@ TEST(ReconstructorTest, BadFramesGiveAStatusAndTheSessionGoesOn) {
 
 // ---------------------------------------------------------------- Pipelines on the phantom
 
+// The phantom (default options) along a trajectory, seen by PhantomCamera(), noise on and
+// JPEG 85: the frames (frame seeds frame_seed_base + i), the trajectory and the true fold rings.
+struct RenderedPhantom {
+  std::vector<cv::Mat> frames;
+  synth::Trajectory trajectory;
+  io::FoldSet folds;
+};
+absl::StatusOr<RenderedPhantom> RenderPhantom(const synth::TrajectoryOptions& to, int frame_seed_base) {
+  synth::PhantomOptions po;
+  po.parallel = true;
+  auto phantom = synth::Phantom::Create(po);
+  if (!phantom.ok()) return phantom.status();
+  auto traj = synth::MakeTrajectory(to, phantom->centreline());
+  if (!traj.ok()) return traj.status();
+  const auto rays = synth::CameraRays::Create(PhantomCamera());
+  if (!rays.ok()) return rays.status();
+  RenderedPhantom out;
+  for (size_t i = 0; i < traj->world_from_cam.size(); ++i) {
+    auto f = phantom->Render(*rays, traj->world_from_cam[i], frame_seed_base + static_cast<int>(i));
+    if (!f.ok()) return f.status();
+    out.frames.push_back(synth::JpegRoundTrip(f->image, 85));
+  }
+  out.trajectory = *std::move(traj);
+  out.folds = phantom->FoldRings(360);
+  return out;
+}
+
 // A small version of the evaluation suite (tests/eval_suite.sh): 320 x 320, Xu et al.'s motion 1
 // (5 mm forward, 2 deg yaw) over 20 frames, noise and JPEG on, scored by core/eval with the
 // scale fitted on fold 0#. The bounds sit just above what the pipeline reaches today (each
@@ -802,29 +829,21 @@ TEST(ReconstructorTest, BadFramesGiveAStatusAndTheSessionGoesOn) {
 class PhantomSessionTest : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
-    synth::PhantomOptions po;
-    po.parallel = true;
-    auto phantom = synth::Phantom::Create(po);
-    ASSERT_TRUE(phantom.ok());
     synth::TrajectoryOptions to;
     to.motion = "1";
     to.num_frames = 20;
-    auto traj = synth::MakeTrajectory(to, phantom->centreline());
-    ASSERT_TRUE(traj.ok());
+    auto phantom = RenderPhantom(to, 1000);
+    ASSERT_TRUE(phantom.ok()) << phantom.status();
     seq_ = new io::Sequence();
     seq_->camera = PhantomCamera();
     seq_->info.name = "phantom-m1-320";
-    const auto rays = synth::CameraRays::Create(seq_->camera);
     seq_->gt_poses.emplace();
-    frames_ = new std::vector<cv::Mat>();
+    frames_ = new std::vector<cv::Mat>(std::move(phantom->frames));
     for (int i = 0; i < to.num_frames; ++i) {
-      auto f = phantom->Render(*rays, traj->world_from_cam[i], 1000 + i);
-      ASSERT_TRUE(f.ok());
-      frames_->push_back(synth::JpegRoundTrip(f->image, 85));
-      seq_->frames.push_back({i, traj->timestamps_s[i], ""});
-      seq_->gt_poses->push_back({traj->timestamps_s[i], traj->world_from_cam[i]});
+      seq_->frames.push_back({i, phantom->trajectory.timestamps_s[i], ""});
+      seq_->gt_poses->push_back({phantom->trajectory.timestamps_s[i], phantom->trajectory.world_from_cam[i]});
     }
-    seq_->gt_folds = phantom->FoldRings(360);
+    seq_->gt_folds = std::move(phantom->folds);
   }
   static void TearDownTestSuite() {
     delete seq_;
@@ -979,25 +998,16 @@ TEST_F(PhantomSessionTest, BamFallsBackTo3d3dWhenTooFewEpipolarRays) {
 // the frame where it is lost becomes the next reference, and no frame falls back to the 3D-3D
 // Omega after the epipolar motion has worked; without it the later frames do.
 TEST(PhantomLongTest, LostEpipolarMotionStartsANewReference) {
-  synth::PhantomOptions po;
-  po.parallel = true;
-  auto phantom = synth::Phantom::Create(po);
-  ASSERT_TRUE(phantom.ok());
   synth::TrajectoryOptions to;
   to.motion = "custom";
   to.num_frames = 30;
   to.translation_mm = Eigen::Vector3d(0.0, 0.0, 24.0);
   to.rotation_deg = Eigen::Vector3d(0.0, 2.0, 0.0);
-  auto traj = synth::MakeTrajectory(to, phantom->centreline());
-  ASSERT_TRUE(traj.ok());
+  auto phantom = RenderPhantom(to, 2000);
+  ASSERT_TRUE(phantom.ok()) << phantom.status();
   const Camera camera = PhantomCamera();
-  const auto rays = synth::CameraRays::Create(camera);
-  std::vector<cv::Mat> frames;
-  for (int i = 0; i < to.num_frames; ++i) {
-    auto f = phantom->Render(*rays, traj->world_from_cam[i], 2000 + i);
-    ASSERT_TRUE(f.ok());
-    frames.push_back(synth::JpegRoundTrip(f->image, 85));
-  }
+  const std::vector<cv::Mat>& frames = phantom->frames;
+  const synth::Trajectory& traj = phantom->trajectory;
   auto run = [&](bool switch_when_lost, int* fallbacks, int* switches) {
     BamOptions options = *BamOptionsFrom(PipelineOptions{});
     options.new_reference_when_tracking_lost = switch_when_lost;
@@ -1006,7 +1016,7 @@ TEST(PhantomLongTest, LostEpipolarMotionStartsANewReference) {
     bool tracked = false;
     *fallbacks = *switches = 0;
     for (int i = 0; i < to.num_frames; ++i) {
-      auto r = (*rec)->ProcessFrame({frames[i], i, traj->timestamps_s[i]});
+      auto r = (*rec)->ProcessFrame({frames[i], i, traj.timestamps_s[i]});
       ASSERT_TRUE(r.ok()) << r.status();
       EXPECT_TRUE(r->has_pose) << "frame " << i << ": " << r->message;
       if (r->message.find("epipolar motion") != std::string::npos && r->message.find("3D-3D") == std::string::npos) tracked = true;
