@@ -4,7 +4,8 @@
 # Renders (once, cached in OUT_DIR/sequences) Xu et al.'s 4 motions at 320 x 320 and 960 x 720
 # with noise and JPEG on (the phantom's defaults, JPEG quality 85), runs both pipelines with both
 # depth models through `haustra eval` (relative scale, fold 0# fitted: the paper's protocol), then
-# the real sets of ../shared/data/real, and prints one summary table (OUT_DIR/summary.txt).
+# a long 120-frame phantom session (LONG=0 skips it), the real sets of ../shared/data/real, and
+# prints one summary table (OUT_DIR/summary.txt).
 # Environment: SIZES="320 960", MOTIONS="1 2 3 4", PIPELINES="bam single-frame",
 # DEPTHS="near_light paper" narrow the matrix.
 set -euo pipefail
@@ -73,6 +74,30 @@ for size in $SIZES; do
     for pipe in $PIPELINES; do for depth in $DEPTHS; do row "$OUT/sequences/$name" "$pipe" "$depth"; done; done
   done
 done
+# A long session (LONG=0 skips it): 40 mm forward and back with a 60 deg roll over 120 frames at
+# 320 x 320, where references must switch; its trajectory scores (ATE, RPE, travel) matter more
+# than the last frame's motion error.
+if [[ "${LONG:-1}" != 0 ]]; then
+  name="long_320x320"
+  if [[ ! -f "$OUT/sequences/$name/sequence.yaml" ]]; then
+    "$HAUSTRA" synth --out "$OUT/sequences/$name" --motion long --frames 120 --distance-mm 40 --jpeg 85 \
+        --no-depth --parallel > /dev/null
+  fi
+  mkdir -p "$OUT/runs/$name"
+  for pipe in $PIPELINES; do
+    [[ "$pipe" == bam ]] || continue
+    row "$OUT/sequences/$name" bam near_light
+    /usr/bin/python3 - "$OUT/runs/$name/bam-near_light/report.json" <<'PY' | tee -a "$summary"
+import json, sys
+try:
+    t = json.load(open(sys.argv[1]))["trajectory"]
+    print(f"  {'':20s} trajectory: ATE (Sim(3)) {t['ate_sim3']['rmse_mm']:.2f} mm, RPE {t['rpe_translation_rmse_mm']:.2f} mm / "
+          f"{t['rpe_rotation_rmse_deg']:.2f} deg per frame, travel error {t['travel_error_pct']:.1f} %")
+except Exception as e:
+    print(f"  (no trajectory scores: {e})")
+PY
+  done
+fi
 for real in "$DATA"/*/; do
   [[ -f "$real/camera.yaml" ]] || continue
   name="$(basename "$real")"
