@@ -290,8 +290,17 @@ struct BamOptions {
   // Motion prior: the pose of a frame is the value at its timestamp of a straight-line fit (least
   // squares, rotation vector and translation against time) over the Omegas of the last this many
   // registered frames of the same reference, its own included: per-frame registration noise
-  // averages out over a locally smooth motion. 1 = the frame's own Omega (no prior).
-  int pose_smoothing_frames = 8;
+  // averages out over a locally smooth motion. 1 = the frame's own Omega (no prior). A longer
+  // window lags a motion that changes speed, a shorter one passes more per-frame noise; the
+  // window restarts at each new reference. Measured with 8 / 12 / 16 frames: the long phantom
+  // (haustra synth --motion long --frames 120 --distance-mm 40: a turnaround and a 1.5 deg
+  // tremor, the only accelerating sequence with poses we have) ATE 3.59 / 3.06 / 2.85 mm, RPE
+  // 0.86 / 0.66 / 0.59 mm and 0.89 / 0.72 / 0.66 deg per frame, travel 30 / 21 / 19 %: at 5
+  // fps the noise outweighs the lag. simcol3d-10 (another renderer's motion) is the same with
+  // 8, 12 or 16. bam_tune rotation error mean / max %: 320 x 320 seeds 1-3 10.6 / 20.5,
+  // 10.6 / 21.1, 10.5 / 21.7; 960 x 720 seeds 1-2 9.9 / 17.3, 9.7 / 17.8, 9.7 / 17.0. 12, the
+  // shorter of the two that gain, since a real capsule's bursts may be sharper than the tremor.
+  int pose_smoothing_frames = 12;
   // A registered frame also becomes the next reference when the median flow of the reference's
   // contour points exceeds this fraction of min(width, height): large displacements are where
   // the flow is least reliable, so poses chain over moderate steps instead.

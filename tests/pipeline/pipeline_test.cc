@@ -895,18 +895,19 @@ TEST_F(PhantomSessionTest, BamRegistersEveryFrameAndMeasuresFoldsAndMotion) {
   EXPECT_GE(report.folds.matched, 4);
   EXPECT_GE(report.folds.scored_depth, 3);
   EXPECT_LT(report.folds.depth_error_pct_mean, 10.0);            // reaches 8.4
-  EXPECT_LT(report.folds.circumference_error_pct_mean, 7.0);     // reaches 5.0 (18.3 with
+  EXPECT_LT(report.folds.circumference_error_pct_mean, 7.0);     // reaches 4.9 (18.3 with
                                                                  // the rings as observed)
   // Motion over the 20 frames; absolute bounds.
   ASSERT_TRUE(report.motion.available);
-  // Epipolar motion (the default): reaches 0.18 mm / 0.110 deg (the translation's length from
-  // the matched contour rays; 0.31 mm from the flow rays, the test below). With the contour points and the
-  // whole grid in the fit it reached 0.31 / 0.074 (the test below): on this short, small motion
-  // (0.8 deg) the fewer rays are noisier, while over the eval suite's 50 frames and on other
-  // phantoms leaving out the rim and the ridges lowers the rotation error (BamOptions::
-  // epipolar_from_contours). The 3D-3D Omega alone reached 0.71 mm / 0.49 deg.
-  EXPECT_LT(report.motion.translation_error_mm, 0.22);
-  EXPECT_LT(report.motion.rotation_error_deg, 0.13);
+  // Epipolar motion (the default): reaches 0.096 mm / 0.074 deg (the translation's length from
+  // the matched contour rays, 0.27 mm from the flow rays: the test below; 12-frame pose
+  // smoothing, 0.18 mm / 0.110 deg with 8). With the contour points and the whole grid in the
+  // fit it reaches 0.15 / 0.061 (the test below): on this short, small motion (0.8 deg) the
+  // fewer rays are noisier, while over the eval suite's 50 frames and on other phantoms leaving
+  // out the rim and the ridges lowers the rotation error (BamOptions::epipolar_from_contours).
+  // The 3D-3D Omega alone reached 0.71 mm / 0.49 deg.
+  EXPECT_LT(report.motion.translation_error_mm, 0.13);
+  EXPECT_LT(report.motion.rotation_error_deg, 0.09);
   EXPECT_GT(report.motion.t_est_mm.z(), 1.0);  // forward
 }
 
@@ -919,9 +920,9 @@ TEST_F(PhantomSessionTest, BamTranslationLengthFromTheFlowRaysIsShorter) {
   const eval::EvalReport report = Run("bam", "near_light", &options);
   EXPECT_EQ(report.trajectory.frames_reconstructed, 20);
   ASSERT_TRUE(report.motion.available);
-  EXPECT_GT(report.motion.translation_error_mm, 0.25);  // reaches 0.31 (0.18 matched)
+  EXPECT_GT(report.motion.translation_error_mm, 0.2);   // reaches 0.27 (0.096 matched)
   EXPECT_LT(report.motion.t_est_mm.norm(), report.motion.t_gt_mm.norm());  // too short
-  EXPECT_LT(report.motion.rotation_error_deg, 0.13);    // reaches 0.110, as with the default
+  EXPECT_LT(report.motion.rotation_error_deg, 0.09);    // reaches 0.074, as with the default
 }
 
 // A session's results depend on its own frames only, not on what other sessions ran before on
@@ -953,8 +954,8 @@ TEST_F(PhantomSessionTest, BamWithCornerEpipolarPointsRegistersEveryFrame) {
   const eval::EvalReport report = Run("bam", "near_light", &options);
   EXPECT_EQ(report.trajectory.frames_reconstructed, 20);
   ASSERT_TRUE(report.motion.available);
-  EXPECT_LT(report.motion.translation_error_mm, 0.21);  // reaches 0.17
-  EXPECT_LT(report.motion.rotation_error_deg, 0.06);    // reaches 0.046
+  EXPECT_LT(report.motion.translation_error_mm, 0.18);  // reaches 0.146
+  EXPECT_LT(report.motion.rotation_error_deg, 0.065);   // reaches 0.054
   options.epipolar_corners = -1;
   EXPECT_FALSE(MakeBamReconstructor(seq_->camera, LightCalibration{}, options).ok());
 }
@@ -968,8 +969,8 @@ TEST_F(PhantomSessionTest, BamWithContourPointsAndTheWholeGridRegistersEveryFram
   const eval::EvalReport report = Run("bam", "near_light", &options);
   EXPECT_EQ(report.trajectory.frames_reconstructed, 20);
   ASSERT_TRUE(report.motion.available);
-  EXPECT_LT(report.motion.translation_error_mm, 0.23);  // reaches 0.19
-  EXPECT_LT(report.motion.rotation_error_deg, 0.09);    // reaches 0.074
+  EXPECT_LT(report.motion.translation_error_mm, 0.18);  // reaches 0.150
+  EXPECT_LT(report.motion.rotation_error_deg, 0.075);   // reaches 0.061
   options.epipolar_grid_max_off_axis_deg = 0.0;
   EXPECT_FALSE(MakeBamReconstructor(seq_->camera, LightCalibration{}, options).ok());
 }
@@ -1083,13 +1084,13 @@ TEST_F(PhantomSessionTest, PaperDepthModelRuns) {
   EXPECT_EQ(report.trajectory.frames_reconstructed, 20);
   EXPECT_GE(report.folds.matched, 5);
   EXPECT_LT(report.folds.depth_error_pct_mean, 30.0);          // reaches 26.4
-  EXPECT_LT(report.folds.circumference_error_pct_mean, 6.0);   // reaches 4.2 (11.9 as observed)
+  EXPECT_LT(report.folds.circumference_error_pct_mean, 6.0);   // reaches 4.1 (11.9 as observed)
   ASSERT_TRUE(report.motion.available);
   // The rotation is the flow's (no depth in it); the translation's length comes from the depth.
   // The 3D-3D Omega reached 0.10: over these 20 frames the paper model's depth errs by 25 %.
-  EXPECT_LT(report.motion.translation_error_mm, 0.25);  // reaches 0.21 (0.41 with the length
+  EXPECT_LT(report.motion.translation_error_mm, 0.18);  // reaches 0.146 (0.41 with the length
                                                         // from the flow rays)
-  EXPECT_LT(report.motion.rotation_error_deg, 0.13);   // reaches 0.110 (0.33 with the 3D-3D Omega)
+  EXPECT_LT(report.motion.rotation_error_deg, 0.09);   // reaches 0.074 (0.33 with the 3D-3D Omega)
 }
 
 }  // namespace
