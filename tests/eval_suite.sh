@@ -84,8 +84,7 @@ if [[ "${LONG:-1}" != 0 ]]; then
         --no-depth --parallel > /dev/null
   fi
   mkdir -p "$OUT/runs/$name"
-  for pipe in $PIPELINES; do
-    [[ "$pipe" == bam ]] || continue
+  if [[ " $PIPELINES " == *" bam "* ]]; then
     row "$OUT/sequences/$name" bam near_light
     /usr/bin/python3 - "$OUT/runs/$name/bam-near_light/report.json" <<'PY' | tee -a "$summary"
 import json, sys
@@ -96,7 +95,7 @@ try:
 except Exception as e:
     print(f"  (no trajectory scores: {e})")
 PY
-  done
+  fi
 fi
 for real in "$DATA"/*/; do
   [[ -f "$real/camera.yaml" ]] || continue

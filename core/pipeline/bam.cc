@@ -395,8 +395,8 @@ class BamReconstructor : public Reconstructor {
   // The last epipolar motion (unit translation) against the current reference: the next frame's
   // start (BamOptions::epipolar_warm_start).
   std::optional<Eigen::Isometry3d> last_epipolar_unit_;
-  // Frames registered by the epipolar motion against the current reference.
-  int epipolar_successes_ = 0;
+  // A frame has been registered by the epipolar motion against the current reference.
+  bool epipolar_registered_ = false;
   // The last flow from the current reference (BamOptions::chain_flow).
   cv::Mat last_flow_;
   FlowWorkspace flow_workspace_;
@@ -619,7 +619,7 @@ void BamReconstructor::MakeReference(const FrameFolds& folds, FrameResult* r) {
   has_reference_ = true;
   best_.Reset();
   last_epipolar_unit_.reset();
-  epipolar_successes_ = 0;
+  epipolar_registered_ = false;
   last_flow_.release();
   raw_poses_.clear();
   raw_poses_.push_back({r->timestamp_s, Eigen::Vector3d::Zero(), Eigen::Vector3d::Zero()});
@@ -781,7 +781,7 @@ absl::StatusOr<FrameResult> BamReconstructor::ProcessFrame(const FrameInput& fra
     if (!epi.ok() && epi.status().code() != absl::StatusCode::kOutOfRange)
       epi = EstimateEpipolarMotion(ref_rays, target_rays, options_.epipolar);
     // Lost unless it works (cleared below) or there was too little parallax.
-    epipolar_lost = epipolar_successes_ > 0 && (epi.ok() || epi.status().code() != absl::StatusCode::kOutOfRange);
+    epipolar_lost = epipolar_registered_ && (epi.ok() || epi.status().code() != absl::StatusCode::kOutOfRange);
     if (!epi.ok()) epipolar_failure = std::string(epi.status().message());
     if (epi.ok()) {
       epipolar_failure = "too few contour points for the translation's length";
@@ -847,7 +847,7 @@ absl::StatusOr<FrameResult> BamReconstructor::ProcessFrame(const FrameInput& fra
         motion = m;
         epipolar_used = true;
         epipolar_lost = false;
-        ++epipolar_successes_;
+        epipolar_registered_ = true;
         if (options_.triangulate_depth) {
           for (size_t k = 0; k < contour_rays.size(); ++k) {
             if (unit_depth[k] <= 0.0 || parallax[k] < options_.min_triangulation_parallax_rad) continue;

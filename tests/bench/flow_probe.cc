@@ -165,6 +165,17 @@ int main(int argc, char** argv) {
     for (double x = step / 2; x < cam.width_px(); x += step)
       if (mask.at<uint8_t>(static_cast<int>(y), static_cast<int>(x)) != 0 && off_axis_deg({x, y}) <= max_angle_deg)
         grid.emplace_back(x, y);
+  // The target pixel of the reference point at distance z along ray under the true
+  // ref_from_target; nullopt unless it lies inside the valid target image.
+  auto true_target_px = [&](const Eigen::Vector3d& ray, double z,
+                            const Eigen::Isometry3d& ref_from_target) -> std::optional<Eigen::Vector2d> {
+    if (!(z > 0)) return std::nullopt;
+    const auto q = cam.Project(ref_from_target.inverse() * (ray.normalized() * z));
+    if (!q || q->x() < 0 || q->y() < 0 || q->x() >= mask.cols - 1 || q->y() >= mask.rows - 1 ||
+        mask.at<uint8_t>(static_cast<int>(q->y()), static_cast<int>(q->x())) == 0)
+      return std::nullopt;
+    return q;
+  };
   EpipolarOptions eo;
   const Eigen::Isometry3d w0 = (*seq->gt_poses)[0].world_from_cam;
   cv::Mat flow;
@@ -232,10 +243,8 @@ int main(int argc, char** argv) {
       if (oracle_deg > 0.0 && !ref_depth.empty() && ra && off_axis_deg(px) > oracle_deg) {
         // oracle=DEG: rays beyond DEG off the axis take the true flow (what would a right rim
         // flow give?); skipped where the true target leaves the image.
-        const float z = ref_depth.at<float>(static_cast<int>(px.y()), static_cast<int>(px.x()));
-        const auto q = z > 0 ? cam.Project(gt.inverse() * (ra->normalized() * z)) : std::nullopt;
-        if (!q || q->x() < 0 || q->y() < 0 || q->x() >= mask.cols - 1 || q->y() >= mask.rows - 1 ||
-            mask.at<uint8_t>(static_cast<int>(q->y()), static_cast<int>(q->x())) == 0) continue;
+        const auto q = true_target_px(*ra, ref_depth.at<float>(static_cast<int>(px.y()), static_cast<int>(px.x())), gt);
+        if (!q) continue;
         rb = cam.Unproject(*q);
       }
       if (!ra || !rb) continue;
@@ -265,7 +274,6 @@ int main(int argc, char** argv) {
       // The flow's error against the true flow (reference depth, true pose), per ring of the
       // image radius about the principal point: mean radial and tangential error (px) and the
       // median error magnitude; and near depth edges (occlusion of the wall by a fold).
-      const Eigen::Isometry3d target_from_ref = gt.inverse();
       std::vector<double> ex[kRings], ey[kRings], rad[kRings], tan_[kRings], mag[kRings], edge_mag, flat_mag;
       cv::Mat dx, dy;
       cv::Sobel(ref_depth, dx, CV_32F, 1, 0);
@@ -276,9 +284,8 @@ int main(int argc, char** argv) {
         if (!(d > 0)) continue;
         const auto ray = cam.Unproject(Eigen::Vector2d(x, y));
         if (!ray) continue;
-        const auto q = cam.Project(target_from_ref * (ray->normalized() * d));
-        if (!q || q->x() < 0 || q->y() < 0 || q->x() >= mask.cols - 1 || q->y() >= mask.rows - 1 ||
-            mask.at<uint8_t>(static_cast<int>(q->y()), static_cast<int>(q->x())) == 0) continue;
+        const auto q = true_target_px(*ray, d, gt);
+        if (!q) continue;
         const cv::Vec2f f = flow.at<cv::Vec2f>(y, x);
         const Eigen::Vector2d e = Eigen::Vector2d(x + f[0], y + f[1]) - *q;
         const Eigen::Vector2d u = (Eigen::Vector2d(x, y) - centre_px).normalized();

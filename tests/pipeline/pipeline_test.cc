@@ -1089,7 +1089,8 @@ TEST_F(PhantomSessionTest, PaperDepthModelRuns) {
   // The rotation is the flow's (no depth in it); the translation's length comes from the depth.
   // The 3D-3D Omega reached 0.10: over these 20 frames the paper model's depth errs by 25 %.
   EXPECT_LT(report.motion.translation_error_mm, 0.18);  // reaches 0.146 (0.41 with the length
-                                                        // from the flow rays)
+                                                        // from the flow rays and 8-frame
+                                                        // smoothing)
   EXPECT_LT(report.motion.rotation_error_deg, 0.09);   // reaches 0.074 (0.33 with the 3D-3D Omega)
 }
 
