@@ -18,7 +18,7 @@
 #include "client/results_writer.h"
 #include "core/eval/metrics.h"
 #include "core/io/sequence.h"
-#include "core/pipeline/reconstructor.h"
+#include "core/pipeline/pipelines.h"
 
 namespace haustra::cli {
 namespace {

@@ -16,7 +16,7 @@
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
 
-#include "core/pipeline/reconstructor.h"
+#include "core/pipeline/pipelines.h"
 #include "server/config.h"
 #include "server/security.h"
 #include "server/server.h"

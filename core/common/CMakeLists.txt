@@ -1,6 +1,7 @@
 add_library(haustra_core
   camera.cc
   geometry.cc
+  statistics.cc
 )
 add_library(haustra::core ALIAS haustra_core)
 haustra_target_defaults(haustra_core)

@@ -27,26 +27,6 @@ void ScaleFlow(cv::Size to, cv::Size from, cv::Mat* flow) {
 
 }  // namespace
 
-cv::Mat NormaliseShading(const cv::Mat& gray, double sigma_fraction) {
-  if (!(sigma_fraction > 0.0) || gray.empty()) return gray;
-  const double sigma = sigma_fraction * std::min(gray.cols, gray.rows);
-  cv::Mat f, mean, out;
-  gray.convertTo(f, CV_32F, 1.0, 1.0);
-  const int factor = std::max(1, static_cast<int>(sigma / 6.0));
-  if (factor > 1) {
-    cv::Mat small;
-    cv::resize(f, small, cv::Size((f.cols + factor - 1) / factor, (f.rows + factor - 1) / factor), 0, 0,
-               cv::INTER_AREA);
-    cv::GaussianBlur(small, small, cv::Size(), sigma / factor);
-    cv::resize(small, mean, f.size(), 0, 0, cv::INTER_LINEAR);
-  } else {
-    cv::GaussianBlur(f, mean, cv::Size(), sigma);
-  }
-  cv::divide(f, mean, f);
-  f.convertTo(out, CV_8U, 128.0, 0.0);
-  return out;
-}
-
 absl::Status FlowOptions::Validate() const {
   if (dis_preset < 0 || dis_preset > 2) return absl::InvalidArgumentError("dis_preset must be 0, 1 or 2");
   if (max_side_px < 32) return absl::InvalidArgumentError("max_side_px must be >= 32");
@@ -60,7 +40,6 @@ absl::Status FlowOptions::Validate() const {
   if (!(refinement_alpha >= 0.0f && refinement_delta >= 0.0f && refinement_gamma >= 0.0f))
     return absl::InvalidArgumentError("refinement weights must be >= 0");
   if (dis_finest_scale < -1 || dis_finest_scale > 6) return absl::InvalidArgumentError("dis_finest_scale must be in [-1, 6]");
-  if (!(shading_sigma_fraction >= 0.0)) return absl::InvalidArgumentError("shading_sigma_fraction must be >= 0");
   return absl::OkStatus();
 }
 
@@ -82,10 +61,6 @@ absl::StatusOr<cv::Mat> ComputeFlow(const cv::Mat& reference_gray, const cv::Mat
   } else {
     ref = reference_gray;
     tgt = target_gray;
-  }
-  if (options.shading_sigma_fraction > 0.0) {
-    ref = NormaliseShading(ref, options.shading_sigma_fraction);
-    tgt = NormaliseShading(tgt, options.shading_sigma_fraction);
   }
 
   FlowWorkspace local;

@@ -52,22 +52,8 @@ struct FlowOptions {
   // the eval suite (near_light, 4 motions) the rotation error at 960 x 720 went from 6-24 % to
   // 5-13 % and the translation error from 11-15 % to 8-11 %.
   int dis_finest_scale = 1;
-  // Shading normalisation: > 0 computes the flow on I / Gaussian(I, sigma) with sigma this
-  // fraction of min(width, height) (NormaliseShading), which removes the smooth brightness of
-  // the near light. The light moves with the capsule, so the brightness of a wall point changes
-  // with its distance between reference and target, which breaks the gray constancy of Eq. 9;
-  // the ratio to the local mean keeps the texture and the folds' edges. 0 = the raw image.
-  // Off: on the phantom it did not help (tests/bench/flow_probe, m2 320 x 320, frame 0 -> 49,
-  // 0.03: median epipolar error 0.53 -> 0.55 deg, 90th percentile 2.0 -> 2.0 deg; DIS's mean
-  // normalisation already absorbs most of the change), and it costs ~2.5 ms per frame.
-  double shading_sigma_fraction = 0.0;
   absl::Status Validate() const;
 };
-
-// I / Gaussian(I, sigma) (sigma = sigma_fraction x min(width, height); I + 1 so that black stays
-// finite) as CV_8UC1, ratio 1 -> 128 (contrast of +-100 % fits). sigma_fraction <= 0 returns
-// the input. At large sigma the Gaussian runs on a copy downsampled to ~6 px per sigma.
-cv::Mat NormaliseShading(const cv::Mat& gray, double sigma_fraction);
 
 // The DIS and variational-refinement instances of one caller, reused from call to call: each
 // owns ~30 working buffers of the image size, and allocating and freeing them on every call made

@@ -1,131 +1,16 @@
 // The interface the server holds, one instance per capsule session. A Reconstructor takes one
 // decoded frame at a time, in order, and returns that frame's result. It owns the session's
 // reference frame and its fold-contour label registry. Not thread-safe: one caller at a time
-// (the server runs each session's frames in order on its worker pool).
+// (the server runs each session's frames in order on its worker pool). The pipelines that
+// implement it are built by name in pipelines.h.
 #pragma once
 
-#include <cstdint>
-#include <memory>
-#include <optional>
-#include <string>
 #include <string_view>
-#include <vector>
 
-#include <Eigen/Core>
-#include <Eigen/Geometry>
-#include <opencv2/core.hpp>
-
-#include "absl/status/status.h"
 #include "absl/status/statusor.h"
-#include "core/common/camera.h"
-#include "core/common/geometry.h"
-#include "core/common/light.h"
+#include "core/pipeline/types.h"
 
 namespace haustra {
-
-// One decoded frame as the capsule gave it.
-struct FrameInput {
-  cv::Mat image;            // 8-bit, 1 (gray) or 3 (BGR) channels, the camera's size
-  int64_t index = 0;        // frame index within the session (0, 1, 2, ...)
-  double timestamp_s = 0.0;
-};
-
-enum class FrameStatus {
-  kOk = 0,              // contours found and registered, pose estimated
-  kReference = 1,       // this frame became a (new) reference; its pose is chained
-  kNoLumen = 2,         // no lumen found (e.g. facing the wall); no contours
-  kNoContours = 3,      // a lumen but no usable fold contour
-  kTrackingLost = 4,    // contours found but too few in common with the reference: no pose
-  kBadImage = 5,        // black, saturated or featureless image
-};
-std::string_view FrameStatusName(FrameStatus status);
-
-struct Lumen {
-  bool found = false;
-  Eigen::Vector2d centre_px = Eigen::Vector2d::Zero();
-  double area_px = 0.0;
-  double mean_gray = 0.0;                   // in the smoothed image, 0..255
-  std::vector<Eigen::Vector2d> outline_px;  // region boundary
-};
-
-struct FoldContour {
-  int label = -1;                           // registry label (0#, 1#, ...); -1 = unlabelled
-  bool closed = false;                      // a ring around the lumen, or an honest partial
-  std::vector<Eigen::Vector2d> points_px;   // in order around the lumen
-  Points3d points_ref_mm;                   // in the current reference camera's coordinates
-  Points3d points_world_mm;                 // in the session's world frame (first reference)
-  Points3d points_cam_mm;                   // in this frame's own camera coordinates
-};
-
-struct StageTiming {
-  std::string stage;  // "lumen", "contours", "depth", "flow", "registry", "motion", ...
-  double ms = 0.0;
-};
-
-struct FrameResult {
-  int64_t index = 0;
-  double timestamp_s = 0.0;
-  FrameStatus status = FrameStatus::kOk;
-  std::string message;  // human-readable detail for the status
-
-  Lumen lumen;
-  std::vector<FoldContour> contours;
-
-  // Pose of this frame. has_pose is false when the frame could not be registered.
-  bool has_pose = false;
-  int64_t reference_index = 0;                                       // current reference frame
-  Eigen::Isometry3d ref_from_frame = Eigen::Isometry3d::Identity();  // Omega, mm
-  Eigen::Isometry3d world_from_frame = Eigen::Isometry3d::Identity();
-  double omega_residual_mm = 0.0;  // RMS residual of the contour registration
-  int omega_inliers = 0;           // correspondences kept
-
-  // The best Omega so far against the current reference (Eq. 12): the target with the least
-  // residual. best_omega_index is that target's frame index (-1 = none yet).
-  int64_t best_omega_index = -1;
-  Eigen::Isometry3d best_ref_from_frame = Eigen::Isometry3d::Identity();
-  double best_omega_residual_mm = 0.0;
-
-  bool metric_scale = false;  // lengths are mm (light calibrated) or relative units
-  std::vector<StageTiming> timings;
-  cv::Mat depth_mm;  // optional dense ray-distance map (CV_32F), empty when not computed
-};
-
-// A fold of the session's registered model: every observation of one label fused in the world.
-struct RegisteredFold {
-  int label = 0;
-  Points3d points_world_mm;
-  double circumference_mm = 0.0;
-  bool closed = false;
-  int64_t first_frame = 0;
-  int64_t last_frame = 0;
-  int observations = 0;
-};
-
-struct TrajectoryPoint {
-  int64_t index = 0;
-  double timestamp_s = 0.0;
-  Eigen::Isometry3d world_from_frame = Eigen::Isometry3d::Identity();
-};
-
-// The session's accumulated model.
-struct ReconstructionModel {
-  bool metric_scale = false;
-  std::vector<RegisteredFold> folds;
-  std::vector<TrajectoryPoint> trajectory;  // frames that have a pose, in order
-};
-
-// Options shared by every pipeline; each pipeline reads the ones it needs.
-struct PipelineOptions {
-  // Depth model: "near_light" (inverse-square + Lambert, physically based) or "paper" (Eq. 7).
-  std::string depth_model = "near_light";
-  // Seed of the session's random number generator (RANSAC); results never depend on threads.
-  uint64_t seed = 1;
-  // Fraction of the reference's labels that must remain in common before a new reference.
-  double min_common_label_fraction = 0.2;
-  // Compute the optional dense depth map for each frame (costs time).
-  bool dense_depth = false;
-  absl::Status Validate() const;
-};
 
 class Reconstructor {
  public:
@@ -138,14 +23,5 @@ class Reconstructor {
   virtual ReconstructionModel Model() const = 0;
   virtual std::string_view pipeline_name() const = 0;
 };
-
-// Names of the pipelines MakeReconstructor knows ("bam", "single-frame").
-std::vector<std::string> PipelineNames();
-
-// Builds a pipeline by name for one session.
-absl::StatusOr<std::unique_ptr<Reconstructor>> MakeReconstructor(std::string_view pipeline,
-                                                                 const Camera& camera,
-                                                                 const LightCalibration& light,
-                                                                 const PipelineOptions& options);
 
 }  // namespace haustra

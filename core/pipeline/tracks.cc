@@ -7,9 +7,27 @@
 #include <opencv2/imgproc.hpp>
 #include <opencv2/video/tracking.hpp>
 
-#include "core/pipeline/flow.h"
-
 namespace haustra {
+
+cv::Mat NormaliseShading(const cv::Mat& gray, double sigma_fraction) {
+  if (!(sigma_fraction > 0.0) || gray.empty()) return gray;
+  const double sigma = sigma_fraction * std::min(gray.cols, gray.rows);
+  cv::Mat f, mean, out;
+  gray.convertTo(f, CV_32F, 1.0, 1.0);
+  const int factor = std::max(1, static_cast<int>(sigma / 6.0));
+  if (factor > 1) {
+    cv::Mat small;
+    cv::resize(f, small, cv::Size((f.cols + factor - 1) / factor, (f.rows + factor - 1) / factor), 0, 0,
+               cv::INTER_AREA);
+    cv::GaussianBlur(small, small, cv::Size(), sigma / factor);
+    cv::resize(small, mean, f.size(), 0, 0, cv::INTER_LINEAR);
+  } else {
+    cv::GaussianBlur(f, mean, cv::Size(), sigma);
+  }
+  cv::divide(f, mean, f);
+  f.convertTo(out, CV_8U, 128.0, 0.0);
+  return out;
+}
 
 absl::Status TrackOptions::Validate() const {
   if (max_features < 5) return absl::InvalidArgumentError("max_features must be >= 5");

@@ -16,6 +16,11 @@
 
 namespace haustra {
 
+// I / Gaussian(I, sigma) (sigma = sigma_fraction x min(width, height); I + 1 so that black stays
+// finite) as CV_8UC1, ratio 1 -> 128 (contrast of +-100 % fits). sigma_fraction <= 0 returns
+// the input. At large sigma the Gaussian runs on a copy downsampled to ~6 px per sigma.
+cv::Mat NormaliseShading(const cv::Mat& gray, double sigma_fraction);
+
 struct TrackOptions {
   // Corners detected in a reference (cv::goodFeaturesToTrack).
   int max_features = 150;

@@ -3,9 +3,8 @@
 //   bam_tune CACHE_DIR [motions=1234] [sizes=320,960] [pipelines=bam,single-frame]
 //            [depth=near_light,paper] [frames=0] [verbose=0] [seed=1]
 //            [flow_side=PX] [refine_side=PX] [fixed_point=N] [sor=N] [dis_iterations=N]
-//            [dis_stride=PX] [finest=N] [shading=F] [alpha=F]  (FlowOptions)
-//            [epi=0|1] [tri=0|1] [rayref=0|1] [maxflow=F] [smooth=N] [trk=0|1] [gridang=DEG]
-//            [epicontours=0|1] [epiinl=RAD] [lumenstart=0|1|2] [epi3d=0|1] [scalematched=0|1] [lostref=0|1] ... (BamOptions)
+//            [dis_stride=PX] [finest=N] [alpha=F]  (FlowOptions)
+//            [smooth=N] [gridang=DEG] [grid=F] [epiinl=RAD] [epipar=RAD] [pexp=F] [common=F] ... (BamOptions)
 // Every option key defaults to the pipeline's default, so no keys = what `haustra eval` runs.
 #include <cstdio>
 #include <filesystem>
@@ -21,7 +20,7 @@
 #include "absl/strings/str_split.h"
 #include "core/io/sequence.h"
 #include "core/pipeline/bam.h"
-#include "core/pipeline/reconstructor.h"
+#include "core/pipeline/pipelines.h"
 #include "core/synth/sequence_writer.h"
 #include "tests/bench/quick_score.h"
 #include "tests/bench/args.h"
@@ -89,18 +88,11 @@ int main(int argc, char** argv) {
             BamOptions bo = *BamOptionsFrom(po);
             // Every key defaults to the pipeline's own default (BamOptions), so that a run with
             // no keys scores the configuration that `haustra eval` runs.
-            bo.use_epipolar_motion = Arg(argc, argv, "epi", bo.use_epipolar_motion ? "1" : "0") == "1";
-            bo.triangulate_depth = Arg(argc, argv, "tri", bo.triangulate_depth ? "1" : "0") == "1";
-            bo.motion.refine_on_rays = Arg(argc, argv, "rayref", bo.motion.refine_on_rays ? "1" : "0") == "1";
-            bo.max_reference_flow_fraction = std::stod(Arg(argc, argv, "maxflow", std::to_string(bo.max_reference_flow_fraction)));
             bo.epipolar.refine_iterations = std::stoi(Arg(argc, argv, "epiref", std::to_string(bo.epipolar.refine_iterations)));
             bo.epipolar_grid_max_off_axis_deg = std::stod(Arg(argc, argv, "gridang", std::to_string(bo.epipolar_grid_max_off_axis_deg)));
-            bo.epipolar_from_contours = Arg(argc, argv, "epicontours", bo.epipolar_from_contours ? "1" : "0") != "0";
             bo.epipolar_grid_fraction = std::stod(Arg(argc, argv, "grid", std::to_string(bo.epipolar_grid_fraction)));
             bo.epipolar.ransac_threshold = std::stod(Arg(argc, argv, "epithr", std::to_string(bo.epipolar.ransac_threshold)));
             bo.epipolar.refine_inlier_rad = std::stod(Arg(argc, argv, "epiinl", std::to_string(bo.epipolar.refine_inlier_rad)));
-            bo.epipolar_lumen_start = std::stoi(Arg(argc, argv, "lumenstart", std::to_string(bo.epipolar_lumen_start)));
-            bo.epipolar_3d3d_start = Arg(argc, argv, "epi3d", bo.epipolar_3d3d_start ? "1" : "0") == "1";
             bo.pose_smoothing_frames = std::stoi(Arg(argc, argv, "smooth", std::to_string(bo.pose_smoothing_frames)));
             FlowOptions& fo = bo.flow;
             fo.max_side_px = std::stoi(Arg(argc, argv, "flow_side", std::to_string(fo.max_side_px)));
@@ -116,45 +108,18 @@ int main(int argc, char** argv) {
                 std::stoi(Arg(argc, argv, "dis_stride", std::to_string(fo.patch_stride_px)));
             auto num = [&](const char* key, double def) { return std::stod(Arg(argc, argv, key, std::to_string(def))); };
             fo.dis_finest_scale = static_cast<int>(num("finest", fo.dis_finest_scale));
-            fo.shading_sigma_fraction = num("shading", fo.shading_sigma_fraction);
             fo.refinement_alpha = static_cast<float>(num("alpha", fo.refinement_alpha));
             bo.min_common_label_fraction = num("common", bo.min_common_label_fraction);
-            bo.epipolar_warm_start = num("warm", bo.epipolar_warm_start) != 0;
-            bo.chain_flow = num("chain", bo.chain_flow) != 0;
-            bo.epipolar_3d3d_start = num("start3", bo.epipolar_3d3d_start) != 0;
             bo.epipolar.min_median_parallax_rad = num("epipar", bo.epipolar.min_median_parallax_rad);
-            bo.epipolar.cauchy_rounds = static_cast<int>(num("cauchy", bo.epipolar.cauchy_rounds));
-            bo.epipolar.cauchy_cutoff = num("ccut", bo.epipolar.cauchy_cutoff);
             bo.correspondence_stride = static_cast<int>(num("qstride", bo.correspondence_stride));
             bo.fusion.smoothing_half_bins = static_cast<int>(num("fsmooth", bo.fusion.smoothing_half_bins));
             bo.fusion.azimuth_bins = static_cast<int>(num("fbins", bo.fusion.azimuth_bins));
             bo.fusion.planar_rings = num("planar", bo.fusion.planar_rings) != 0;
-            bo.epipolar_warm_wide = num("wwide", bo.epipolar_warm_wide) != 0;
-            bo.epipolar_corners = static_cast<int>(num("corners", bo.epipolar_corners));
             bo.scale_parallax_exponent = num("pexp", bo.scale_parallax_exponent);
-            bo.scale_from_matched_contours = Arg(argc, argv, "scalematched", bo.scale_from_matched_contours ? "1" : "0") == "1";
-            bo.new_reference_when_tracking_lost = num("lostref", bo.new_reference_when_tracking_lost) != 0;
             bo.epipolar_contour_stride = static_cast<int>(num("cstride", bo.epipolar_contour_stride));
             bo.epipolar.refine_iterations = static_cast<int>(num("epiit", bo.epipolar.refine_iterations));
             bo.epipolar.start_inlier_factor = num("epiwide", bo.epipolar.start_inlier_factor);
             bo.epipolar.refine_inlier_rad = num("epirin", bo.epipolar.refine_inlier_rad);
-            bo.use_track_motion = num("trk", bo.use_track_motion) != 0;
-            bo.track_translation_direction = num("trkdir", bo.track_translation_direction) != 0;
-            bo.tracks.max_features = static_cast<int>(num("trkn", bo.tracks.max_features));
-            bo.tracks.quality_level = num("trkq", bo.tracks.quality_level);
-            bo.tracks.min_distance_fraction = num("trkmd", bo.tracks.min_distance_fraction);
-            bo.tracks.window_fraction = num("trkwin", bo.tracks.window_fraction);
-            bo.tracks.pyramid_levels = static_cast<int>(num("trklev", bo.tracks.pyramid_levels));
-            bo.tracks.max_forward_backward_px = num("trkfb", bo.tracks.max_forward_backward_px);
-            bo.tracks.reference_refine_levels = static_cast<int>(num("trkrr", bo.tracks.reference_refine_levels));
-            bo.tracks.shading_sigma_fraction = num("trksh", bo.tracks.shading_sigma_fraction);
-            bo.track_refine_3d3d = num("trk3", bo.track_refine_3d3d) != 0;
-            bo.track_ransac = num("trkrs", bo.track_ransac) != 0;
-            bo.track_epipolar.ransac_threshold = num("trkthr", bo.track_epipolar.ransac_threshold);
-            bo.track_epipolar.ransac_max_iterations = static_cast<int>(num("trkit", bo.track_epipolar.ransac_max_iterations));
-            bo.track_epipolar.refine_iterations = static_cast<int>(num("trkref", bo.track_epipolar.refine_iterations));
-            bo.track_epipolar.refine_inlier_rad = num("trkrin", bo.track_epipolar.refine_inlier_rad);
-            bo.track_epipolar.min_median_parallax_rad = num("trkpar", bo.track_epipolar.min_median_parallax_rad);
             rec = MakeBamReconstructor(seq->camera, light, bo);
           }
           if (!rec.ok()) { std::fprintf(stderr, "%s\n", std::string(rec.status().message()).c_str()); return 1; }

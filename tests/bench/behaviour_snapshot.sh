@@ -31,6 +31,7 @@ for seq in "${seqs[@]}"; do
   for run in "${runs[@]}"; do
     read -r pipe depth light <<<"$run"
     out="$OUT/$name/$pipe-$depth-$light"
+    mkdir -p "$OUT/$name"
     "$HAUSTRA" eval "$seq" --pipeline "$pipe" --depth-model "$depth" --light "$light" --out "$out" --quiet \
         > "$out.txt" 2>&1 || echo "$name $run: FAILED (see $out.txt)"
   done

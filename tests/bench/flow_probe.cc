@@ -7,12 +7,12 @@
 // LM, EstimateEpipolarMotion) and of the LM refinement started from the true pose. chain=1 seeds
 // each flow with the previous target's flow (every frame is computed). FlowOptions keys:
 // preset, side, refine_side, fixed_point, sor, alpha, delta, gamma, iterations, stride, patch,
-// finest, shading.
+// finest.
 // Other modes: compose=1 (the flow from the reference is the previous one composed with a
 // frame-to-frame flow), compose=2 (that composition seeds the direct flow), fill=1 (pixels
 // outside the valid image take the nearest valid pixel's value), warm=1 with chain=1 (the
 // pipeline's estimator: each frame's epipolar motion refined from the previous frame's;
-// warm_iterations, warm_inlier, warm_cauchy), with the Cauchy cost of its pose and, per ring of
+// warm_iterations, warm_inlier), with the Cauchy cost of its pose and, per ring of
 // image radius, cost(true pose) - cost(its pose): which rays pull it from the truth.
 // compose=3 takes the rim (rays beyond hybrid_deg, default 50) from the composition and the
 // rest from the direct flow; prewarp=1 warps each target onto the reference by the previous
@@ -52,7 +52,7 @@
 #include "core/common/geometry.h"
 #include "core/io/sequence.h"
 #include "core/pipeline/flow.h"
-#include "core/pipeline/motion.h"
+#include "core/pipeline/epipolar.h"
 #include "tests/bench/args.h"
 
 namespace {
@@ -97,7 +97,6 @@ int main(int argc, char** argv) {
   fo.patch_stride_px = static_cast<int>(num("stride", fo.patch_stride_px));
   fo.patch_size_px = static_cast<int>(num("patch", fo.patch_size_px));
   fo.dis_finest_scale = static_cast<int>(num("finest", fo.dis_finest_scale));
-  fo.shading_sigma_fraction = num("shading", fo.shading_sigma_fraction);
   const bool chain = num("chain", 0) != 0;
   // compose=1: the flow from the reference is the previous one composed with the frame-to-frame
   // flow (one flow per frame, short baselines); compose=2: that composition seeds the direct flow.
@@ -259,7 +258,6 @@ int main(int argc, char** argv) {
       EpipolarOptions po;
       po.refine_iterations = static_cast<int>(num("warm_iterations", 5));
       po.refine_inlier_rad = num("warm_inlier", po.refine_inlier_rad);
-      po.cauchy_rounds = static_cast<int>(num("warm_cauchy", 0));
       absl::StatusOr<EpipolarMotion> e = absl::FailedPreconditionError("none");
       if (warm_pose) e = RefineEpipolarFromStarts(a, b, {*warm_pose}, po);
       if (!e.ok() && e.status().code() != absl::StatusCode::kOutOfRange) e = EstimateEpipolarMotion(a, b, po);
@@ -313,7 +311,6 @@ int main(int argc, char** argv) {
       rot_ransac = RotationVector(est->ref_from_target_unit.linear().transpose() * gt.linear()).norm() * 180.0 / M_PI;
       tdir = std::acos(std::clamp(est->ref_from_target_unit.translation().normalized().dot(gt.translation().normalized()), -1.0, 1.0)) * 180.0 / M_PI;
     }
-    eo.cauchy_rounds = static_cast<int>(num("cauchy", 0));
     const Eigen::Isometry3d lm = RefineEpipolarMotion(a, b, gt, eo);
     // The Cauchy cost of ray i under a pose, and its sum.
     auto term = [&](size_t i, const Eigen::Isometry3d& pose) {

@@ -1,4 +1,10 @@
-# Image stages (lumen, fold contours): image_stages_test. Geometric stages (depth, flow,
-# registry, motion) and the assembled pipelines: pipeline_test.
+# One test binary per stage or pipeline, named after it.
 haustra_add_test(NAME image_stages_test SOURCES image_stages_test.cc LIBS haustra::pipeline haustra::synth)
 haustra_add_test(NAME pipeline_test SOURCES pipeline_test.cc LIBS haustra::pipeline haustra::synth haustra::eval)
+haustra_add_test(NAME registration_test SOURCES registration_test.cc LIBS haustra::pipeline)
+haustra_add_test(NAME epipolar_test SOURCES epipolar_test.cc LIBS haustra::pipeline)
+haustra_add_test(NAME tracks_test SOURCES tracks_test.cc LIBS haustra::pipeline)
+haustra_add_test(NAME fusion_test SOURCES fusion_test.cc LIBS haustra::pipeline)
+haustra_add_test(NAME pipelines_test SOURCES pipelines_test.cc LIBS haustra::pipeline haustra::synth)
+haustra_add_test(NAME bam_test SOURCES bam_test.cc LIBS haustra::pipeline haustra::synth haustra::eval)
+haustra_add_test(NAME single_frame_test SOURCES single_frame_test.cc LIBS haustra::pipeline haustra::synth haustra::eval)

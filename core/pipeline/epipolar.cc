@@ -1,187 +1,11 @@
-#include "core/pipeline/motion.h"
+#include "core/pipeline/epipolar.h"
 
 #include <algorithm>
 #include <cmath>
 #include <limits>
 
-#include <Eigen/Geometry>
 #include <opencv2/calib3d.hpp>
 #include <opencv2/core/eigen.hpp>
-
-#include "core/pipeline/registry.h"
-
-namespace haustra {
-namespace {
-
-Eigen::Isometry3d Fit(const Points3d& q, const Points3d& p, const std::vector<int>& idx) {
-  Eigen::Matrix3Xd src(3, idx.size()), dst(3, idx.size());
-  for (size_t k = 0; k < idx.size(); ++k) {
-    src.col(k) = p[idx[k]];
-    dst.col(k) = q[idx[k]];
-  }
-  // Rigid (no scaling): dst ~ T * src, i.e. ref_from_target.
-  const Eigen::Matrix4d t = Eigen::umeyama(src, dst, false);
-  Eigen::Isometry3d out = Eigen::Isometry3d::Identity();
-  out.linear() = t.topLeftCorner<3, 3>();
-  out.translation() = t.topRightCorner<3, 1>();
-  return out;
-}
-
-}  // namespace
-
-absl::Status MotionOptions::Validate() const {
-  if (ransac_iterations < 1) return absl::InvalidArgumentError("ransac_iterations must be >= 1");
-  if (!(inlier_fraction_of_depth > 0.0)) return absl::InvalidArgumentError("inlier_fraction_of_depth must be > 0");
-  if (refit_rounds < 0) return absl::InvalidArgumentError("refit_rounds must be >= 0");
-  if (min_correspondences < 3) return absl::InvalidArgumentError("min_correspondences must be >= 3");
-  return absl::OkStatus();
-}
-
-absl::StatusOr<MotionEstimate> EstimateMotion(const Points3d& q, const Points3d& p,
-                                              const MotionOptions& options, std::mt19937& rng,
-                                              const Points3d* target_rays) {
-  if (auto s = options.Validate(); !s.ok()) return s;
-  if (q.size() != p.size()) return absl::InvalidArgumentError("q_ref and p_target differ in size");
-  if (target_rays && target_rays->size() != q.size())
-    return absl::InvalidArgumentError("target_rays and q_ref differ in size");
-  const int n = static_cast<int>(q.size());
-  if (n < options.min_correspondences) {
-    return absl::FailedPreconditionError("too few correspondences for the motion");
-  }
-  std::vector<double> depths(n);
-  for (int i = 0; i < n; ++i) depths[i] = q[i].norm();
-  std::nth_element(depths.begin(), depths.begin() + n / 2, depths.end());
-  const double threshold = options.inlier_fraction_of_depth * depths[n / 2];
-  const double threshold2 = threshold * threshold;
-
-  auto inliers_of = [&](const Eigen::Isometry3d& t, std::vector<int>* idx, double* cost) {
-    idx->clear();
-    *cost = 0.0;
-    for (int i = 0; i < n; ++i) {
-      const double r2 = (q[i] - t * p[i]).squaredNorm();
-      if (r2 < threshold2) { idx->push_back(i); *cost += r2; } else { *cost += threshold2; }
-    }
-  };
-
-  std::uniform_int_distribution<int> pick(0, n - 1);
-  Eigen::Isometry3d best = Fit(q, p, [&] { std::vector<int> all(n); for (int i = 0; i < n; ++i) all[i] = i; return all; }());
-  std::vector<int> best_idx, idx;
-  double best_cost;
-  inliers_of(best, &best_idx, &best_cost);
-  for (int it = 0; it < options.ransac_iterations; ++it) {
-    std::vector<int> sample{pick(rng), pick(rng), pick(rng)};
-    if (sample[0] == sample[1] || sample[1] == sample[2] || sample[0] == sample[2]) continue;
-    // Degenerate (collinear) minimal sets give no rotation.
-    const Eigen::Vector3d a = p[sample[1]] - p[sample[0]], b = p[sample[2]] - p[sample[0]];
-    if (a.cross(b).norm() < 1e-6 * a.norm() * b.norm() + 1e-12) continue;
-    const Eigen::Isometry3d t = Fit(q, p, sample);
-    double cost;
-    inliers_of(t, &idx, &cost);  // MSAC cost
-    if (cost < best_cost) { best_cost = cost; best = t; best_idx = idx; }
-  }
-  for (int round = 0; round < options.refit_rounds && static_cast<int>(best_idx.size()) >= 3; ++round) {
-    best = Fit(q, p, best_idx);
-    double cost;
-    inliers_of(best, &best_idx, &cost);
-  }
-  if (static_cast<int>(best_idx.size()) < options.min_correspondences) {
-    return absl::FailedPreconditionError("too few inliers for the motion");
-  }
-  if (options.refine_on_rays && target_rays) {
-    // Ray errors of the inliers under the 3D-3D estimate.
-    const Eigen::Isometry3d target_from_ref = best.inverse();
-    std::vector<double> errors;
-    for (int i : best_idx) {
-      const Eigen::Vector3d x = (target_from_ref * q[i]).normalized();
-      errors.push_back(std::acos(std::clamp(x.dot((*target_rays)[i]), -1.0, 1.0)));
-    }
-    std::vector<double> sorted = errors;
-    std::nth_element(sorted.begin(), sorted.begin() + sorted.size() / 2, sorted.end());
-    const double limit = options.ray_outlier_factor * std::max(sorted[sorted.size() / 2], 1e-4);
-    std::vector<cv::Point3d> object;
-    std::vector<cv::Point2d> image;
-    for (size_t k = 0; k < best_idx.size(); ++k) {
-      const Eigen::Vector3d& ray = (*target_rays)[best_idx[k]];
-      if (errors[k] > limit || ray.z() < 0.05) continue;
-      const Eigen::Vector3d& x = q[best_idx[k]];
-      object.emplace_back(x.x(), x.y(), x.z());
-      image.emplace_back(ray.x() / ray.z(), ray.y() / ray.z());
-    }
-    if (static_cast<int>(object.size()) >= options.min_correspondences) {
-      cv::Mat rvec, tvec;
-      cv::Mat rmat;
-      cv::eigen2cv(Eigen::Matrix3d(target_from_ref.linear()), rmat);
-      cv::Rodrigues(rmat, rvec);
-      tvec = (cv::Mat_<double>(3, 1) << target_from_ref.translation().x(),
-              target_from_ref.translation().y(), target_from_ref.translation().z());
-      cv::solvePnPRefineLM(object, image, cv::Matx33d::eye(), cv::noArray(), rvec, tvec);
-      cv::Rodrigues(rvec, rmat);
-      Eigen::Matrix3d r;
-      cv::cv2eigen(rmat, r);
-      Eigen::Isometry3d refined = Eigen::Isometry3d::Identity();
-      refined.linear() = r;
-      refined.translation() = Eigen::Vector3d(tvec.at<double>(0), tvec.at<double>(1), tvec.at<double>(2));
-      if (refined.matrix().allFinite()) best = refined.inverse();
-    }
-  }
-  MotionEstimate out;
-  out.ref_from_target = best;
-  out.correspondences = n;
-  out.inliers = static_cast<int>(best_idx.size());
-  out.inlier_mask.assign(n, false);
-  double sum = 0.0;
-  for (int i : best_idx) {
-    out.inlier_mask[i] = true;
-    sum += (q[i] - best * p[i]).squaredNorm();
-  }
-  out.rms_residual = std::sqrt(sum / best_idx.size());
-  return out;
-}
-
-void FoldCorrespondences(const std::vector<Eigen::Vector2d>& ref_px, const Points3d& ref_3d,
-                         const std::vector<bool>& ref_valid,
-                         const std::vector<Eigen::Vector2d>& target_px, const Points3d& target_3d,
-                         const std::vector<bool>& target_valid, const cv::Mat& flow,
-                         const CorrespondenceOptions& options, Points3d* q_ref, Points3d* p_target,
-                         const Camera* camera, Points3d* target_rays, std::vector<int>* ref_indices) {
-  if (target_px.size() < 2) return;
-  const int n = static_cast<int>(ref_px.size());
-  for (int i = 0; i < n; ++i) {
-    if (!ref_valid[i]) continue;
-    Eigen::Vector2d sample = ref_px[i];
-    if (options.flow_offset_px > 0.0 && n >= 3) {
-      const Eigen::Vector2d tangent = ref_px[std::min(n - 1, i + 1)] - ref_px[std::max(0, i - 1)];
-      Eigen::Vector2d normal(-tangent.y(), tangent.x());
-      if (normal.norm() > 1e-9) {
-        normal.normalize();
-        if (normal.dot(ref_px[i] - options.lumen_px) < 0.0) normal = -normal;
-        sample += options.flow_offset_px * normal;
-      }
-    }
-    const Eigen::Vector2d warped = ref_px[i] + FlowAt(flow, sample);
-    int j = -1;
-    const double d = DistanceToPolyline(warped, target_px, &j);
-    if (j < 0 || d > options.max_distance_px || !target_valid[j]) continue;
-    if (camera && target_rays) {
-      const auto ray = camera->Unproject(warped);
-      if (!ray) continue;
-      target_rays->push_back(*ray);
-    }
-    if (ref_indices) ref_indices->push_back(i);
-    q_ref->push_back(ref_3d[i]);
-    p_target->push_back(target_3d[j]);
-  }
-}
-
-bool BestOmega::Offer(int64_t index, const MotionEstimate& estimate) {
-  if (frame_index >= 0 && estimate.rms_residual >= rms_residual) return false;
-  frame_index = index;
-  ref_from_target = estimate.ref_from_target;
-  rms_residual = estimate.rms_residual;
-  return true;
-}
-
-}  // namespace haustra
 
 namespace haustra {
 
@@ -195,8 +19,6 @@ absl::Status EpipolarOptions::Validate() const {
   if (refine_iterations < 0) return absl::InvalidArgumentError("refine_iterations must be >= 0");
   if (!(refine_inlier_rad > 0.0)) return absl::InvalidArgumentError("refine_inlier_rad must be > 0");
   if (!(start_inlier_factor >= 1.0)) return absl::InvalidArgumentError("start_inlier_factor must be >= 1");
-  if (cauchy_rounds < 0) return absl::InvalidArgumentError("cauchy_rounds must be >= 0");
-  if (!(cauchy_cutoff >= 1.0)) return absl::InvalidArgumentError("cauchy_cutoff must be >= 1");
   return absl::OkStatus();
 }
 
@@ -225,11 +47,8 @@ namespace {
 // translation.
 class EpipolarRefinement : public cv::LMSolver::Callback {
  public:
-  // w: per-ray weights of the squared errors (empty = 1).
-  EpipolarRefinement(const Points3d& a, const Points3d& b, const Eigen::Isometry3d& start,
-                     std::vector<double> w = {})
+  EpipolarRefinement(const Points3d& a, const Points3d& b, const Eigen::Isometry3d& start)
       : a_(a), b_(b), r0_(start.linear()), t0_(start.translation().normalized()) {
-    for (double v : w) sqrt_w_.push_back(std::sqrt(v));
     const Eigen::Vector3d helper = std::abs(t0_.x()) < 0.9 ? Eigen::Vector3d::UnitX() : Eigen::Vector3d::UnitY();
     e1_ = t0_.cross(helper).normalized();
     e2_ = t0_.cross(e1_);
@@ -245,8 +64,6 @@ class EpipolarRefinement : public cv::LMSolver::Callback {
   void Errors(const double* x, double* err) const {
     const Eigen::Isometry3d pose = Pose(x);
     for (size_t i = 0; i < a_.size(); ++i) err[i] = EpipolarAngleError(a_[i], b_[i], pose);
-    if (!sqrt_w_.empty())
-      for (size_t i = 0; i < a_.size(); ++i) err[i] *= sqrt_w_[i];
   }
   bool compute(cv::InputArray param, cv::OutputArray err, cv::OutputArray jac) const override {
     cv::Mat x = param.getMat();
@@ -288,8 +105,6 @@ class EpipolarRefinement : public cv::LMSolver::Callback {
         row[2] = drot.z();
         row[3] = g.dot(dt1.cross(c));
         row[4] = g.dot(dt2.cross(c));
-        if (!sqrt_w_.empty())
-          for (int k = 0; k < 5; ++k) row[k] *= sqrt_w_[i];
       }
     }
     return true;
@@ -298,7 +113,6 @@ class EpipolarRefinement : public cv::LMSolver::Callback {
  private:
   const Points3d& a_;
   const Points3d& b_;
-  std::vector<double> sqrt_w_;
   Eigen::Matrix3d r0_;
   Eigen::Vector3d t0_, e1_, e2_;
 };
@@ -308,22 +122,17 @@ class EpipolarRefinement : public cv::LMSolver::Callback {
 Eigen::Isometry3d RefineEpipolar(const Points3d& ref_rays, const Points3d& target_rays,
                                  const Eigen::Isometry3d& start, const EpipolarOptions& options) {
   Eigen::Isometry3d pose = start;
-  const bool cauchy = options.cauchy_rounds > 0;
-  const int rounds = cauchy ? options.cauchy_rounds : 2;
-  const double sigma = options.refine_inlier_rad;
-  for (int round = 0; round < rounds; ++round) {
+  for (int round = 0; round < 2; ++round) {
     Points3d a, b;
-    std::vector<double> w;
     for (size_t i = 0; i < ref_rays.size(); ++i) {
       if (ref_rays[i].z() < options.min_ray_z || target_rays[i].z() < options.min_ray_z) continue;
       const double e = std::abs(EpipolarAngleError(ref_rays[i], target_rays[i], pose));
-      if (e > (cauchy ? options.cauchy_cutoff * sigma : sigma)) continue;
+      if (e > options.refine_inlier_rad) continue;
       a.push_back(ref_rays[i]);
       b.push_back(target_rays[i]);
-      if (cauchy) w.push_back(1.0 / (1.0 + (e / sigma) * (e / sigma)));
     }
     if (static_cast<int>(a.size()) < options.min_points) break;
-    auto callback = cv::makePtr<EpipolarRefinement>(a, b, pose, std::move(w));
+    auto callback = cv::makePtr<EpipolarRefinement>(a, b, pose);
     cv::Mat x = cv::Mat::zeros(5, 1, CV_64F);
     cv::LMSolver::create(callback, options.refine_iterations)->run(x);
     const Eigen::Isometry3d refined = callback->Pose(x.ptr<double>());
@@ -449,7 +258,6 @@ absl::StatusOr<EpipolarMotion> RefineEpipolarFromStarts(const Points3d& ref_rays
   const double thr2 = options.refine_inlier_rad * options.refine_inlier_rad;
   EpipolarOptions wide = options;
   wide.refine_inlier_rad = options.start_inlier_factor * options.refine_inlier_rad;
-  wide.cauchy_rounds = 0;  // the wide stage only gathers the inliers: a hard threshold
   double best_cost = std::numeric_limits<double>::infinity();
   Eigen::Isometry3d best = Eigen::Isometry3d::Identity();
   for (const auto& start : starts) {

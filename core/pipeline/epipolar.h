@@ -1,102 +1,21 @@
-// Stages 7 and 8 of Xu et al. (Sec. 3, Eq. 10-12): the rigid motion Omega = ref_from_target that
-// minimises sum ||Q - Omega P||^2 over corresponding 3D contour points of same-label folds
-// (Q in the reference camera, P in the target camera), closed form by Eigen::umeyama (rigid),
-// made robust by RANSAC on minimal sets and a refit on the inliers. The point correspondence
-// inside a fold comes from the optical flow: reference point + flow -> nearest target point.
+// Beyond Eq. 10 of Xu et al.: the rotation and the direction of the translation from the
+// epipolar geometry of the flow's unit-ray correspondences (cv::findEssentialMat and
+// cv::recoverPose on normalised coordinates, refined by Levenberg-Marquardt on the angular
+// epipolar error). It needs no depth, so the brightness depth's per-fold errors do not leak into
+// the rotation; the length of the translation comes from the brightness depth (bam.cc).
 #pragma once
 
-#include <cstdint>
-#include <random>
 #include <vector>
 
 #include <Eigen/Core>
 #include <Eigen/Geometry>
-#include <opencv2/core.hpp>
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
-#include "core/common/camera.h"
 #include "core/common/geometry.h"
 
 namespace haustra {
 
-struct MotionOptions {
-  // RANSAC iterations on minimal sets of 3 correspondences.
-  int ransac_iterations = 200;
-  // Inlier threshold: a residual below this fraction of the median distance of the reference
-  // points from the camera (depth errors scale with depth; works in mm and in relative units).
-  double inlier_fraction_of_depth = 0.06;
-  // Refit rounds on the inliers after RANSAC.
-  int refit_rounds = 3;
-  // Fewer correspondences (or inliers) than this: no motion.
-  int min_correspondences = 12;
-  // Refinement on the target's rays (when they are given): the 3D-3D Omega is refined by
-  // minimising the reprojection error of the reference points Q onto the target's flow rays
-  // (Levenberg-Marquardt, cv::solvePnPRefineLM on normalised coordinates). The rays come from
-  // the flow, which is far more precise than the target's brightness depth, so rotation and the
-  // direction of the translation improve; the reference depths keep the scale.
-  bool refine_on_rays = false;
-  // Correspondences whose ray error exceeds this multiple of the median ray error are dropped
-  // before the refinement.
-  double ray_outlier_factor = 3.0;
-  absl::Status Validate() const;
-};
-
-struct MotionEstimate {
-  Eigen::Isometry3d ref_from_target = Eigen::Isometry3d::Identity();
-  double rms_residual = 0.0;  // over the inliers, units of the points (mm or relative)
-  int inliers = 0;
-  int correspondences = 0;
-  std::vector<bool> inlier_mask;
-};
-
-// Omega from corresponding points (q[i] <-> p[i]). rng: the session's generator.
-// target_rays (optional, same size): unit rays of the target pixels that correspond to q[i]
-// (reference pixel + flow), for the ray refinement.
-absl::StatusOr<MotionEstimate> EstimateMotion(const Points3d& q_ref, const Points3d& p_target,
-                                              const MotionOptions& options, std::mt19937& rng,
-                                              const Points3d* target_rays = nullptr);
-
-// Correspondences of one fold: each reference point (2D + 3D) displaced by the flow lands near
-// the target contour; its nearest target point (within max_distance_px) is its partner.
-// Appends to q_ref / p_target, and, when camera and target_rays are given, the unit ray of the
-// flow-displaced reference pixel to target_rays (and its reference index to ref_indices).
-// The ridge is an occluding edge, where the flow mixes the fold with the farther wall behind it:
-// the flow is read flow_offset_px outwards (away from lumen_px, on the fold's own camera-facing
-// flank) and applied to the ridge point. flow_offset_px = 0 reads it on the ridge.
-struct CorrespondenceOptions {
-  double max_distance_px = 4.0;
-  double flow_offset_px = 0.0;
-  Eigen::Vector2d lumen_px = Eigen::Vector2d::Zero();
-};
-void FoldCorrespondences(const std::vector<Eigen::Vector2d>& ref_px, const Points3d& ref_3d,
-                         const std::vector<bool>& ref_valid,
-                         const std::vector<Eigen::Vector2d>& target_px, const Points3d& target_3d,
-                         const std::vector<bool>& target_valid, const cv::Mat& flow,
-                         const CorrespondenceOptions& options, Points3d* q_ref, Points3d* p_target,
-                         const Camera* camera = nullptr, Points3d* target_rays = nullptr,
-                         std::vector<int>* ref_indices = nullptr);
-
-// Eq. 12: keeps the Omega with the least residual over a reference's targets.
-struct BestOmega {
-  int64_t frame_index = -1;
-  Eigen::Isometry3d ref_from_target = Eigen::Isometry3d::Identity();
-  double rms_residual = 0.0;
-  // Offers one target's estimate; returns true when it became the best.
-  bool Offer(int64_t index, const MotionEstimate& estimate);
-  void Reset() { *this = BestOmega{}; }
-};
-
-}  // namespace haustra
-
-namespace haustra {
-
-// Beyond Eq. 10: the rotation and the direction of the translation from the epipolar geometry
-// of the flow (the essential matrix of unit-ray correspondences, RANSAC, cv::findEssentialMat and
-// cv::recoverPose on normalised coordinates). It needs no depth, so the brightness depth's
-// per-fold errors do not leak into the rotation; the length of the translation then comes from
-// the brightness depth of the reference contours (the median ratio of brightness depth to
-// unit-baseline triangulated depth), which keeps the session's one scale.
 struct EpipolarOptions {
   // RANSAC threshold on the normalised image plane (tan units; 0.003 ~ 0.35 px at f = 117 px).
   double ransac_threshold = 0.003;
@@ -123,13 +42,6 @@ struct EpipolarOptions {
   // of refine_inlier_rad (a start a few tenths of a degree off has few inliers at the final
   // threshold, and they lie on one side). 1 = no wide stage (a start known to be close).
   double start_inlier_factor = 4.0;
-  // The refinement's loss: 0 = least squares on the rays within refine_inlier_rad (two rounds,
-  // the refined model re-selects them); N > 0 = N rounds of iteratively reweighted least squares
-  // with Cauchy weights 1 / (1 + (e / refine_inlier_rad)^2), rays within cauchy_cutoff x
-  // refine_inlier_rad. A hard threshold near the flow's noise level makes the minimum depend
-  // on which rays the start lets in; the Cauchy cost is smooth.
-  int cauchy_rounds = 0;
-  double cauchy_cutoff = 6.0;
   absl::Status Validate() const;
 };
 

@@ -1,0 +1,327 @@
+#include "core/pipeline/fusion.h"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <utility>
+
+#include "core/common/statistics.h"
+
+namespace haustra {
+namespace {
+
+constexpr double kTwoPi = 6.283185307179586;
+
+// Cylindrical coordinates of a fold: the centroid of its observed points, the mean lumen axis
+// and two unit vectors across it; azimuths are binned into `bins` equal sectors.
+struct RingFrame {
+  Eigen::Vector3d centre = Eigen::Vector3d::Zero();
+  Eigen::Vector3d axis = Eigen::Vector3d::UnitZ();
+  Eigen::Vector3d e1, e2;
+  int bins = 1;
+
+  int Bin(const Eigen::Vector3d& p) const {
+    const Eigen::Vector3d r = p - centre;
+    double azimuth = std::atan2(r.dot(e2), r.dot(e1));
+    if (azimuth < 0) azimuth += kTwoPi;
+    return std::min(bins - 1, static_cast<int>(azimuth / kTwoPi * bins));
+  }
+};
+
+// The frame of the observations' points (total: their count, > 0).
+RingFrame MakeRingFrame(const std::vector<FoldObservation>& observations, size_t total, int bins) {
+  RingFrame frame;
+  frame.bins = bins;
+  Eigen::Vector3d axis = Eigen::Vector3d::Zero();
+  for (const auto& o : observations) {
+    axis += o.lumen_axis_world;
+    for (const auto& p : o.points_world_mm) frame.centre += p;
+  }
+  frame.centre /= static_cast<double>(total);
+  frame.axis = axis.norm() > 1e-12 ? axis.normalized() : Eigen::Vector3d::UnitZ();
+  const Eigen::Vector3d helper =
+      std::abs(frame.axis.x()) < 0.9 ? Eigen::Vector3d::UnitX() : Eigen::Vector3d::UnitY();
+  frame.e1 = frame.axis.cross(helper).normalized();
+  frame.e2 = frame.axis.cross(frame.e1);
+  return frame;
+}
+
+// Per azimuth bin seen by at least min_observations observations: the component-wise median over
+// the observations of each observation's mean point in the bin. bin_ids: the bins kept, in order.
+Points3d BinnedMedians(const std::vector<FoldObservation>& observations, const RingFrame& frame,
+                       size_t min_observations, std::vector<int>* bin_ids) {
+  std::vector<std::vector<Eigen::Vector3d>> per_bin(frame.bins);
+  for (const auto& o : observations) {
+    std::vector<Eigen::Vector3d> sum(frame.bins, Eigen::Vector3d::Zero());
+    std::vector<int> count(frame.bins, 0);
+    for (const auto& p : o.points_world_mm) {
+      const int b = frame.Bin(p);
+      sum[b] += p;
+      ++count[b];
+    }
+    for (int b = 0; b < frame.bins; ++b)
+      if (count[b] > 0) per_bin[b].push_back(sum[b] / count[b]);
+  }
+  Points3d out;
+  for (int b = 0; b < frame.bins; ++b) {
+    const auto& means = per_bin[b];
+    if (means.size() < min_observations) continue;
+    bin_ids->push_back(b);
+    Eigen::Vector3d median;
+    for (int k = 0; k < 3; ++k) {
+      std::vector<double> component;
+      component.reserve(means.size());
+      for (const auto& p : means) component.push_back(p[k]);
+      median[k] = Median(std::move(component));
+    }
+    out.push_back(median);
+  }
+  return out;
+}
+
+// Smoothing over neighbouring covered bins, of each point's distance from the axis and its
+// position along it, at its own azimuth: the noise of the fused points (mostly the brightness
+// depth's, along the rays) is removed without the shrinking of the ring that averaging the
+// points themselves gives (a mean over +-theta of a circle's points lies at sin(theta) / theta
+// of its radius). No smoothing across a gap in azimuth; a closed ring wraps around.
+void SmoothRing(const RingFrame& frame, const std::vector<int>& bin_ids, bool closed, int half_bins,
+                Points3d* points) {
+  const int m = static_cast<int>(points->size());
+  if (!(half_bins > 0 && m > 2 * half_bins + 1)) return;
+  std::vector<double> azimuth(m), radius(m), height(m);
+  for (int i = 0; i < m; ++i) {
+    const Eigen::Vector3d r = (*points)[i] - frame.centre;
+    const double x = r.dot(frame.e1), y = r.dot(frame.e2);
+    azimuth[i] = std::atan2(y, x);
+    radius[i] = std::hypot(x, y);
+    height[i] = r.dot(frame.axis);
+  }
+  Points3d smoothed(m);
+  for (int i = 0; i < m; ++i) {
+    double sum_radius = 0.0, sum_height = 0.0;
+    int count = 0;
+    for (int k = -half_bins; k <= half_bins; ++k) {
+      int j = i + k;
+      if (closed) {
+        j = (j % m + m) % m;
+      } else if (j < 0 || j >= m) {
+        continue;
+      }
+      int gap = std::abs(bin_ids[j] - bin_ids[i]);
+      gap = std::min(gap, frame.bins - gap);
+      if (gap > half_bins) continue;
+      sum_radius += radius[j];
+      sum_height += height[j];
+      ++count;
+    }
+    const double r = sum_radius / count, h = sum_height / count;
+    smoothed[i] = frame.centre + h * frame.axis +
+                  r * (std::cos(azimuth[i]) * frame.e1 + std::sin(azimuth[i]) * frame.e2);
+  }
+  *points = std::move(smoothed);
+}
+
+// Each point moved along its ray from the observing cameras (their mean centre) onto the plane
+// through the points' median height, perpendicular to the lumen axis: the image position of the
+// ridge is kept, its distance (the brightness depth's error, which differs around a ring with
+// the wall's slant and the light) becomes the plane's. A ray along the plane is left as it is.
+void LayOnPlane(const std::vector<FoldObservation>& observations, const RingFrame& frame, Points3d* points) {
+  Eigen::Vector3d camera = Eigen::Vector3d::Zero();
+  for (const auto& o : observations) camera += o.camera_centre_world;
+  camera /= static_cast<double>(observations.size());
+  std::vector<double> heights;
+  for (const auto& p : *points) heights.push_back((p - frame.centre).dot(frame.axis));
+  const Eigen::Vector3d on_plane = frame.centre + Median(heights) * frame.axis;
+  for (auto& p : *points) {
+    const Eigen::Vector3d ray = p - camera;
+    const double denom = ray.dot(frame.axis);
+    if (denom < 1e-9 * ray.norm()) continue;
+    p = camera + ((on_plane - camera).dot(frame.axis) / denom) * ray;
+  }
+}
+
+// The span, count and closedness of the observations, and their number of points.
+size_t DescribeObservations(const std::vector<FoldObservation>& observations, RegisteredFold* fold,
+                            bool* any_closed) {
+  size_t total = 0;
+  fold->first_frame = observations.front().frame_index;
+  fold->last_frame = observations.front().frame_index;
+  *any_closed = false;
+  for (const auto& o : observations) {
+    total += o.points_world_mm.size();
+    fold->first_frame = std::min(fold->first_frame, o.frame_index);
+    fold->last_frame = std::max(fold->last_frame, o.frame_index);
+    *any_closed = *any_closed || o.closed;
+  }
+  fold->observations = static_cast<int>(observations.size());
+  return total;
+}
+
+// Median distance of a's points to b's nearest points, relative to b's mean distance from its
+// centroid.
+double RelativeDistance(const Points3d& a, const Points3d& b) {
+  if (a.empty() || b.size() < 3) return std::numeric_limits<double>::infinity();
+  Eigen::Vector3d centre = Eigen::Vector3d::Zero();
+  for (const auto& p : b) centre += p;
+  centre /= static_cast<double>(b.size());
+  double radius = 0.0;
+  for (const auto& p : b) radius += (p - centre).norm();
+  radius /= static_cast<double>(b.size());
+  if (!(radius > 1e-12)) return std::numeric_limits<double>::infinity();
+  std::vector<double> dist;
+  dist.reserve(a.size());
+  for (const auto& q : a) {
+    double best = std::numeric_limits<double>::infinity();
+    for (const auto& p : b) best = std::min(best, (q - p).squaredNorm());
+    dist.push_back(std::sqrt(best));
+  }
+  return Median(std::move(dist)) / radius;
+}
+
+}  // namespace
+
+absl::Status FusionOptions::Validate() const {
+  if (azimuth_bins < 8) return absl::InvalidArgumentError("azimuth_bins must be >= 8");
+  if (!(closed_coverage > 0.0 && closed_coverage <= 1.0))
+    return absl::InvalidArgumentError("closed_coverage must be in (0, 1]");
+  if (!(min_bin_observation_fraction >= 0.0 && min_bin_observation_fraction <= 1.0))
+    return absl::InvalidArgumentError("min_bin_observation_fraction must be in [0, 1]");
+  if (smoothing_half_bins < 0) return absl::InvalidArgumentError("smoothing_half_bins must be >= 0");
+  if (min_observations < 1) return absl::InvalidArgumentError("min_observations must be >= 1");
+  if (!(min_coverage >= 0.0 && min_coverage <= 1.0)) return absl::InvalidArgumentError("min_coverage must be in [0, 1]");
+  if (!(min_observation_fraction >= 0.0 && min_observation_fraction <= 1.0))
+    return absl::InvalidArgumentError("min_observation_fraction must be in [0, 1]");
+  if (!(max_fusion_residual > 0.0)) return absl::InvalidArgumentError("max_fusion_residual must be > 0");
+  if (!(max_radial_spread > 0.0)) return absl::InvalidArgumentError("max_radial_spread must be > 0");
+  if (!(max_duplicate_distance_fraction >= 0.0))
+    return absl::InvalidArgumentError("max_duplicate_distance_fraction must be >= 0");
+  return absl::OkStatus();
+}
+
+RegisteredFold FuseFold(int label, const std::vector<FoldObservation>& observations,
+                        const FusionOptions& options, RegisteredFold* as_observed) {
+  RegisteredFold fold;
+  fold.label = label;
+  // Before the planar step the ring as observed is the fold itself.
+  auto unplanar = [&]() {
+    if (as_observed != nullptr) *as_observed = fold;
+    return fold;
+  };
+  if (observations.empty()) return unplanar();
+  bool any_closed = false;
+  const size_t total = DescribeObservations(observations, &fold, &any_closed);
+  if (total == 0) return unplanar();
+  const RingFrame frame = MakeRingFrame(observations, total, options.azimuth_bins);
+  const size_t min_observations = std::max<size_t>(
+      1, static_cast<size_t>(std::ceil(options.min_bin_observation_fraction * observations.size())));
+  std::vector<int> bin_ids;
+  fold.points_world_mm = BinnedMedians(observations, frame, min_observations, &bin_ids);
+  const int covered = static_cast<int>(bin_ids.size());
+  fold.closed = any_closed && covered >= options.closed_coverage * frame.bins;
+  if (covered < options.min_coverage * frame.bins) {
+    fold.points_world_mm.clear();  // too short an arc: not part of the model
+    return unplanar();
+  }
+  if (!options.planar_rings) {
+    SmoothRing(frame, bin_ids, fold.closed, options.smoothing_half_bins, &fold.points_world_mm);
+    fold.circumference_mm = PolylineLength(fold.points_world_mm, fold.closed);
+    return unplanar();
+  }
+  if (as_observed != nullptr) {
+    *as_observed = fold;
+    SmoothRing(frame, bin_ids, fold.closed, options.smoothing_half_bins, &as_observed->points_world_mm);
+    as_observed->circumference_mm = PolylineLength(as_observed->points_world_mm, as_observed->closed);
+  }
+  if (!fold.points_world_mm.empty()) LayOnPlane(observations, frame, &fold.points_world_mm);
+  SmoothRing(frame, bin_ids, fold.closed, options.smoothing_half_bins, &fold.points_world_mm);
+  fold.circumference_mm = PolylineLength(fold.points_world_mm, fold.closed);
+  return fold;
+}
+
+RingShape MeasureRing(const RegisteredFold& fold, const std::vector<FoldObservation>& observations) {
+  RingShape out;
+  const auto& ring = fold.points_world_mm;
+  if (ring.size() < 3) return out;
+  Eigen::Vector3d axis = Eigen::Vector3d::Zero(), centre = Eigen::Vector3d::Zero();
+  for (const auto& o : observations) axis += o.lumen_axis_world;
+  axis = axis.norm() > 1e-12 ? axis.normalized() : Eigen::Vector3d::UnitZ();
+  for (const auto& p : ring) centre += p;
+  centre /= static_cast<double>(ring.size());
+  std::vector<double> radius;
+  radius.reserve(ring.size());
+  double mean = 0.0;
+  for (const auto& p : ring) {
+    const Eigen::Vector3d v = p - centre;
+    radius.push_back((v - v.dot(axis) * axis).norm());
+    mean += radius.back();
+  }
+  mean /= static_cast<double>(radius.size());
+  if (!(mean > 1e-12)) return out;
+  double variance = 0.0;
+  for (double r : radius) variance += (r - mean) * (r - mean);
+  out.radial_spread = std::sqrt(variance / radius.size()) / mean;
+  std::vector<double> distance;
+  for (const auto& o : observations) {
+    for (const auto& q : o.points_world_mm) {
+      double best = std::numeric_limits<double>::infinity();
+      for (const auto& p : ring) best = std::min(best, (q - p).squaredNorm());
+      distance.push_back(std::sqrt(best));
+    }
+  }
+  if (!distance.empty()) out.residual = Median(std::move(distance)) / mean;
+  return out;
+}
+
+std::vector<RegisteredFold> DropDoubledRings(std::vector<RegisteredFold> folds,
+                                             const std::vector<double>& residuals,
+                                             double max_distance_fraction) {
+  std::vector<size_t> order(folds.size());
+  for (size_t i = 0; i < order.size(); ++i) order[i] = i;
+  auto residual = [&](size_t i) { return i < residuals.size() ? residuals[i] : 0.0; };
+  // Strongest first: closed before open, then the observations that agree best.
+  std::stable_sort(order.begin(), order.end(), [&](size_t a, size_t b) {
+    if (folds[a].closed != folds[b].closed) return folds[a].closed;
+    return residual(a) < residual(b);
+  });
+  std::vector<RegisteredFold> out;
+  for (size_t i : order) {
+    bool doubled = false;
+    for (const auto& kept : out) {
+      if (max_distance_fraction > 0.0 &&
+          RelativeDistance(folds[i].points_world_mm, kept.points_world_mm) < max_distance_fraction) {
+        doubled = true;
+        break;
+      }
+    }
+    if (!doubled) out.push_back(std::move(folds[i]));
+  }
+  std::sort(out.begin(), out.end(), [](const RegisteredFold& a, const RegisteredFold& b) { return a.label < b.label; });
+  return out;
+}
+
+std::vector<RegisteredFold> FuseModelRings(const std::map<int, std::vector<FoldObservation>>& observations,
+                                           size_t registered_frames, const FusionOptions& options) {
+  const size_t min_observations = std::max<size_t>(
+      options.min_observations,
+      static_cast<size_t>(std::ceil(options.min_observation_fraction * registered_frames)));
+  std::vector<RegisteredFold> kept;
+  std::vector<double> residuals;
+  for (const auto& [label, fold_observations] : observations) {
+    if (fold_observations.size() < std::min(min_observations, registered_frames)) continue;
+    // The shape tests compare the observations with their fusion as observed (the planar ring
+    // moves the points along their rays).
+    RegisteredFold observed;
+    RegisteredFold fold = FuseFold(label, fold_observations, options, &observed);
+    if (fold.points_world_mm.size() < 3) continue;
+    // Trustworthy rings only: the observations agree on one curve in the world, and the ring
+    // lies at a roughly constant distance from the lumen axis.
+    const RingShape shape = MeasureRing(observed, fold_observations);
+    if (shape.residual > options.max_fusion_residual) continue;
+    if (shape.radial_spread > options.max_radial_spread) continue;
+    kept.push_back(std::move(fold));
+    residuals.push_back(shape.residual);
+  }
+  return DropDoubledRings(std::move(kept), residuals, options.max_duplicate_distance_fraction);
+}
+
+}  // namespace haustra

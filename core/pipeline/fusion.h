@@ -1,0 +1,100 @@
+// The registered model's rings (Xu et al., Eq. 13 read as fusion): every observation of one
+// fold label, mapped into the world frame with its frame's pose, is binned by azimuth around
+// the lumen axis and combined per bin by a median, so that single-frame depth errors average
+// out; the ring is then laid on its plane across the lumen and smoothed. The model keeps the
+// rings whose observations agree (the fusion residual) and that run around the lumen (the
+// radial spread), one ring per fold (the doubled-ring test).
+#pragma once
+
+#include <cstdint>
+#include <map>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "absl/status/status.h"
+#include "core/common/geometry.h"
+#include "core/pipeline/types.h"
+
+namespace haustra {
+
+// One frame's view of a fold, in the world frame.
+struct FoldObservation {
+  int64_t frame_index = 0;
+  Points3d points_world_mm;
+  Eigen::Vector3d lumen_axis_world = Eigen::Vector3d::UnitZ();  // unit direction
+  Eigen::Vector3d camera_centre_world = Eigen::Vector3d::Zero();
+  bool closed = false;
+};
+
+struct FusionOptions {
+  // Azimuth bins around the lumen axis, >= 8 (per bin and observation: the mean of its points;
+  // across observations: the component-wise median).
+  int azimuth_bins = 90;
+  // A fused ring is closed when at least this fraction of the bins is covered and some
+  // observation was closed; (0, 1].
+  double closed_coverage = 0.9;
+  // Bins seen by fewer observations than this fraction of the fold's observations (at least 1)
+  // are left out; [0, 1].
+  double min_bin_observation_fraction = 0.25;
+  // The fused points' distance from the axis and height along it are averaged over this many
+  // neighbouring covered bins on each side (wrapping around a closed ring), >= 0.
+  int smoothing_half_bins = 2;
+  // Planar rings: the fused points are moved along their rays (from the observing cameras'
+  // mean centre) onto the plane across the lumen axis through their median height. The rays
+  // keep where the ridge is seen; the plane takes the ring's median distance (the brightness
+  // depth errs around a ring with the wall's slant and the light).
+  bool planar_rings = true;
+  // The model keeps a fold seen in at least max(min_observations, min_observation_fraction x the
+  // session's registered frames) frames (>= 1; [0, 1]).
+  int min_observations = 3;
+  double min_observation_fraction = 0.2;
+  // The model keeps a ring that covers at least this fraction of the azimuth bins; [0, 1].
+  double min_coverage = 0.5;
+  // The model keeps a ring only when the median distance of its observations' points to the
+  // fused ring (as observed, before the planar step) is at most this fraction of the ring's
+  // mean radius about the lumen axis, > 0: a ridge is fixed in the world, an edge of shading
+  // moves with the light (on the phantom: folds 0.02-0.08, spurious rings 0.2-0.34).
+  double max_fusion_residual = 0.15;
+  // ... and when the standard deviation of the fused points' distances to the lumen axis is at
+  // most this fraction of their mean, > 0 (on the phantom: folds 0.06-0.09, a doubled edge
+  // 0.3-0.36; a rounded triangle stays below about 0.2).
+  double max_radial_spread = 0.25;
+  // Two kept rings whose points lie, in the median, within this fraction of a ring's mean
+  // radius of it are one fold seen twice; the weaker is dropped (folds stand over half a lumen
+  // radius apart). >= 0; 0 keeps every ring.
+  double max_duplicate_distance_fraction = 0.4;
+  absl::Status Validate() const;
+};
+
+// Fuses the observations of one label into a registered fold (points ordered by azimuth).
+// as_observed (optional): the same ring without the planar step (FusionOptions::planar_rings),
+// from the same binning.
+RegisteredFold FuseFold(int label, const std::vector<FoldObservation>& observations,
+                        const FusionOptions& options, RegisteredFold* as_observed = nullptr);
+
+// Shape of a fused ring about the lumen axis (the line through the ring's centroid along the
+// observations' mean lumen direction): the relative spread of the ring's distances to that axis
+// (std / mean) and the median distance of the observations' points to the ring, relative to
+// the ring's mean radius (the residual after fusion).
+struct RingShape {
+  double radial_spread = 0.0;
+  double residual = 0.0;
+};
+RingShape MeasureRing(const RegisteredFold& fold, const std::vector<FoldObservation>& observations);
+
+// The doubled-ring test of the model (FusionOptions::max_duplicate_distance_fraction): strongest
+// first (closed before open, then the least fusion residual, residuals[i] of folds[i]), a ring
+// whose points lie, in the median, within max_distance_fraction of a kept ring's mean radius
+// of that ring is dropped. 0 keeps every ring. Returns the kept rings ordered by label.
+std::vector<RegisteredFold> DropDoubledRings(std::vector<RegisteredFold> folds,
+                                             const std::vector<double>& residuals,
+                                             double max_distance_fraction);
+
+// The session's model rings: each label's observations fused (FuseFold), kept when seen often
+// enough (of registered_frames registered frames) and when its shape passes the residual and
+// spread tests, then one ring per fold (DropDoubledRings).
+std::vector<RegisteredFold> FuseModelRings(const std::map<int, std::vector<FoldObservation>>& observations,
+                                           size_t registered_frames, const FusionOptions& options);
+
+}  // namespace haustra

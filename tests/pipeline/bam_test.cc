@@ -1,0 +1,209 @@
+// The bam pipeline on rendered phantom sequences (and SimCol3D's): registration, fold
+// measurement and motion against the truth, the motion's source and its fallback, reference
+// switches and the pose chaining across them, independence of sessions.
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include <gtest/gtest.h>
+
+#include "core/eval/metrics.h"
+#include "core/io/sequence.h"
+#include "core/pipeline/bam.h"
+#include "core/pipeline/pipelines.h"
+#include "tests/pipeline/phantom_session.h"
+
+namespace haustra {
+namespace {
+
+using pipeline_test::PhantomCamera;
+using pipeline_test::PhantomSessionTest;
+using pipeline_test::RenderPhantom;
+
+TEST_F(PhantomSessionTest, BamRegistersEveryFrameAndMeasuresFoldsAndMotion) {
+  const eval::EvalReport report = Run("bam", "near_light");
+  EXPECT_EQ(report.trajectory.frames_reconstructed, 20);
+  // The near folds are found (the far ones crowd within the matching angle near the lumen).
+  EXPECT_GE(report.folds.matched, 4);
+  EXPECT_GE(report.folds.scored_depth, 3);
+  EXPECT_LT(report.folds.depth_error_pct_mean, 10.0);            // reaches 8.4
+  EXPECT_LT(report.folds.circumference_error_pct_mean, 7.0);     // reaches 4.9 (18.3 with
+                                                                 // the rings as observed)
+  // Motion over the 20 frames; absolute bounds.
+  ASSERT_TRUE(report.motion.available);
+  // Reaches 0.096 mm / 0.074 deg (the 3D-3D Omega alone: 0.71 mm / 0.49 deg).
+  EXPECT_LT(report.motion.translation_error_mm, 0.13);
+  EXPECT_LT(report.motion.rotation_error_deg, 0.09);
+  EXPECT_GT(report.motion.t_est_mm.z(), 1.0);  // forward
+}
+
+// The translation's length triangulated on the flow rays (BamOptions::
+// scale_from_matched_contours = false): DIS's short flow at the rim, where the near fold lies,
+// shortens it; the same rotation.
+
+TEST_F(PhantomSessionTest, BamResultsDoNotDependOnOtherSessions) {
+  PipelineOptions options;
+  auto alone = *MakeReconstructor("bam", seq_->camera, LightCalibration{}, options);
+  auto a = *MakeReconstructor("bam", seq_->camera, LightCalibration{}, options);
+  auto b = *MakeReconstructor("bam", seq_->camera, LightCalibration{}, options);
+  const int n = 8;
+  for (int i = 0; i < n; ++i) ASSERT_TRUE(alone->ProcessFrame({(*frames_)[i], i, i * 0.2}).ok());
+  for (int i = 0; i < n; ++i) {
+    // b sees the frames in reverse: other images and other flows between a's calls.
+    ASSERT_TRUE(b->ProcessFrame({(*frames_)[frames_->size() - 1 - i], i, i * 0.2}).ok());
+    ASSERT_TRUE(a->ProcessFrame({(*frames_)[i], i, i * 0.2}).ok());
+  }
+  const auto ta = a->Model().trajectory, tb = alone->Model().trajectory;
+  ASSERT_EQ(ta.size(), tb.size());
+  for (size_t i = 0; i < ta.size(); ++i)
+    EXPECT_TRUE(ta[i].world_from_frame.matrix() == tb[i].world_from_frame.matrix()) << "frame " << i;
+}
+
+TEST_F(PhantomSessionTest, BamFallsBackTo3d3dWhenTooFewEpipolarRays) {
+  BamOptions options = *BamOptionsFrom(PipelineOptions{});
+  options.epipolar_grid_max_off_axis_deg = 5.0;
+  auto rec = MakeBamReconstructor(seq_->camera, LightCalibration{}, options);
+  ASSERT_TRUE(rec.ok()) << rec.status();
+  int registered = 0;
+  for (int i = 0; i < 6; ++i) {
+    auto r = (*rec)->ProcessFrame({(*frames_)[i], i, seq_->frames[i].timestamp_s});
+    ASSERT_TRUE(r.ok()) << r.status();
+    if (i == 0 || r->status != FrameStatus::kOk) continue;
+    ++registered;
+    EXPECT_EQ(r->motion_source, MotionSource::kRegistration3d) << r->message;
+    EXPECT_EQ(r->epipolar_failure, MotionFailure::kTooFewEpipolarInliers) << r->message;
+    EXPECT_EQ(r->registration_failure, MotionFailure::kNone);
+  }
+  EXPECT_EQ(registered, 5);
+}
+
+// A fast forward motion (24 mm in 30 frames, 3x the suite's speed): the flow from a reference
+// left far behind loses the epipolar motion. With BamOptions::new_reference_when_tracking_lost
+// the frame where it is lost becomes the next reference, and no frame falls back to the 3D-3D
+// Omega after the epipolar motion has worked; without it the later frames do.
+
+TEST_F(PhantomSessionTest, PaperDepthModelRuns) {
+  const eval::EvalReport report = Run("bam", "paper");
+  EXPECT_EQ(report.trajectory.frames_reconstructed, 20);
+  EXPECT_GE(report.folds.matched, 5);
+  EXPECT_LT(report.folds.depth_error_pct_mean, 30.0);          // reaches 26.4
+  EXPECT_LT(report.folds.circumference_error_pct_mean, 6.0);   // reaches 4.1 (11.9 as observed)
+  ASSERT_TRUE(report.motion.available);
+  // The rotation is the flow's (no depth in it); the translation's length comes from the depth.
+  // The 3D-3D Omega reached 0.10: over these 20 frames the paper model's depth errs by 25 %.
+  EXPECT_LT(report.motion.translation_error_mm, 0.18);  // reaches 0.146
+  EXPECT_LT(report.motion.rotation_error_deg, 0.09);   // reaches 0.074 (0.33 with the 3D-3D Omega)
+}
+
+// A fast forward motion (24 mm in 30 frames, 3x the suite's speed) rendered once: the flow from
+// a reference left far behind loses the epipolar motion, and references switch.
+class FastPhantomTest : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    synth::TrajectoryOptions to;
+    to.motion = "custom";
+    to.num_frames = 30;
+    to.translation_mm = Eigen::Vector3d(0.0, 0.0, 24.0);
+    to.rotation_deg = Eigen::Vector3d(0.0, 2.0, 0.0);
+    auto phantom = RenderPhantom(to, 2000);
+    ASSERT_TRUE(phantom.ok()) << phantom.status();
+    phantom_ = new pipeline_test::RenderedPhantom(*std::move(phantom));
+  }
+  static void TearDownTestSuite() { delete phantom_; }
+  // Runs bam over the frames; every result in order.
+  static std::vector<FrameResult> Run(std::unique_ptr<Reconstructor>* model_out = nullptr) {
+    auto rec = MakeReconstructor("bam", PhantomCamera(), LightCalibration{}, PipelineOptions{});
+    EXPECT_TRUE(rec.ok()) << rec.status();
+    std::vector<FrameResult> out;
+    for (size_t i = 0; i < phantom_->frames.size(); ++i) {
+      auto r = (*rec)->ProcessFrame({phantom_->frames[i], static_cast<int64_t>(i), phantom_->trajectory.timestamps_s[i]});
+      EXPECT_TRUE(r.ok()) << r.status();
+      if (r.ok()) out.push_back(*std::move(r));
+    }
+    if (model_out != nullptr) *model_out = *std::move(rec);
+    return out;
+  }
+  static inline pipeline_test::RenderedPhantom* phantom_ = nullptr;
+};
+
+// The frame where the epipolar motion is lost becomes the next reference (its own motion is the
+// 3D-3D Omega), so no other frame falls back to the 3D-3D Omega once the epipolar motion has
+// worked.
+TEST_F(FastPhantomTest, LostEpipolarMotionStartsANewReference) {
+  bool tracked = false;
+  int fallbacks = 0, switches = 0;
+  for (const FrameResult& r : Run()) {
+    EXPECT_TRUE(r.has_pose) << "frame " << r.index << ": " << r.message;
+    if (r.motion_source == MotionSource::kEpipolar) tracked = true;
+    if (r.index > 0 && r.reference_reason != ReferenceReason::kNone) {
+      ++switches;
+      EXPECT_EQ(r.status, FrameStatus::kReference);
+    }
+    if (tracked && r.status == FrameStatus::kOk && r.motion_source == MotionSource::kRegistration3d) ++fallbacks;
+  }
+  EXPECT_EQ(fallbacks, 0);
+  EXPECT_GE(switches, 1);  // reaches 2 (frames 14 and 27)
+}
+
+// Poses chain across the reference switches: every frame's world_from_frame follows the truth,
+// after the switches as before them (the trajectory's shape after a similarity, ATE; and the
+// last frame's position along the path).
+TEST_F(FastPhantomTest, PosesChainAcrossReferenceSwitches) {
+  std::unique_ptr<Reconstructor> rec;
+  const std::vector<FrameResult> results = Run(&rec);
+  int switches = 0;
+  for (const FrameResult& r : results) switches += r.index > 0 && r.reference_reason != ReferenceReason::kNone;
+  ASSERT_GE(switches, 1);
+  const ReconstructionModel model = rec->Model();
+  ASSERT_EQ(model.trajectory.size(), phantom_->frames.size());
+  Points3d est, gt;
+  const Eigen::Isometry3d gt_world_from_first = phantom_->trajectory.world_from_cam.front();
+  for (size_t i = 0; i < model.trajectory.size(); ++i) {
+    est.push_back(model.trajectory[i].world_from_frame.translation());
+    gt.push_back((gt_world_from_first.inverse() * phantom_->trajectory.world_from_cam[i]).translation());
+  }
+  const auto ate = eval::ComputeAte(est, gt, /*with_scale=*/true);
+  ASSERT_TRUE(ate.ok()) << ate.status();
+  std::printf("fast phantom: %d reference switches, ATE (Sim(3)) %.3f mm over a %.1f mm path\n", switches,
+              ate->rmse_mm, eval::PathLength(gt));
+  EXPECT_LT(ate->rmse_mm, 0.3);  // reaches 0.24
+  // The last frame's rotation: 2 deg of yaw in all.
+  const Eigen::Matrix3d gt_rotation = (gt_world_from_first.inverse() * phantom_->trajectory.world_from_cam.back()).linear();
+  EXPECT_LT(RotationAngleDeg(gt_rotation.transpose() * model.trajectory.back().world_from_frame.linear()),
+            0.7);  // reaches 0.60
+}
+
+// SimCol3D (another renderer, a pinhole camera; ../shared/data/real/simcol3d-10, with true
+// poses): the first target's start towards the lumen keeps the motion out of the
+// rotation-for-translation valley that the 3D-3D start alone led into (2.28 deg, 12.9 %).
+TEST(SharedData, BamOnSimCol3dFollowsTheTrueRotation) {
+  const std::string dir = std::string(HAUSTRA_SHARED_DATA_DIR) + "/real/simcol3d-10";
+  if (!std::filesystem::exists(dir + "/camera.yaml")) GTEST_SKIP() << "shared data not found at " << dir;
+  auto seq = io::ReadSequence(dir);
+  ASSERT_TRUE(seq.ok()) << seq.status();
+  auto rec = MakeReconstructor("bam", seq->camera, LightCalibration{}, PipelineOptions{});
+  ASSERT_TRUE(rec.ok()) << rec.status();
+  for (size_t i = 0; i < seq->frames.size(); ++i) {
+    auto image = io::ReadFrame(*seq, static_cast<int>(i));
+    ASSERT_TRUE(image.ok()) << image.status();
+    auto r = (*rec)->ProcessFrame({*image, static_cast<int64_t>(i), seq->frames[i].timestamp_s});
+    ASSERT_TRUE(r.ok()) << r.status();
+  }
+  eval::Reconstruction out;
+  for (const auto& p : (*rec)->Model().trajectory) out.trajectory.push_back({p.timestamp_s, p.world_from_frame});
+  auto report = eval::Evaluate(*seq, out);
+  ASSERT_TRUE(report.ok()) << report.status();
+  std::printf("simcol3d-10: %d frames, rotation error %.3f deg, translation %.1f %%\n",
+              report->trajectory.frames_reconstructed, report->motion.rotation_error_deg,
+              report->motion.translation_error_pct.value_or(-1.0));
+  EXPECT_GE(report->trajectory.frames_reconstructed, 9);
+  ASSERT_TRUE(report->motion.available);
+  EXPECT_LT(report->motion.rotation_error_deg, 1.0);      // reaches 0.80 (1.02 deg true)
+  ASSERT_TRUE(report->motion.translation_error_pct.has_value());
+  EXPECT_LT(*report->motion.translation_error_pct, 6.0);  // reaches 4.1
+}
+
+}  // namespace
+}  // namespace haustra

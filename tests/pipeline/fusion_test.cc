@@ -1,0 +1,154 @@
+// Ring fusion (Eq. 13 read as fusion): per-azimuth medians of a fold's observations, planar
+// rings, the model's shape tests and the doubled-ring test.
+#include <algorithm>
+#include <cmath>
+#include <map>
+#include <random>
+#include <vector>
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include "core/pipeline/fusion.h"
+
+namespace haustra {
+namespace {
+
+constexpr double kPi = 3.14159265358979323846;
+
+RegisteredFold RingFold(int label, double z, double r, bool closed) {
+  RegisteredFold f;
+  f.label = label;
+  f.closed = closed;
+  const int n = 90;
+  const double span = closed ? 2 * kPi : 1.5 * kPi;
+  for (int i = 0; i < n; ++i) {
+    const double a = span * i / n;
+    f.points_world_mm.emplace_back(r * std::cos(a), r * std::sin(a), z);
+  }
+  return f;
+}
+
+
+// A ring of radius 20 mm at 80 mm seen from the origin by 10 frames whose brightness depth
+// errs around the ring (x (1 + 0.12 sin(2 az + phase)), a slant error that differs per frame,
+// plus noise), each point kept on its ray.
+std::vector<FoldObservation> RingObservationsWithDepthError() {
+  std::mt19937 rng(5);
+  std::normal_distribution<double> noise(0.0, 0.02);
+  std::vector<FoldObservation> out;
+  for (int k = 0; k < 10; ++k) {
+    FoldObservation o;
+    o.frame_index = k;
+    o.closed = true;
+    for (int i = 0; i < 180; ++i) {
+      const double az = 2 * kPi * i / 180;
+      const Eigen::Vector3d p(20.0 * std::cos(az), 20.0 * std::sin(az), 80.0);
+      o.points_world_mm.push_back(p * (1.0 + 0.12 * std::sin(2 * az + 0.3 * k) + noise(rng)));
+    }
+    out.push_back(std::move(o));
+  }
+  return out;
+}
+
+TEST(FuseFoldTest, PlanarRingsTakeTheRaysOfTheRidgeAndTheDepthOfItsPlane) {
+  const auto observations = RingObservationsWithDepthError();
+  const double truth_mm = 2 * kPi * 20.0;
+  FusionOptions planar;
+  ASSERT_TRUE(planar.planar_rings);  // the default
+  const RegisteredFold a = FuseFold(3, observations, planar);
+  ASSERT_TRUE(a.closed);
+  EXPECT_EQ(a.label, 3);
+  EXPECT_EQ(a.observations, 10);
+  // On the plane z = const, at the true rays: the true circumference (the plane's depth is the
+  // median, here within ~1 % of 80 mm).
+  for (const auto& p : a.points_world_mm) EXPECT_NEAR(p.z(), 80.0, 1.5);
+  EXPECT_NEAR(a.circumference_mm, truth_mm, 0.02 * truth_mm);
+  // The same observations without: the depth error around the ring makes it wavy and long.
+  FusionOptions as_observed;
+  as_observed.planar_rings = false;
+  const RegisteredFold b = FuseFold(3, observations, as_observed);
+  EXPECT_GT(b.circumference_mm, 1.05 * truth_mm);
+}
+
+TEST(DropDoubledRingsTest, KeepsOneRingPerFoldAndFoldsThatStandApart) {
+  // Folds 25 mm apart at a 17 mm radius (1.5 radii), and a second, open edge 5 mm in front of
+  // the second fold (0.3 radii): one fold seen twice.
+  std::vector<RegisteredFold> folds = {RingFold(1, 35, 17, true), RingFold(2, 60, 17, true),
+                                       RingFold(3, 55, 17.5, false), RingFold(4, 85, 17, true)};
+  const auto kept = DropDoubledRings(folds, {0.05, 0.05, 0.02, 0.05}, 0.4);
+  ASSERT_EQ(kept.size(), 3u);
+  EXPECT_EQ(kept[0].label, 1);
+  EXPECT_EQ(kept[1].label, 2);  // the closed ring wins over the open one
+  EXPECT_EQ(kept[2].label, 4);
+  // Among closed rings the one whose observations agree best (least residual) stays.
+  const auto closed = DropDoubledRings({RingFold(5, 60, 17, true), RingFold(6, 57, 17, true)}, {0.08, 0.03}, 0.4);
+  ASSERT_EQ(closed.size(), 1u);
+  EXPECT_EQ(closed[0].label, 6);
+  // 0 disables the test.
+  EXPECT_EQ(DropDoubledRings(folds, {}, 0.0).size(), folds.size());
+}
+
+// The fusion takes, per azimuth bin, the median over the observations: a few observations with
+// a gross depth error (a specular frame, a wrong light) leave the ring where the others see it,
+// which a mean would not (3 of 12 observations 50 % too deep: a mean would put the ring at
+// 90 mm, 12 % too wide).
+TEST(FuseFoldTest, TheMedianOverObservationsIgnoresOutlierObservations) {
+  std::vector<FoldObservation> observations;
+  for (int k = 0; k < 12; ++k) {
+    FoldObservation o;
+    o.frame_index = k;
+    o.closed = true;
+    const double depth_factor = k % 4 == 3 ? 1.5 : 1.0;  // frames 3, 7 and 11 err
+    for (int i = 0; i < 180; ++i) {
+      const double az = 2 * kPi * i / 180;
+      o.points_world_mm.push_back(depth_factor * Eigen::Vector3d(20.0 * std::cos(az), 20.0 * std::sin(az), 80.0));
+    }
+    observations.push_back(std::move(o));
+  }
+  for (const bool planar : {true, false}) {
+    FusionOptions options;
+    options.planar_rings = planar;
+    const RegisteredFold fold = FuseFold(1, observations, options);
+    ASSERT_TRUE(fold.closed);
+    ASSERT_FALSE(fold.points_world_mm.empty());
+    for (const auto& p : fold.points_world_mm) EXPECT_NEAR(p.z(), 80.0, 0.5) << "planar " << planar;
+    EXPECT_NEAR(fold.circumference_mm, 2 * kPi * 20.0, 0.01 * 2 * kPi * 20.0) << "planar " << planar;
+  }
+}
+
+// The model keeps a ring whose observations agree and that runs around the lumen, and drops an
+// edge whose observations scatter (it moves with the light) and a ring seen too rarely.
+TEST(FuseModelRingsTest, KeepsAgreeingRingsSeenOftenEnough) {
+  std::map<int, std::vector<FoldObservation>> observations;
+  std::mt19937 rng(3);
+  std::uniform_real_distribution<double> shift(-8.0, 8.0);
+  for (int k = 0; k < 10; ++k) {
+    FoldObservation fold, edge;
+    fold.frame_index = edge.frame_index = k;
+    fold.closed = edge.closed = true;
+    const Eigen::Vector3d offset(shift(rng), shift(rng), shift(rng));  // the edge's drift
+    for (int i = 0; i < 180; ++i) {
+      const double az = 2 * kPi * i / 180;
+      const Eigen::Vector3d p(20.0 * std::cos(az), 20.0 * std::sin(az), 80.0);
+      fold.points_world_mm.push_back(p);
+      edge.points_world_mm.push_back(p + Eigen::Vector3d(0.0, 0.0, 40.0) + offset);
+    }
+    observations[0].push_back(fold);
+    observations[1].push_back(edge);
+    if (k < 2) observations[2].push_back(fold);  // seen in 2 of 10 frames
+  }
+  for (auto& o : observations[2])
+    for (auto& p : o.points_world_mm) p.z() += 60.0;  // a third ring, far from the others
+  const std::vector<RegisteredFold> rings = FuseModelRings(observations, 10, FusionOptions{});
+  ASSERT_EQ(rings.size(), 1u);
+  EXPECT_EQ(rings[0].label, 0);
+  EXPECT_EQ(rings[0].observations, 10);
+  // With fewer registered frames the rare ring is seen often enough (min_observations = 2).
+  FusionOptions lenient;
+  lenient.min_observations = 2;
+  EXPECT_EQ(FuseModelRings(observations, 10, lenient).size(), 2u);
+}
+
+}  // namespace
+}  // namespace haustra
