@@ -187,6 +187,67 @@ v1::FrameStatus ToProto(FrameStatus status) {
   return v1::FRAME_STATUS_UNSPECIFIED;
 }
 
+v1::MotionSource ToProto(MotionSource source) {
+  switch (source) {
+    case MotionSource::kNone: return v1::MOTION_SOURCE_UNSPECIFIED;
+    case MotionSource::kEpipolar: return v1::MOTION_SOURCE_EPIPOLAR;
+    case MotionSource::kRegistration3d: return v1::MOTION_SOURCE_REGISTRATION_3D;
+  }
+  return v1::MOTION_SOURCE_UNSPECIFIED;
+}
+
+v1::MotionFailure ToProto(MotionFailure failure) {
+  switch (failure) {
+    case MotionFailure::kNone: return v1::MOTION_FAILURE_UNSPECIFIED;
+    case MotionFailure::kNoCommonFold: return v1::MOTION_FAILURE_NO_COMMON_FOLD;
+    case MotionFailure::kTooFewCorrespondences: return v1::MOTION_FAILURE_TOO_FEW_CORRESPONDENCES;
+    case MotionFailure::kTooFewRegistrationInliers: return v1::MOTION_FAILURE_TOO_FEW_REGISTRATION_INLIERS;
+    case MotionFailure::kParallaxTooSmall: return v1::MOTION_FAILURE_PARALLAX_TOO_SMALL;
+    case MotionFailure::kTooFewEpipolarInliers: return v1::MOTION_FAILURE_TOO_FEW_EPIPOLAR_INLIERS;
+    case MotionFailure::kTooFewScalePoints: return v1::MOTION_FAILURE_TOO_FEW_SCALE_POINTS;
+  }
+  return v1::MOTION_FAILURE_UNSPECIFIED;
+}
+
+v1::ReferenceReason ToProto(ReferenceReason reason) {
+  switch (reason) {
+    case ReferenceReason::kNone: return v1::REFERENCE_REASON_UNSPECIFIED;
+    case ReferenceReason::kFirst: return v1::REFERENCE_REASON_FIRST;
+    case ReferenceReason::kFewCommonFolds: return v1::REFERENCE_REASON_FEW_COMMON_FOLDS;
+    case ReferenceReason::kEpipolarLost: return v1::REFERENCE_REASON_EPIPOLAR_LOST;
+  }
+  return v1::REFERENCE_REASON_UNSPECIFIED;
+}
+
+MotionSource MotionSourceFromProto(v1::MotionSource source) {
+  switch (source) {
+    case v1::MOTION_SOURCE_EPIPOLAR: return MotionSource::kEpipolar;
+    case v1::MOTION_SOURCE_REGISTRATION_3D: return MotionSource::kRegistration3d;
+    default: return MotionSource::kNone;
+  }
+}
+
+MotionFailure MotionFailureFromProto(v1::MotionFailure failure) {
+  switch (failure) {
+    case v1::MOTION_FAILURE_NO_COMMON_FOLD: return MotionFailure::kNoCommonFold;
+    case v1::MOTION_FAILURE_TOO_FEW_CORRESPONDENCES: return MotionFailure::kTooFewCorrespondences;
+    case v1::MOTION_FAILURE_TOO_FEW_REGISTRATION_INLIERS: return MotionFailure::kTooFewRegistrationInliers;
+    case v1::MOTION_FAILURE_PARALLAX_TOO_SMALL: return MotionFailure::kParallaxTooSmall;
+    case v1::MOTION_FAILURE_TOO_FEW_EPIPOLAR_INLIERS: return MotionFailure::kTooFewEpipolarInliers;
+    case v1::MOTION_FAILURE_TOO_FEW_SCALE_POINTS: return MotionFailure::kTooFewScalePoints;
+    default: return MotionFailure::kNone;
+  }
+}
+
+ReferenceReason ReferenceReasonFromProto(v1::ReferenceReason reason) {
+  switch (reason) {
+    case v1::REFERENCE_REASON_FIRST: return ReferenceReason::kFirst;
+    case v1::REFERENCE_REASON_FEW_COMMON_FOLDS: return ReferenceReason::kFewCommonFolds;
+    case v1::REFERENCE_REASON_EPIPOLAR_LOST: return ReferenceReason::kEpipolarLost;
+    default: return ReferenceReason::kNone;
+  }
+}
+
 v1::FrameUpdate ToProto(const FrameResult& r) {
   v1::FrameUpdate out;
   out.set_index(r.index);
@@ -223,6 +284,10 @@ v1::FrameUpdate ToProto(const FrameResult& r) {
   out.set_best_omega_index(r.best_omega_index);
   *out.mutable_best_ref_from_frame() = ToProto(r.best_ref_from_frame);
   out.set_best_omega_residual_mm(r.best_omega_residual_mm);
+  out.set_motion_source(ToProto(r.motion_source));
+  out.set_epipolar_failure(ToProto(r.epipolar_failure));
+  out.set_registration_failure(ToProto(r.registration_failure));
+  out.set_reference_reason(ToProto(r.reference_reason));
   out.set_scale(ScaleOf(r.metric_scale));
   for (const StageTiming& t : r.timings) {
     v1::StageTiming* pt = out.add_timings();
@@ -297,6 +362,10 @@ absl::StatusOr<FrameResult> FromProto(const v1::FrameUpdate& u) {
   r.world_from_frame = *t;
   r.omega_residual_mm = u.omega_residual_mm();
   r.omega_inliers = u.omega_inliers();
+  r.motion_source = MotionSourceFromProto(u.motion_source());
+  r.epipolar_failure = MotionFailureFromProto(u.epipolar_failure());
+  r.registration_failure = MotionFailureFromProto(u.registration_failure());
+  r.reference_reason = ReferenceReasonFromProto(u.reference_reason());
   r.best_omega_index = u.best_omega_index();
   t = OptionalTransform(u.best_ref_from_frame(), u.has_best_ref_from_frame());
   if (!t.ok()) return t.status();

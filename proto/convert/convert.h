@@ -36,6 +36,13 @@ v1::PipelineOptions ToProto(const PipelineOptions& options);
 absl::StatusOr<PipelineOptions> FromProto(const v1::PipelineOptions& options);
 
 v1::FrameStatus ToProto(FrameStatus status);
+v1::MotionSource ToProto(MotionSource source);
+v1::MotionFailure ToProto(MotionFailure failure);
+v1::ReferenceReason ToProto(ReferenceReason reason);
+// Values this build does not know (a newer peer's) read as none.
+MotionSource MotionSourceFromProto(v1::MotionSource source);
+MotionFailure MotionFailureFromProto(v1::MotionFailure failure);
+ReferenceReason ReferenceReasonFromProto(v1::ReferenceReason reason);
 
 // A core FrameResult as the update the server sends.
 v1::FrameUpdate ToProto(const FrameResult& result);

@@ -91,6 +91,14 @@ def case_sdk(args, tmp):
         updates = list(client.stream(s.session_config(label="patient-label-secret"), s.frames()))
         if [u.index for u in updates] != list(range(6)):
             fail("SDK stream did not return one update per frame")
+        # Why each frame got its motion, as enums: the first frame is the world frame, the
+        # registered ones say their motion's source.
+        from haustra.v1 import haustra_pb2 as pb
+        if updates[0].reference_reason != pb.REFERENCE_REASON_FIRST:
+            fail(f"frame 0: reference_reason {updates[0].reference_reason}, expected REFERENCE_REASON_FIRST")
+        registered = [u for u in updates if u.status == pb.FRAME_STATUS_OK]
+        if not registered or any(u.motion_source == pb.MOTION_SOURCE_UNSPECIFIED for u in registered):
+            fail("registered frames must carry their motion_source")
         sid = client.last_session_id
         if [x.session_id for x in client.list_sessions()] != [sid]:
             fail("list_sessions should hold exactly the open session")

@@ -906,5 +906,32 @@ TEST(ConvertTest, FrameResultRoundTripsExactly) {
   EXPECT_EQ(convert::ToJsonLine(updates[0]).find('\n'), std::string::npos);
 }
 
+// Why a frame got its motion travels as enums, each value both ways.
+TEST(ConvertTest, MotionDiagnosisRoundTrips) {
+  FrameResult r;
+  r.status = FrameStatus::kReference;
+  r.motion_source = MotionSource::kRegistration3d;
+  r.epipolar_failure = MotionFailure::kTooFewScalePoints;
+  r.registration_failure = MotionFailure::kNone;
+  r.reference_reason = ReferenceReason::kEpipolarLost;
+  const v1::FrameUpdate update = convert::ToProto(r);
+  EXPECT_EQ(update.motion_source(), v1::MOTION_SOURCE_REGISTRATION_3D);
+  EXPECT_EQ(update.epipolar_failure(), v1::MOTION_FAILURE_TOO_FEW_SCALE_POINTS);
+  EXPECT_EQ(update.reference_reason(), v1::REFERENCE_REASON_EPIPOLAR_LOST);
+  EXPECT_THAT(convert::ToJsonLine(update), HasSubstr("\"motion_source\":\"MOTION_SOURCE_REGISTRATION_3D\""));
+  for (int f = 0; f <= static_cast<int>(MotionFailure::kTooFewScalePoints); ++f) {
+    const auto failure = static_cast<MotionFailure>(f);
+    EXPECT_EQ(convert::MotionFailureFromProto(convert::ToProto(failure)), failure) << MotionFailureName(failure);
+  }
+  for (int s = 0; s <= static_cast<int>(MotionSource::kRegistration3d); ++s) {
+    const auto source = static_cast<MotionSource>(s);
+    EXPECT_EQ(convert::MotionSourceFromProto(convert::ToProto(source)), source) << MotionSourceName(source);
+  }
+  for (int k = 0; k <= static_cast<int>(ReferenceReason::kEpipolarLost); ++k) {
+    const auto reason = static_cast<ReferenceReason>(k);
+    EXPECT_EQ(convert::ReferenceReasonFromProto(convert::ToProto(reason)), reason) << ReferenceReasonName(reason);
+  }
+}
+
 }  // namespace
 }  // namespace haustra::server

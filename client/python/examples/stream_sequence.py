@@ -36,6 +36,12 @@ def main():
             if update.has_pose:
                 t = update.world_from_frame.m
                 pose = f" world t = ({t[3]:.2f}, {t[7]:.2f}, {t[11]:.2f})"
+            if update.motion_source != pb.MOTION_SOURCE_UNSPECIFIED:
+                pose += f" motion {pb.MotionSource.Name(update.motion_source)}"
+            if update.epipolar_failure != pb.MOTION_FAILURE_UNSPECIFIED:
+                pose += f" (epipolar: {pb.MotionFailure.Name(update.epipolar_failure)})"
+            if update.reference_reason != pb.REFERENCE_REASON_UNSPECIFIED:
+                pose += f" reference {pb.ReferenceReason.Name(update.reference_reason)}"
             print(f"frame {update.index}: {status} contours={len(update.contours)}{pose}")
             count += 1
         session_id = client.last_session_id
