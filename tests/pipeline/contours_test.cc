@@ -1,120 +1,34 @@
-// Image stages of BAM: lumen detection (Eq. 1-2) and fold contour extraction (Eq. 3), on
-// drawn images with known geometry and on rendered phantom frames.
+// Fold contour extraction (BAM step 2, Eq. 3) on drawn images with known geometry, on rendered
+// phantom frames (where the lumen found first is checked against the tube's far axis too: the
+// contours need those frames and that lumen, and rendering them twice would double the test's
+// time) and on real frames.
+#include "core/pipeline/contours.h"
+
 #include <gtest/gtest.h>
 
 #include <algorithm>
 #include <cmath>
-#include <cstdlib>
-#include <ctime>
-#include <filesystem>
 #include <iostream>
 #include <opencv2/imgcodecs.hpp>
-#include <opencv2/imgproc.hpp>
 #include <string>
 #include <vector>
 
-#include "core/pipeline/contours.h"
 #include "core/pipeline/lumen.h"
 #include "core/synth/phantom.h"
 #include "core/synth/sequence_writer.h"
 #include "core/synth/trajectory.h"
+#include "drawn_scene.h"
+#include "real_frames.h"
 
 namespace haustra {
 namespace {
 
-constexpr double kPi = 3.14159265358979323846;
-
-// A fold ring drawn around the scene centre: radius(phi) = radius + amp sin(lobes phi + phase),
-// with an optional missing sector [gap_start, gap_start + gap] (deg, image azimuth).
-struct Ring {
-  double radius_px;
-  double amp_px = 0.0;
-  int lobes = 3;
-  double phase = 0.0;
-  double gap_start_deg = 0.0;
-  double gap_deg = 0.0;
-
-  double RadiusAt(double phi) const { return radius_px + amp_px * std::sin(lobes * phi + phase); }
-  bool InGap(double phi) const {
-    if (gap_deg <= 0.0) return false;
-    double a = phi * 180.0 / kPi - gap_start_deg;
-    a = std::fmod(a, 360.0);
-    if (a < 0) a += 360.0;
-    return a < gap_deg;
-  }
-};
-
-struct Scene {
-  int width = 320;
-  int height = 320;
-  Eigen::Vector2d centre_px{170.0, 152.0};
-  double lumen_radius_px = 18.0;
-  std::vector<Ring> rings;
-  double noise_gray = 4.0;
-  bool specular = true;
-  bool fisheye_mask = true;
-  uint64_t seed = 7;
-};
-
-// Draws a colon-like frame: dark lumen at centre_px, brightness rising away from it, each fold
-// a bright ridge just outside its radius against a dark shadow band just inside (toward the
-// lumen), blur, Gaussian noise, a saturated specular blob, black corners outside the image
-// circle. The ridge edge of a fold lies at Ring::RadiusAt.
-cv::Mat DrawScene(const Scene& s, cv::Mat* mask) {
-  const double unit = std::min(s.width, s.height) / 320.0;
-  const double ridge_w = 7.0 * unit, shadow_w = 9.0 * unit, falloff = 80.0 * unit;
-  cv::Mat img(s.height, s.width, CV_32F);
-  for (int y = 0; y < s.height; ++y) {
-    for (int x = 0; x < s.width; ++x) {
-      const double dx = x - s.centre_px.x(), dy = y - s.centre_px.y();
-      const double r = std::hypot(dx, dy), phi = std::atan2(dy, dx);
-      double v = 14.0 + 190.0 * (1.0 - std::exp(-std::max(0.0, r - s.lumen_radius_px) / falloff));
-      for (const Ring& ring : s.rings) {
-        if (ring.InGap(phi)) continue;
-        const double rr = ring.RadiusAt(phi);
-        if (r >= rr && r < rr + ridge_w) v *= 1.35;
-        if (r < rr && r >= rr - shadow_w) v *= 0.45;
-      }
-      img.at<float>(y, x) = static_cast<float>(v);
-    }
-  }
-  cv::GaussianBlur(img, img, cv::Size(0, 0), 1.0 * unit);
-  if (s.specular) {
-    const cv::Point c(static_cast<int>(s.centre_px.x() + 55 * unit),
-                      static_cast<int>(s.centre_px.y() - 40 * unit));
-    cv::ellipse(img, c, cv::Size(static_cast<int>(7 * unit), static_cast<int>(4 * unit)), 30, 0,
-                360, cv::Scalar(255), cv::FILLED);
-  }
-  cv::RNG rng(s.seed);
-  cv::Mat noise(img.size(), CV_32F);
-  rng.fill(noise, cv::RNG::NORMAL, 0.0, s.noise_gray);
-  img += noise;
-  cv::Mat out;
-  img.convertTo(out, CV_8U);
-  cv::Mat m(img.size(), CV_8UC1, cv::Scalar(255));
-  if (s.fisheye_mask) {
-    m.setTo(0);
-    cv::circle(m, cv::Point(s.width / 2, s.height / 2),
-               static_cast<int>(0.52 * std::min(s.width, s.height)), cv::Scalar(255), cv::FILLED);
-    out.setTo(0, m == 0);
-  }
-  if (mask != nullptr) *mask = m;
-  return out;
-}
-
-Scene DefaultScene(int width, int height) {
-  Scene s;
-  s.width = width;
-  s.height = height;
-  const double unit = std::min(width, height) / 320.0;
-  s.centre_px = Eigen::Vector2d(width / 2.0 + 10 * unit, height / 2.0 - 8 * unit);
-  s.lumen_radius_px = 18 * unit;
-  // Ring 1 and 2: small gaps (to be bridged); ring 3: a 120 deg missing sector (partial).
-  s.rings = {
-      Ring{36 * unit, 1.5 * unit, 3, 0.3, 200, 20}, Ring{64 * unit, 3.0 * unit, 4, 1.0, 30, 25},
-      Ring{96 * unit, 3.0 * unit, 3, 2.0, 100, 120}, Ring{128 * unit, 2.0 * unit, 5, 0.5, 0, 0}};
-  return s;
-}
+using drawn::DefaultScene;
+using drawn::DrawScene;
+using drawn::kPi;
+using drawn::Ring;
+using drawn::Scene;
+using real_frames::MaybeDumpPng;
 
 // Mean |r - R(phi)| of a contour against a ring, around the scene centre, px.
 double MeanRadialError(const FoldContour2d& c, const Ring& ring, const Eigen::Vector2d& centre) {
@@ -154,28 +68,6 @@ int BestMatch(const std::vector<FoldContour2d>& cs, const Ring& ring, const Eige
   return best;
 }
 
-// Thread CPU time, ms: the machine running the tests may be shared, wall time would count
-// waits for the CPU.
-
-TEST(LumenOptions, ValidateRejectsBadValues) {
-  EXPECT_TRUE(LumenOptions().Validate().ok());
-  auto bad = [](auto mutate) {
-    LumenOptions o;
-    mutate(o);
-    return !o.Validate().ok();
-  };
-  EXPECT_TRUE(bad([](LumenOptions& o) { o.cell_px = -1; }));
-  EXPECT_TRUE(bad([](LumenOptions& o) { o.cell_px = 1; }));
-  EXPECT_TRUE(bad([](LumenOptions& o) { o.eps_gray = -1; }));
-  EXPECT_TRUE(bad([](LumenOptions& o) { o.f_th = 0; }));
-  EXPECT_TRUE(bad([](LumenOptions& o) { o.f_th = std::nan(""); }));
-  EXPECT_TRUE(bad([](LumenOptions& o) { o.min_area_fraction = 0.5; }));
-  EXPECT_TRUE(bad([](LumenOptions& o) { o.max_area_fraction = 1.5; }));
-  EXPECT_TRUE(bad([](LumenOptions& o) { o.max_open_outline_fraction = 2; }));
-  EXPECT_TRUE(bad([](LumenOptions& o) { o.gaussian_sigma_px = -2; }));
-  EXPECT_TRUE(bad([](LumenOptions& o) { o.max_lumen_gray = 0; }));
-}
-
 TEST(ContourOptions, ValidateRejectsBadValues) {
   EXPECT_TRUE(ContourOptions().Validate().ok());
   auto bad = [](auto mutate) {
@@ -197,67 +89,30 @@ TEST(ContourOptions, ValidateRejectsBadValues) {
   EXPECT_TRUE(bad([](ContourOptions& o) { o.max_partial_roughness = 2; }));
 }
 
-TEST(DetectLumen, RejectsUnusableInput) {
-  EXPECT_FALSE(DetectLumen(cv::Mat(), cv::Mat(), LumenOptions()).ok());
-  EXPECT_FALSE(
-      DetectLumen(cv::Mat(64, 64, CV_8UC3, cv::Scalar(0)), cv::Mat(), LumenOptions()).ok());
-  EXPECT_FALSE(DetectLumen(cv::Mat(64, 64, CV_8UC1, cv::Scalar(0)),
-                           cv::Mat(32, 32, CV_8UC1, cv::Scalar(255)), LumenOptions())
-                   .ok());
-  LumenOptions bad;
-  bad.f_th = -1;
-  EXPECT_FALSE(DetectLumen(cv::Mat(64, 64, CV_8UC1, cv::Scalar(0)), cv::Mat(), bad).ok());
+TEST(ExtractFoldContours, RejectsUnusableInput) {
   Lumen lumen;
   lumen.found = true;
   lumen.centre_px = {32, 32};
   EXPECT_FALSE(
       ExtractFoldContours(cv::Mat(64, 64, CV_32F), cv::Mat(), lumen, ContourOptions()).ok());
+  ContourOptions bad;
+  bad.theta_m_deg = 0;
+  EXPECT_FALSE(
+      ExtractFoldContours(cv::Mat(64, 64, CV_8UC1, cv::Scalar(0)), cv::Mat(), lumen, bad).ok());
 }
 
-TEST(DetectLumen, NoLumenInBlackSaturatedUniformNoiseOrWallFrames) {
+TEST(ExtractFoldContours, NoLumenGivesNoContours) {
   cv::Mat mask;
-  DrawScene(DefaultScene(320, 320), &mask);
-  cv::Mat noise(320, 320, CV_8UC1);
-  cv::RNG rng(3);
-  rng.fill(noise, cv::RNG::NORMAL, 120, 10);
-  cv::Mat wall(320, 320, CV_8UC1);  // facing the wall: a brightness ramp, dark at one side
-  for (int y = 0; y < 320; ++y) {
-    for (int x = 0; x < 320; ++x) wall.at<uint8_t>(y, x) = static_cast<uint8_t>(30 + 0.6 * x);
-  }
-  const std::vector<cv::Mat> frames = {cv::Mat(320, 320, CV_8UC1, cv::Scalar(0)),
-                                       cv::Mat(320, 320, CV_8UC1, cv::Scalar(255)),
-                                       cv::Mat(320, 320, CV_8UC1, cv::Scalar(128)), noise, wall};
-  for (size_t i = 0; i < frames.size(); ++i) {
-    for (const cv::Mat& m : {cv::Mat(), mask}) {
-      auto lumen = DetectLumen(frames[i], m, LumenOptions());
-      ASSERT_TRUE(lumen.ok()) << lumen.status();
-      EXPECT_FALSE(lumen->found) << "frame " << i << " at " << lumen->centre_px.transpose();
-      auto contours = ExtractFoldContours(frames[i], m, *lumen, ContourOptions());
-      ASSERT_TRUE(contours.ok());
-      EXPECT_TRUE(contours->empty());
-    }
+  const cv::Mat img = DrawScene(DefaultScene(320, 320), &mask);
+  Lumen lumen;  // found = false
+  for (const cv::Mat& m : {cv::Mat(), mask}) {
+    auto contours = ExtractFoldContours(img, m, lumen, ContourOptions());
+    ASSERT_TRUE(contours.ok()) << contours.status();
+    EXPECT_TRUE(contours->empty());
   }
 }
 
 class DrawnScene : public ::testing::TestWithParam<cv::Size> {};
-
-TEST_P(DrawnScene, LumenCentreFound) {
-  const Scene s = DefaultScene(GetParam().width, GetParam().height);
-  cv::Mat mask;
-  const cv::Mat img = DrawScene(s, &mask);
-  LumenSummary summary;
-  auto lumen = DetectLumen(img, mask, LumenOptions(), &summary);
-  ASSERT_TRUE(lumen.ok()) << lumen.status();
-  ASSERT_TRUE(lumen->found);
-  const double unit = std::min(s.width, s.height) / 320.0;
-  EXPECT_LT((lumen->centre_px - s.centre_px).norm(), 3.0 * unit) << lumen->centre_px.transpose();
-  EXPECT_LT(lumen->mean_gray, 40.0);
-  // The dark region is the lumen proper out to the first fold's crest.
-  const double r_eq = std::sqrt(lumen->area_px / kPi);
-  EXPECT_GT(r_eq, s.lumen_radius_px * 0.8);
-  EXPECT_LT(r_eq, s.rings[0].radius_px + 3 * unit);
-  EXPECT_GT(lumen->outline_px.size(), 20u);
-}
 
 TEST_P(DrawnScene, FoldRingsRecovered) {
   const Scene s = DefaultScene(GetParam().width, GetParam().height);
@@ -302,17 +157,14 @@ TEST_P(DrawnScene, FoldRingsRecovered) {
   }
 }
 
-TEST_P(DrawnScene, Deterministic) {
+TEST_P(DrawnScene, ContoursAreDeterministic) {
   const Scene s = DefaultScene(GetParam().width, GetParam().height);
   cv::Mat mask;
   const cv::Mat img = DrawScene(s, &mask);
-  auto l1 = DetectLumen(img, mask, LumenOptions());
-  auto l2 = DetectLumen(img, mask, LumenOptions());
-  ASSERT_TRUE(l1.ok() && l2.ok());
-  EXPECT_EQ(l1->centre_px, l2->centre_px);
-  EXPECT_EQ(l1->area_px, l2->area_px);
-  auto c1 = ExtractFoldContours(img, mask, *l1, ContourOptions());
-  auto c2 = ExtractFoldContours(img, mask, *l2, ContourOptions());
+  auto lumen = DetectLumen(img, mask, LumenOptions());
+  ASSERT_TRUE(lumen.ok() && lumen->found);
+  auto c1 = ExtractFoldContours(img, mask, *lumen, ContourOptions());
+  auto c2 = ExtractFoldContours(img, mask, *lumen, ContourOptions());
   ASSERT_TRUE(c1.ok() && c2.ok());
   ASSERT_EQ(c1->size(), c2->size());
   for (size_t i = 0; i < c1->size(); ++i) {
@@ -404,31 +256,6 @@ double DistanceToPolyline(const Eigen::Vector2d& p, const std::vector<Eigen::Vec
   }
   if (line.size() == 1) best = (p - line[0]).norm();
   return best;
-}
-
-// Draws the lumen outline (blue), closed folds (green) and partial folds (red) into a PNG under
-// $HAUSTRA_DEBUG_PNG_DIR when that is set (for looking at results; nothing is asserted).
-void MaybeDumpPng(const std::string& name, const cv::Mat& gray, const Lumen& lumen,
-                  const std::vector<FoldContour2d>& contours) {
-  const char* dir = std::getenv("HAUSTRA_DEBUG_PNG_DIR");
-  if (dir == nullptr || *dir == 0) return;
-  cv::Mat bgr;
-  cv::cvtColor(gray, bgr, cv::COLOR_GRAY2BGR);
-  const int thick = std::max(1, std::min(gray.cols, gray.rows) / 320);
-  if (lumen.found) {
-    std::vector<cv::Point> poly;
-    for (const Eigen::Vector2d& p : lumen.outline_px) poly.emplace_back(p.x(), p.y());
-    if (!poly.empty()) cv::polylines(bgr, poly, true, cv::Scalar(255, 0, 0), thick);
-    cv::circle(bgr, cv::Point(lumen.centre_px.x(), lumen.centre_px.y()), 3 * thick,
-               cv::Scalar(255, 255, 0), cv::FILLED);
-  }
-  for (const FoldContour2d& c : contours) {
-    std::vector<cv::Point> poly;
-    for (const Eigen::Vector2d& p : c.points_px) poly.emplace_back(p.x(), p.y());
-    cv::polylines(bgr, poly, c.closed, c.closed ? cv::Scalar(0, 255, 0) : cv::Scalar(0, 0, 255),
-                  thick);
-  }
-  cv::imwrite(std::string(dir) + "/" + name + ".png", bgr);
 }
 
 // Re-encodes a gray frame as JPEG (the compression of real endoscopy video).
@@ -589,99 +416,33 @@ INSTANTIATE_TEST_SUITE_P(Resolutions, PhantomFrames,
                                   (info.param.jpeg ? "Jpeg" : "");
                          });
 
-// ---------------------------------------------------------------------------------------------
-// Real frames from /work/shared/data (skipped when absent). Nothing is known about the true
-// folds here: only what must hold for any input is asserted (no error, results inside the
-// image and the valid mask, contour points ordered by azimuth around the lumen centre).
-namespace real_frames {
-
-struct RealSet {
-  std::string name;
-  std::string dir;                 // folder of frames, relative to the shared data folder
-  std::string prefix, extension;   // files taken: prefix*extension
-  std::string mask;                // valid mask file relative to the data folder; "" = all valid
-  std::vector<std::string> skip;   // file names that are not frames
-  int max_frames = 6;
-};
-
-std::vector<std::string> ListFrames(const std::filesystem::path& dir, const RealSet& set) {
-  std::vector<std::string> files;
-  std::error_code ec;
-  for (const auto& e : std::filesystem::directory_iterator(dir, ec)) {
-    const std::string n = e.path().filename().string();
-    if (n.rfind(set.prefix, 0) != 0 || n.size() < set.extension.size() ||
-        n.compare(n.size() - set.extension.size(), set.extension.size(), set.extension) != 0) {
-      continue;
-    }
-    if (std::find(set.skip.begin(), set.skip.end(), n) != set.skip.end()) continue;
-    files.push_back(n);
-  }
-  std::sort(files.begin(), files.end());
-  // Spread the frames taken over the sequence.
-  if (static_cast<int>(files.size()) > set.max_frames) {
-    std::vector<std::string> picked;
-    for (int i = 0; i < set.max_frames; ++i) {
-      picked.push_back(files[i * files.size() / set.max_frames]);
-    }
-    files = picked;
-  }
-  return files;
-}
-
-}  // namespace real_frames
-
+// Real frames (skipped when the shared data is absent): no error; contours only with a lumen,
+// inside the valid image, ordered by azimuth around the lumen centre.
 class RealFrames : public ::testing::TestWithParam<real_frames::RealSet> {};
 
-TEST_P(RealFrames, StagesRunAndStayInsideTheValidImage) {
-  using namespace real_frames;
-  const RealSet& set = GetParam();
-  const std::filesystem::path root(HAUSTRA_SHARED_DATA_DIR);
-  const std::filesystem::path dir = root / set.dir;
-  if (!std::filesystem::is_directory(dir)) {
-    GTEST_SKIP() << "real frames not available: " << dir << " is absent";
-  }
-  const std::vector<std::string> files = ListFrames(dir, set);
-  if (files.empty()) GTEST_SKIP() << "no frames in " << dir;
-  cv::Mat set_mask;
-  if (!set.mask.empty()) {
-    set_mask = cv::imread((root / set.mask).string(), cv::IMREAD_GRAYSCALE);
-    ASSERT_FALSE(set_mask.empty()) << "cannot read " << (root / set.mask);
-  }
-  int lumens = 0, closed = 0, partial = 0;
-  for (const std::string& name : files) {
-    const cv::Mat gray = cv::imread((dir / name).string(), cv::IMREAD_GRAYSCALE);
-    ASSERT_FALSE(gray.empty()) << "cannot read " << (dir / name);
-    cv::Mat mask;
-    if (!set_mask.empty()) {
-      ASSERT_EQ(set_mask.size(), gray.size()) << name;
-      cv::compare(set_mask, 127, mask, cv::CMP_GT);
-    }
-    auto lumen = DetectLumen(gray, mask, LumenOptions());
+TEST_P(RealFrames, ContoursRunAndStayInsideTheValidImage) {
+  std::string skip_reason;
+  const std::vector<real_frames::RealFrame> frames =
+      real_frames::LoadFrames(GetParam(), &skip_reason);
+  if (!skip_reason.empty()) GTEST_SKIP() << skip_reason;
+  int closed = 0, partial = 0;
+  for (const real_frames::RealFrame& frame : frames) {
+    const std::string& name = frame.name;
+    auto lumen = DetectLumen(frame.gray, frame.mask, LumenOptions());
     ASSERT_TRUE(lumen.ok()) << name << ": " << lumen.status();
-    auto contours = ExtractFoldContours(gray, mask, *lumen, ContourOptions());
+    auto contours = ExtractFoldContours(frame.gray, frame.mask, *lumen, ContourOptions());
     ASSERT_TRUE(contours.ok()) << name << ": " << contours.status();
-    MaybeDumpPng("real_" + set.name + "_" + name.substr(0, name.rfind('.')), gray, *lumen,
-                 *contours);
-    auto inside_valid = [&](const Eigen::Vector2d& p) {
-      const int x = static_cast<int>(std::lround(p.x())), y = static_cast<int>(std::lround(p.y()));
-      if (x < 0 || y < 0 || x >= gray.cols || y >= gray.rows) return false;
-      return mask.empty() || mask.at<uint8_t>(y, x) != 0;
-    };
-    if (lumen->found) {
-      ++lumens;
-      EXPECT_TRUE(lumen->centre_px.allFinite()) << name;
-      EXPECT_GE(lumen->centre_px.x(), 0.0) << name;
-      EXPECT_GE(lumen->centre_px.y(), 0.0) << name;
-      EXPECT_LT(lumen->centre_px.x(), gray.cols) << name;
-      EXPECT_LT(lumen->centre_px.y(), gray.rows) << name;
-      EXPECT_GT(lumen->area_px, 0.0) << name;
-    } else {
+    MaybeDumpPng("real_" + GetParam().name + "_" + name.substr(0, name.rfind('.')), frame.gray,
+                 *lumen, *contours);
+    if (!lumen->found) {
       EXPECT_TRUE(contours->empty()) << name << ": contours without a lumen";
     }
     for (const FoldContour2d& c : *contours) {
       EXPECT_GE(c.points_px.size(), 3u) << name;
       int outside = 0;
-      for (const Eigen::Vector2d& p : c.points_px) outside += !inside_valid(p);
+      for (const Eigen::Vector2d& p : c.points_px) {
+        outside += !real_frames::InsideValid(p, frame.gray, frame.mask);
+      }
       // Bridged gaps are interpolated, but the edges they join are inside the eroded valid
       // area: a ring may not leave the image.
       EXPECT_EQ(outside, 0) << name << ": contour points outside the valid mask";
@@ -693,19 +454,12 @@ TEST_P(RealFrames, StagesRunAndStayInsideTheValidImage) {
       (c.closed ? closed : partial) += 1;
     }
   }
-  std::cout << "[real] " << set.name << ": " << files.size() << " frames, lumen in " << lumens
-            << ", " << closed << " closed and " << partial << " partial folds\n";
+  std::cout << "[real] " << GetParam().name << ": " << frames.size() << " frames, " << closed
+            << " closed and " << partial << " partial folds\n";
 }
 
-INSTANTIATE_TEST_SUITE_P(
-    Sets, RealFrames,
-    ::testing::Values(
-        real_frames::RealSet{"sinus", "real/sinus-endoscopy-35/frames", "", ".jpg",
-                             "real/sinus-endoscopy-35/mask.png", {"000035.jpg"}, 6},
-        real_frames::RealSet{"simcol", "real/simcol3d-10/frames", "", ".png", "", {}, 5},
-        real_frames::RealSet{"capsule", "calibration/endoslam-capsule/PillCam/Cam1", "frameId_",
-                             ".png", "", {}, 3}),
-    [](const auto& info) { return info.param.name; });
+INSTANTIATE_TEST_SUITE_P(Sets, RealFrames, ::testing::ValuesIn(real_frames::SharedSets()),
+                         [](const auto& info) { return info.param.name; });
 
 }  // namespace
 }  // namespace haustra

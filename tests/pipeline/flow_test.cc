@@ -1,0 +1,121 @@
+// Optical flow (BAM step 5, Eq. 8-9: DIS with variational refinement) on shifted textures.
+#include "core/pipeline/flow.h"
+
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <opencv2/imgproc.hpp>
+#include <vector>
+
+#include "shapes.h"
+
+namespace haustra {
+namespace {
+
+using shapes::ConstantFlow;
+
+// ---------------------------------------------------------------- ComputeFlow (Eq. 8-9)
+
+cv::Mat Texture(int w, int h, uint32_t seed) {
+  cv::Mat noise(h / 4, w / 4, CV_8UC1);
+  cv::RNG rng(seed);
+  rng.fill(noise, cv::RNG::UNIFORM, 0, 255);
+  cv::Mat img;
+  cv::resize(noise, img, {w, h}, 0, 0, cv::INTER_CUBIC);
+  cv::GaussianBlur(img, img, {0, 0}, 1.5);
+  return img;
+}
+
+cv::Mat Shift(const cv::Mat& img, double dx, double dy) {
+  cv::Mat m = (cv::Mat_<double>(2, 3) << 1, 0, dx, 0, 1, dy);
+  cv::Mat out;
+  cv::warpAffine(img, out, m, img.size(), cv::INTER_CUBIC, cv::BORDER_REFLECT);
+  return out;
+}
+
+class FlowTest : public ::testing::TestWithParam<cv::Size> {};
+
+TEST_P(FlowTest, RecoversASubpixelShift) {
+  const cv::Size size = GetParam();
+  const cv::Mat ref = Texture(size.width, size.height, 7);
+  const int side = std::max(size.width, size.height);
+  const double scale = static_cast<double>(side) / std::min(side, FlowOptions{}.max_side_px);
+  const double dx = 3.4 * scale, dy = -2.3 * scale;
+  const cv::Mat tgt = Shift(ref, dx, dy);
+  const auto flow = ComputeFlow(ref, tgt, FlowOptions{});
+  ASSERT_TRUE(flow.ok()) << flow.status();
+  ASSERT_EQ(flow->size(), ref.size());
+  ASSERT_EQ(flow->type(), CV_32FC2);
+  // Interior, away from the borders that the shift uncovers. Error budget: 0.25 px at the
+  // working resolution (FlowOptions::max_side_px), scaled back.
+  const cv::Rect inner(size.width / 5, size.height / 5, size.width * 3 / 5, size.height * 3 / 5);
+  const cv::Scalar mean = cv::mean((*flow)(inner));
+  EXPECT_NEAR(mean[0], dx, 0.25 * scale);
+  EXPECT_NEAR(mean[1], dy, 0.25 * scale);
+  std::vector<cv::Mat> ch;
+  cv::split((*flow)(inner), ch);
+  cv::Mat err;
+  cv::magnitude(ch[0] - dx, ch[1] - dy, err);
+  cv::Mat sorted = err.reshape(1, 1).clone();
+  cv::sort(sorted, sorted, cv::SORT_ASCENDING);
+  EXPECT_LT(sorted.at<float>(0, sorted.cols * 9 / 10), 0.6 * scale);  // 90th percentile
+}
+
+INSTANTIATE_TEST_SUITE_P(Sizes, FlowTest, ::testing::Values(cv::Size(320, 320), cv::Size(960, 720)));
+
+TEST(FlowTest, RejectsMismatchedImages) {
+  cv::Mat a(32, 32, CV_8UC1), b(32, 40, CV_8UC1), c(32, 32, CV_8UC3);
+  EXPECT_FALSE(ComputeFlow(a, b, {}).ok());
+  EXPECT_FALSE(ComputeFlow(a, c, {}).ok());
+  // An initial flow of another size or type.
+  EXPECT_FALSE(ComputeFlow(a, a, {}, cv::Mat(16, 16, CV_32FC2, cv::Scalar(0, 0))).ok());
+  EXPECT_FALSE(ComputeFlow(a, a, {}, cv::Mat(32, 32, CV_32FC1, cv::Scalar(0))).ok());
+  FlowOptions bad;
+  bad.dis_finest_scale = 9;
+  EXPECT_FALSE(ComputeFlow(a, a, bad).ok());
+}
+
+TEST(FlowTest, AnInitialFlowNearTheTruthRecoversALargeShift) {
+  // 40 px at 320 x 320: beyond what DIS's coarse-to-fine search finds from zero on a fine
+  // texture; seeded with the flow of an earlier frame (36 px), it is recovered.
+  const cv::Mat ref = Texture(320, 320, 11);
+  const cv::Mat tgt = Shift(ref, 40.0, -28.0);
+  FlowWorkspace workspace;
+  const auto seeded = ComputeFlow(ref, tgt, FlowOptions{}, ConstantFlow({320, 320}, 36.0, -25.0), &workspace);
+  ASSERT_TRUE(seeded.ok()) << seeded.status();
+  const cv::Rect inner(100, 100, 120, 120);
+  const cv::Scalar mean = cv::mean((*seeded)(inner));
+  EXPECT_NEAR(mean[0], 40.0, 0.5);
+  EXPECT_NEAR(mean[1], -28.0, 0.5);
+  // From zero it is not found (the initial flow is what recovers it).
+  const auto unseeded = ComputeFlow(ref, tgt, FlowOptions{});
+  ASSERT_TRUE(unseeded.ok());
+  const cv::Scalar m0 = cv::mean((*unseeded)(inner));
+  EXPECT_GT(std::hypot(m0[0] - 40.0, m0[1] + 28.0), 10.0);
+}
+
+TEST(FlowTest, ShadingNormalisationRemovesASmoothGain) {
+  // The same texture under a smooth light falloff (x 0.3 .. x 1) and without: the normalised
+  // images agree to a few gray levels, while the raw ones differ by up to 70 %.
+  const cv::Mat tex = Texture(320, 320, 3);
+  cv::Mat lit(tex.size(), CV_8UC1);
+  for (int y = 0; y < tex.rows; ++y)
+    for (int x = 0; x < tex.cols; ++x) {
+      const double r2 = (std::pow(x - 160.0, 2) + std::pow(y - 160.0, 2)) / (2 * 160.0 * 160.0);
+      lit.at<uint8_t>(y, x) = cv::saturate_cast<uint8_t>(tex.at<uint8_t>(y, x) * (1.0 - 0.7 * r2));
+    }
+  const cv::Mat a = NormaliseShading(tex, 0.05), b = NormaliseShading(lit, 0.05);
+  ASSERT_EQ(a.type(), CV_8UC1);
+  const cv::Rect inner(40, 40, 240, 240);
+  cv::Mat diff;
+  cv::absdiff(a(inner), b(inner), diff);
+  EXPECT_LT(cv::mean(diff)[0], 4.0);
+  cv::absdiff(tex(inner), lit(inner), diff);
+  EXPECT_GT(cv::mean(diff)[0], 10.0);
+  // 0 = the image itself.
+  EXPECT_EQ(NormaliseShading(tex, 0.0).data, tex.data);
+}
+
+}  // namespace
+}  // namespace haustra
