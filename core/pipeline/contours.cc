@@ -7,6 +7,7 @@
 #include <limits>
 #include <numeric>
 #include <opencv2/imgproc.hpp>
+#include <optional>
 #include <vector>
 
 #include "absl/strings/str_cat.h"
@@ -298,6 +299,405 @@ absl::Status ContourOptions::Validate() const {
   return absl::OkStatus();
 }
 
+namespace {
+
+// The options' automatic values resolved for one image, px.
+struct ContourScales {
+  double sigma_px = 0.0;            // Gaussian smoothing before Canny
+  double min_edge_length_px = 0.0;  // shortest segment kept
+  double lambda_px = 0.0;           // Eq. 3 lambda
+  double tangent_window_px = 0.0;   // chain end used for the end tangent and radius slope
+  int margin_px = 0;                // edge pixels this close to the rim or border are dropped
+  double chord_min_px = 0.0;        // below this a join's chord direction is pixel noise
+};
+
+ContourScales ResolveScales(const ContourOptions& options, cv::Size size) {
+  ContourScales s;
+  const int min_side = std::min(size.width, size.height);
+  s.sigma_px = options.gaussian_sigma_px > 0.0 ? options.gaussian_sigma_px
+                                               : std::max(1.0, min_side / 240.0);
+  s.min_edge_length_px = options.min_edge_length_px > 0.0 ? options.min_edge_length_px
+                                                          : std::max(6.0, min_side / 32.0);
+  s.lambda_px = options.lambda_px > 0.0 ? options.lambda_px : min_side / 10.0;
+  s.tangent_window_px = options.tangent_window_px > 0.0 ? options.tangent_window_px
+                                                        : std::max(5.0, s.lambda_px / 3.0);
+  const double margin_px =
+      options.mask_margin_px > 0.0 ? options.mask_margin_px : 2.0 * s.sigma_px + 2.0;
+  s.margin_px = static_cast<int>(std::ceil(margin_px));
+  s.chord_min_px = 1.5 * s.sigma_px + 2.0;
+  return s;
+}
+
+// Where edge pixels may lie: inside the image less margin_px, and inside the valid mask eroded
+// by margin_px.
+struct EdgeArea {
+  cv::Mat valid;  // the eroded valid mask, CV_8UC1; empty = all valid
+  int margin_px = 0;
+  cv::Size size;
+
+  bool Contains(int x, int y) const {
+    if (x < margin_px || y < margin_px || x >= size.width - margin_px ||
+        y >= size.height - margin_px) {
+      return false;
+    }
+    return valid.empty() || valid.at<uint8_t>(y, x) != 0;
+  }
+};
+
+EdgeArea MakeEdgeArea(const cv::Mat& valid_mask, int margin_px, cv::Size size) {
+  EdgeArea area;
+  area.margin_px = margin_px;
+  area.size = size;
+  if (!valid_mask.empty() && cv::countNonZero(valid_mask) != static_cast<int>(valid_mask.total())) {
+    cv::compare(valid_mask, 0, area.valid, cv::CMP_NE);
+    cv::erode(area.valid, area.valid,
+              cv::getStructuringElement(cv::MORPH_RECT,
+                                        cv::Size(2 * margin_px + 1, 2 * margin_px + 1)),
+              cv::Point(-1, -1), 1, cv::BORDER_CONSTANT, 0);
+  }
+  return area;
+}
+
+// The image the edges are found on: log-compressed (L = 255 ln(1 + g / k) / ln(1 + 255 / k)),
+// or gray itself when log_offset_gray is 0. Never a header of gray (cv::LUT would write into
+// the caller's image).
+cv::Mat EdgeSource(const cv::Mat& gray, double log_offset_gray) {
+  if (log_offset_gray <= 0.0) return gray;
+  cv::Mat lut(1, 256, CV_8UC1);
+  const double k = log_offset_gray, scale = 255.0 / std::log1p(255.0 / k);
+  for (int g = 0; g < 256; ++g) {
+    lut.at<uint8_t>(g) = cv::saturate_cast<uint8_t>(scale * std::log1p(g / k));
+  }
+  cv::Mat source;
+  cv::LUT(gray, lut, source);
+  return source;
+}
+
+// Automatic Canny high threshold, Sobel L1 units: the canny_high_quantile of the gradient
+// magnitude |dx| + |dy| over the edge area (every second pixel), at least the floor of a
+// canny_min_step_gray step edge after the Gaussian, 8 step / (sqrt(2 pi) sigma). None when
+// the area has no pixel.
+std::optional<double> AutomaticCannyHigh(const cv::Mat& dx, const cv::Mat& dy, const EdgeArea& area,
+                          const ContourOptions& options, double sigma_px) {
+  constexpr int kBins = 2048;
+  std::vector<int> hist(kBins, 0);
+  int total = 0;
+  for (int y = area.margin_px; y < area.size.height - area.margin_px; y += 2) {
+    const int16_t* gx = dx.ptr<int16_t>(y);
+    const int16_t* gy = dy.ptr<int16_t>(y);
+    for (int x = area.margin_px; x < area.size.width - area.margin_px; x += 2) {
+      if (!area.valid.empty() && !area.valid.at<uint8_t>(y, x)) continue;
+      const int magnitude = std::min(kBins - 1, std::abs(gx[x]) + std::abs(gy[x]));
+      ++hist[magnitude];
+      ++total;
+    }
+  }
+  if (total == 0) return std::nullopt;
+  const int target = static_cast<int>(std::ceil(options.canny_high_quantile * total));
+  int accumulated = 0, quantile = 0;
+  for (; quantile < kBins; ++quantile) {
+    accumulated += hist[quantile];
+    if (accumulated >= target) break;
+  }
+  const double floor = 8.0 * options.canny_min_step_gray / (std::sqrt(2.0 * kPi) * sigma_px);
+  return std::max(static_cast<double>(quantile), floor);
+}
+
+// Step 1: Canny edges (CV_8UC1) and the Sobel gradients they come from (CV_16S) of the
+// smoothed edge source. False when the area has no pixel for the automatic thresholds.
+bool FindEdges(const cv::Mat& gray, const EdgeArea& area, const ContourOptions& options,
+               double sigma_px, cv::Mat* edges, cv::Mat* dx, cv::Mat* dy, ContourSummary* sum) {
+  cv::Mat smooth;
+  cv::GaussianBlur(EdgeSource(gray, options.log_offset_gray), smooth, cv::Size(0, 0), sigma_px,
+                   sigma_px, cv::BORDER_REPLICATE);
+  cv::Sobel(smooth, *dx, CV_16S, 1, 0, 3, 1, 0, cv::BORDER_REPLICATE);
+  cv::Sobel(smooth, *dy, CV_16S, 0, 1, 3, 1, 0, cv::BORDER_REPLICATE);
+  double high = options.canny_high, low = options.canny_low;
+  if (high <= 0.0) {
+    const std::optional<double> automatic_high =
+        AutomaticCannyHigh(*dx, *dy, area, options, sigma_px);
+    if (!automatic_high) return false;
+    high = *automatic_high;
+    low = options.canny_low_ratio * high;
+  }
+  sum->canny_low = low;
+  sum->canny_high = high;
+  cv::Canny(*dx, *dy, *edges, low, high, false);
+  return true;
+}
+
+// Step 2: the edge pixels in the area whose gradient points away from o (ridge polarity; either
+// way with ridge_polarity_only = false) within max_edge_radial_angle_deg of the radial
+// direction, at least min_radius_px from o. Marks them 255 in *kept (image size).
+std::vector<cv::Point> KeepRidgeEdges(const cv::Mat& edges, const cv::Mat& dx, const cv::Mat& dy,
+                                      const EdgeArea& area, const Eigen::Vector2d& o,
+                                      const ContourOptions& options, cv::Mat* kept,
+                                      ContourSummary* sum) {
+  const double cos_max = std::cos(Deg2Rad(options.max_edge_radial_angle_deg));
+  *kept = cv::Mat(edges.size(), CV_8UC1, cv::Scalar(0));
+  std::vector<cv::Point> kept_px;
+  for (int y = 0; y < edges.rows; ++y) {
+    const uint8_t* edge_row = edges.ptr<uint8_t>(y);
+    const int16_t* gx = dx.ptr<int16_t>(y);
+    const int16_t* gy = dy.ptr<int16_t>(y);
+    uint8_t* kept_row = kept->ptr<uint8_t>(y);
+    for (int x = 0; x < edges.cols; ++x) {
+      if (!edge_row[x] || !area.Contains(x, y)) continue;
+      ++sum->edge_pixels;
+      const double rx = x - o.x(), ry = y - o.y();
+      const double radius = std::hypot(rx, ry);
+      if (radius < options.min_radius_px) continue;
+      const double gradient = std::hypot(static_cast<double>(gx[x]), static_cast<double>(gy[x]));
+      if (gradient <= 0.0) continue;
+      const double cos_radial = (gx[x] * rx + gy[x] * ry) / (gradient * radius);
+      if (options.ridge_polarity_only ? cos_radial < cos_max : std::abs(cos_radial) < cos_max) {
+        continue;
+      }
+      kept_row[x] = 255;
+      kept_px.emplace_back(x, y);
+    }
+  }
+  sum->kept_pixels = static_cast<int>(kept_px.size());
+  return kept_px;
+}
+
+// Step 3: components of the kept pixels, two pixels in one when at most 2 px apart (Chebyshev:
+// bridges the 1 px breaks that Canny's non-maximum suppression leaves in noisy edges), of at
+// least min_edge_length_px pixels. A flood fill over the sparse pixels that clears *kept.
+std::vector<std::vector<cv::Point>> EdgeComponents(const std::vector<cv::Point>& kept_px,
+                                                   double min_edge_length_px, cv::Mat* kept) {
+  std::vector<std::vector<cv::Point>> components;
+  std::vector<cv::Point> stack;
+  for (const cv::Point& start : kept_px) {
+    if (!kept->at<uint8_t>(start)) continue;
+    kept->at<uint8_t>(start) = 0;
+    std::vector<cv::Point> component;
+    stack.assign(1, start);
+    while (!stack.empty()) {
+      const cv::Point p = stack.back();
+      stack.pop_back();
+      component.push_back(p);
+      const int y0 = std::max(0, p.y - 2), y1 = std::min(kept->rows - 1, p.y + 2);
+      const int x0 = std::max(0, p.x - 2), x1 = std::min(kept->cols - 1, p.x + 2);
+      for (int y = y0; y <= y1; ++y) {
+        uint8_t* row = kept->ptr<uint8_t>(y);
+        for (int x = x0; x <= x1; ++x) {
+          if (row[x]) {
+            row[x] = 0;
+            stack.emplace_back(x, y);
+          }
+        }
+      }
+    }
+    if (static_cast<double>(component.size()) >= min_edge_length_px) {
+      components.push_back(std::move(component));
+    }
+  }
+  return components;
+}
+
+// What the grouping (Eq. 3) needs besides the segments.
+struct JoinContext {
+  Eigen::Vector2d o;             // lumen centre, px
+  const ContourOptions* options;
+  ContourScales scales;
+  double max_overlap_rad = 0.0;  // largest azimuth overlap at a join
+};
+
+// The best join found so far: segment -2 = none, -1 = close the ring; side 0 = after the
+// chain's back end, 1 = before its front end; theta_shift = the turns added to the segment's
+// azimuths to continue the chain's unwrapped azimuth.
+struct Join {
+  int segment = -2;
+  int side = 0;
+  double distance_px = std::numeric_limits<double>::max();
+  double theta_shift = 0.0;
+};
+
+// Eq. 3 for a join of chain end p1 to segment end p2 across the azimuth gap `gap` (rad;
+// forward = p2 after p1 in azimuth): accepted when d / lambda * p + max(theta0, theta1,
+// theta2) / theta_m * (1 - p) < 1 and (max_join_radius_dev) radially consistent; kept in *best
+// when its chord d is the shortest so far.
+void ConsiderJoin(const JoinContext& context, int segment, int side, const End& p1, const End& p2,
+                  double gap, double theta_shift, bool forward, Join* best) {
+  const ContourOptions& options = *context.options;
+  const Eigen::Vector2d chord = p2.point - p1.point;
+  const double d = chord.norm();
+  double theta1_deg = 0.0, theta2_deg = 0.0;
+  // Below a few px the chord's direction is pixel noise: only the gap and d count.
+  if (d > context.scales.chord_min_px) {
+    const Eigen::Vector2d t1 = forward ? p1.tangent : Eigen::Vector2d(-p1.tangent);
+    const Eigen::Vector2d t2 = forward ? p2.tangent : Eigen::Vector2d(-p2.tangent);
+    theta1_deg = AngleBetweenDeg(t1, chord);
+    theta2_deg = AngleBetweenDeg(t2, chord);
+  }
+  if (options.max_join_radius_dev > 0.0) {
+    const double dtheta = forward ? gap : -gap;  // theta(p2) - theta(p1)
+    const double deviation = std::min({std::abs(p2.r - p1.r),
+                                       std::abs(p2.r - (p1.r + p1.slope * dtheta)),
+                                       std::abs(p1.r - (p2.r - p2.slope * dtheta))});
+    if (deviation >
+        options.max_join_radius_dev * std::max(p1.r, p2.r) + context.scales.chord_min_px) {
+      return;
+    }
+  }
+  const double cost = JoinCost(d, Rad2Deg(std::abs(gap)), theta1_deg, theta2_deg,
+                               context.scales.lambda_px, options.theta_m_deg, options.p_weight);
+  if (cost < 1.0 && d < best->distance_px) {
+    *best = Join{segment, side, d, theta_shift};
+  }
+}
+
+// The nearest join that Eq. 3 accepts for a chain covering `coverage` rad with ends back and
+// front: closing the ring, or an unused segment after the back end or before the front end
+// (an overlap up to max_overlap_deg allowed, the whole at most one turn plus that).
+Join FindBestJoin(const JoinContext& context, const std::vector<Segment>& segments,
+                  const std::vector<int>& order, double coverage, const End& back,
+                  const End& front) {
+  Join best;
+  // Closing join: from the back end to the front end one turn later.
+  {
+    End front_next_turn = front;
+    front_next_turn.theta += kTwoPi;
+    ConsiderJoin(context, -1, 0, back, front_next_turn, kTwoPi - coverage, 0.0, true, &best);
+  }
+  const double overlap = context.max_overlap_rad;
+  for (int k : order) {
+    const Segment& s = segments[k];
+    if (s.used) continue;
+    const double segment_coverage = s.samples.back().theta - s.samples.front().theta;
+    {  // After the back end.
+      const End& p2 = s.front;
+      const double gap = WrapPi(p2.theta - back.theta);
+      if (gap >= -overlap && coverage + gap + segment_coverage <= kTwoPi + overlap) {
+        ConsiderJoin(context, k, 0, back, p2, gap, back.theta + gap - p2.theta, true, &best);
+      }
+    }
+    {  // Before the front end.
+      const End& p2 = s.back;
+      const double gap = WrapPi(front.theta - p2.theta);
+      if (gap >= -overlap && coverage + gap + segment_coverage <= kTwoPi + overlap) {
+        ConsiderJoin(context, k, 1, front, p2, gap, front.theta - gap - p2.theta, false, &best);
+      }
+    }
+  }
+  return best;
+}
+
+// Joins a segment to the chain (shifted by the join's turns, its samples that overlap the
+// chain dropped) through a smooth bridge over the gap; nothing when it lies wholly inside.
+void JoinSegment(const JoinContext& context, const Segment& segment, const Join& join,
+                 const End& back, const End& front, PolarChain* chain) {
+  PolarChain add = segment.samples;
+  for (Polar& sample : add) sample.theta += join.theta_shift;
+  const double window = context.scales.tangent_window_px;
+  if (join.side == 0) {
+    std::erase_if(add, [&](const Polar& sample) { return sample.theta <= chain->back().theta; });
+    if (add.empty()) return;
+    const End add_front = EndOf(add, false, window, context.o);
+    Bridge(back, add_front, add_front.theta, chain);
+    chain->insert(chain->end(), add.begin(), add.end());
+  } else {
+    std::erase_if(add, [&](const Polar& sample) { return sample.theta >= chain->front().theta; });
+    if (add.empty()) return;
+    const End add_back = EndOf(add, true, window, context.o);
+    PolarChain joined = std::move(add);
+    Bridge(add_back, front, front.theta, &joined);
+    joined.insert(joined.end(), chain->begin(), chain->end());
+    *chain = std::move(joined);
+  }
+}
+
+struct Chain {
+  PolarChain samples;
+  bool closed = false;
+  double mean_r_px = 0.0;  // of the output contour (filled in step 5)
+};
+
+// Step 4 for one seed segment: joins (Eq. 3) at either end until the chain closes into a ring
+// or no candidate passes. Marks the segments it takes as used.
+Chain GrowChain(const JoinContext& context, int seed, const std::vector<int>& order,
+                std::vector<Segment>* segments, ContourSummary* sum) {
+  Chain chain;
+  chain.samples = (*segments)[seed].samples;
+  PolarChain& samples = chain.samples;
+  const double window = context.scales.tangent_window_px;
+  while (true) {
+    const double coverage = samples.back().theta - samples.front().theta;
+    const double bin = 1.5 / std::max(1.0, samples.back().r);
+    if (coverage >= kTwoPi - bin) {
+      chain.closed = true;
+      return chain;
+    }
+    const End back = EndOf(samples, true, window, context.o);
+    const End front = EndOf(samples, false, window, context.o);
+    const Join join = FindBestJoin(context, *segments, order, coverage, back, front);
+    if (join.segment == -2) return chain;
+    ++sum->joins;
+    if (join.segment == -1) {
+      End front_next_turn = front;
+      front_next_turn.theta += kTwoPi;
+      Bridge(back, front_next_turn, front_next_turn.theta, &samples);
+      chain.closed = true;
+      return chain;
+    }
+    Segment& segment = (*segments)[join.segment];
+    segment.used = true;
+    JoinSegment(context, segment, join, back, front, &samples);
+  }
+}
+
+// Step 5 for one kept chain: the Cartesian contour resampled at resample_step_px; a ring starts
+// at azimuth 0 of [0, 2 pi), so its order is by plain azimuth. Sets chain->mean_r_px.
+FoldContour2d ToContour(const ContourOptions& options, const Eigen::Vector2d& o, Chain* chain) {
+  FoldContour2d contour;
+  contour.closed = chain->closed;
+  if (chain->closed) {
+    for (Polar& sample : chain->samples) {
+      sample.theta = std::fmod(sample.theta, kTwoPi);
+      if (sample.theta < 0) sample.theta += kTwoPi;
+    }
+    std::stable_sort(chain->samples.begin(), chain->samples.end(),
+                     [](const Polar& a, const Polar& b) { return a.theta < b.theta; });
+  }
+  contour.points_px = Resample(chain->samples, chain->closed, options.resample_step_px, o);
+  double radius_sum = 0.0;
+  for (const Eigen::Vector2d& p : contour.points_px) radius_sum += (p - o).norm();
+  chain->mean_r_px = radius_sum / std::max<size_t>(1, contour.points_px.size());
+  return contour;
+}
+
+// Step 4 over all segments, nearest o first, and the chains kept (step 5): closed, or partial
+// with min_partial_coverage_deg and a smooth radius profile (max_partial_roughness).
+std::vector<Chain> GroupSegments(const JoinContext& context, std::vector<Segment>* segments,
+                                 ContourSummary* sum) {
+  const ContourOptions& options = *context.options;
+  std::vector<int> order(segments->size());
+  std::iota(order.begin(), order.end(), 0);
+  std::stable_sort(order.begin(), order.end(), [&](int a, int b) {
+    return (*segments)[a].min_r < (*segments)[b].min_r;
+  });
+  std::vector<Chain> kept;
+  for (int seed : order) {
+    if ((*segments)[seed].used) continue;
+    (*segments)[seed].used = true;
+    ++sum->chains;
+    Chain chain = GrowChain(context, seed, order, segments, sum);
+    const PolarChain& samples = chain.samples;
+    const double coverage_deg = Rad2Deg(samples.back().theta - samples.front().theta);
+    if (!chain.closed && coverage_deg < options.min_partial_coverage_deg) continue;
+    if (samples.size() < 3) continue;
+    if (!chain.closed && options.max_partial_roughness > 0.0 &&
+        RadialRoughness(samples) > options.max_partial_roughness) {
+      continue;
+    }
+    kept.push_back(std::move(chain));
+  }
+  return kept;
+}
+
+}  // namespace
+
 absl::StatusOr<std::vector<FoldContour2d>> ExtractFoldContours(const cv::Mat& gray,
                                                                const cv::Mat& valid_mask,
                                                                const Lumen& lumen,
@@ -321,306 +721,42 @@ absl::StatusOr<std::vector<FoldContour2d>> ExtractFoldContours(const cv::Mat& gr
   ContourSummary local_summary;
   ContourSummary& sum = summary != nullptr ? *summary : local_summary;
   sum = ContourSummary();
-  std::vector<FoldContour2d> result;
-  if (!lumen.found || !lumen.centre_px.allFinite()) return result;
+  if (!lumen.found || !lumen.centre_px.allFinite()) return std::vector<FoldContour2d>();
   const Eigen::Vector2d o = lumen.centre_px;
+  const ContourScales scales = ResolveScales(options, gray.size());
+  const EdgeArea area = MakeEdgeArea(valid_mask, scales.margin_px, gray.size());
 
-  const int min_side = std::min(gray.cols, gray.rows);
-  const double sigma =
-      options.gaussian_sigma_px > 0.0 ? options.gaussian_sigma_px : std::max(1.0, min_side / 240.0);
-  const double min_len = options.min_edge_length_px > 0.0 ? options.min_edge_length_px
-                                                          : std::max(6.0, min_side / 32.0);
-  const double lambda = options.lambda_px > 0.0 ? options.lambda_px : min_side / 10.0;
-  const double window =
-      options.tangent_window_px > 0.0 ? options.tangent_window_px : std::max(5.0, lambda / 3.0);
-  const double margin = options.mask_margin_px > 0.0 ? options.mask_margin_px : 2.0 * sigma + 2.0;
-  const int margin_i = static_cast<int>(std::ceil(margin));
-  const double chord_min_px = 1.5 * sigma + 2.0;
+  // 1. Edges, 2. ridge polarity and orientation.
+  cv::Mat edges, dx, dy;
+  if (!FindEdges(gray, area, options, scales.sigma_px, &edges, &dx, &dy, &sum)) {
+    return std::vector<FoldContour2d>();
+  }
+  cv::Mat kept;
+  const std::vector<cv::Point> kept_px = KeepRidgeEdges(edges, dx, dy, area, o, options, &kept, &sum);
+  if (kept_px.empty()) return std::vector<FoldContour2d>();
 
-  // Valid area shrunk by the margin.
-  cv::Mat valid;
-  if (!valid_mask.empty() && cv::countNonZero(valid_mask) != static_cast<int>(valid_mask.total())) {
-    cv::compare(valid_mask, 0, valid, cv::CMP_NE);
-    cv::erode(
-        valid, valid,
-        cv::getStructuringElement(cv::MORPH_RECT, cv::Size(2 * margin_i + 1, 2 * margin_i + 1)),
-        cv::Point(-1, -1), 1, cv::BORDER_CONSTANT, 0);
+  // 3. Segments in polar coordinates around o.
+  std::vector<Segment> segments;
+  for (const auto& component : EdgeComponents(kept_px, scales.min_edge_length_px, &kept)) {
+    if (component.size() < 2) continue;
+    segments.push_back(MakeSegment(component, o));
+    segments.back().front = EndOf(segments.back().samples, false, scales.tangent_window_px, o);
+    segments.back().back = EndOf(segments.back().samples, true, scales.tangent_window_px, o);
   }
-  auto is_valid = [&](int x, int y) {
-    if (x < margin_i || y < margin_i || x >= gray.cols - margin_i || y >= gray.rows - margin_i) {
-      return false;
-    }
-    return valid.empty() || valid.at<uint8_t>(y, x) != 0;
-  };
+  sum.segments = static_cast<int>(segments.size());
 
-  // 1. Canny with thresholds from the gradient statistics.
-  cv::Mat source;  // never a header of gray: cv::LUT would write into the caller's image
-  if (options.log_offset_gray <= 0.0) {
-    source = gray;
-  } else {
-    cv::Mat lut(1, 256, CV_8UC1);
-    const double k = options.log_offset_gray, scale = 255.0 / std::log1p(255.0 / k);
-    for (int g = 0; g < 256; ++g) {
-      lut.at<uint8_t>(g) = cv::saturate_cast<uint8_t>(scale * std::log1p(g / k));
-    }
-    cv::LUT(gray, lut, source);
-  }
-  cv::Mat smooth, dx, dy;
-  cv::GaussianBlur(source, smooth, cv::Size(0, 0), sigma, sigma, cv::BORDER_REPLICATE);
-  cv::Sobel(smooth, dx, CV_16S, 1, 0, 3, 1, 0, cv::BORDER_REPLICATE);
-  cv::Sobel(smooth, dy, CV_16S, 0, 1, 3, 1, 0, cv::BORDER_REPLICATE);
-  double high = options.canny_high, low = options.canny_low;
-  if (high <= 0.0) {
-    constexpr int kBins = 2048;
-    std::vector<int> hist(kBins, 0);
-    int total = 0;
-    for (int y = margin_i; y < gray.rows - margin_i; y += 2) {
-      const int16_t* gx = dx.ptr<int16_t>(y);
-      const int16_t* gy = dy.ptr<int16_t>(y);
-      for (int x = margin_i; x < gray.cols - margin_i; x += 2) {
-        if (!valid.empty() && !valid.at<uint8_t>(y, x)) continue;
-        const int m = std::min(kBins - 1, std::abs(gx[x]) + std::abs(gy[x]));
-        ++hist[m];
-        ++total;
-      }
-    }
-    if (total == 0) return result;
-    const int target = static_cast<int>(std::ceil(options.canny_high_quantile * total));
-    int acc = 0, q = 0;
-    for (; q < kBins; ++q) {
-      acc += hist[q];
-      if (acc >= target) break;
-    }
-    const double floor = 8.0 * options.canny_min_step_gray / (std::sqrt(2.0 * kPi) * sigma);
-    high = std::max(static_cast<double>(q), floor);
-    low = options.canny_low_ratio * high;
-  }
-  sum.canny_low = low;
-  sum.canny_high = high;
-  cv::Mat edges;
-  cv::Canny(dx, dy, edges, low, high, false);
-
-  // 2. Polarity and orientation filter.
-  const double cos_max = std::cos(Deg2Rad(options.max_edge_radial_angle_deg));
-  cv::Mat kept(gray.size(), CV_8UC1, cv::Scalar(0));
-  std::vector<cv::Point> kept_px;
-  for (int y = 0; y < edges.rows; ++y) {
-    const uint8_t* e = edges.ptr<uint8_t>(y);
-    const int16_t* gx = dx.ptr<int16_t>(y);
-    const int16_t* gy = dy.ptr<int16_t>(y);
-    uint8_t* k = kept.ptr<uint8_t>(y);
-    for (int x = 0; x < edges.cols; ++x) {
-      if (!e[x] || !is_valid(x, y)) continue;
-      ++sum.edge_pixels;
-      const double rx = x - o.x(), ry = y - o.y();
-      const double rn = std::hypot(rx, ry);
-      if (rn < options.min_radius_px) continue;
-      const double gn = std::hypot(static_cast<double>(gx[x]), static_cast<double>(gy[x]));
-      if (gn <= 0.0) continue;
-      const double c = (gx[x] * rx + gy[x] * ry) / (gn * rn);
-      if (options.ridge_polarity_only ? c < cos_max : std::abs(c) < cos_max) continue;
-      k[x] = 255;
-      kept_px.emplace_back(x, y);
-    }
-  }
-  sum.kept_pixels = static_cast<int>(kept_px.size());
-  if (kept_px.empty()) return result;
-
-  // 3. Segments.
-  // Canny's non-maximum suppression leaves 1 px breaks in noisy edges: two kept pixels are in
-  // the same component when they are at most 2 px apart (Chebyshev), i.e. 8-connected after a
-  // one-pixel dilation. Flood fill over the (sparse) kept pixels, clearing them as visited.
-  std::vector<std::vector<cv::Point>> comp;
-  {
-    std::vector<cv::Point> stack;
-    for (const cv::Point& p0 : kept_px) {
-      if (!kept.at<uint8_t>(p0)) continue;
-      kept.at<uint8_t>(p0) = 0;
-      std::vector<cv::Point> c;
-      stack.assign(1, p0);
-      while (!stack.empty()) {
-        const cv::Point p = stack.back();
-        stack.pop_back();
-        c.push_back(p);
-        const int y0 = std::max(0, p.y - 2), y1 = std::min(kept.rows - 1, p.y + 2);
-        const int x0 = std::max(0, p.x - 2), x1 = std::min(kept.cols - 1, p.x + 2);
-        for (int y = y0; y <= y1; ++y) {
-          uint8_t* row = kept.ptr<uint8_t>(y);
-          for (int x = x0; x <= x1; ++x) {
-            if (row[x]) {
-              row[x] = 0;
-              stack.emplace_back(x, y);
-            }
-          }
-        }
-      }
-      if (static_cast<double>(c.size()) >= min_len) comp.push_back(std::move(c));
-    }
-  }
-  std::vector<Segment> segs;
-  for (const auto& c : comp) {
-    if (c.size() < 2) continue;
-    segs.push_back(MakeSegment(c, o));
-    segs.back().front = EndOf(segs.back().samples, false, window, o);
-    segs.back().back = EndOf(segs.back().samples, true, window, o);
-  }
-  sum.segments = static_cast<int>(segs.size());
-
-  // 4. Grouping by Eq. 3.
-  std::vector<int> order(segs.size());
-  std::iota(order.begin(), order.end(), 0);
-  std::stable_sort(order.begin(), order.end(),
-                   [&](int a, int b) { return segs[a].min_r < segs[b].min_r; });
-  const double overlap = Deg2Rad(options.max_overlap_deg);
-  struct Found {
-    PolarChain chain;
-    bool closed;
-    double mean_r;
-  };
-  std::vector<Found> found;
-  for (int seed : order) {
-    if (segs[seed].used) continue;
-    segs[seed].used = true;
-    ++sum.chains;
-    PolarChain chain = segs[seed].samples;
-    bool closed = false;
-    while (true) {
-      const double coverage = chain.back().theta - chain.front().theta;
-      const double bin = 1.5 / std::max(1.0, chain.back().r);
-      if (coverage >= kTwoPi - bin) {
-        closed = true;
-        break;
-      }
-      const End back = EndOf(chain, true, window, o);
-      const End front = EndOf(chain, false, window, o);
-      // Candidates: -1 = close the ring; otherwise (segment, side) with side 0 = after back.
-      int best_seg = -2, best_side = 0;
-      double best_d = std::numeric_limits<double>::max();
-      double best_shift = 0.0;
-      auto consider = [&](int k, int side, const End& p1, const End& p2, double gap, double shift,
-                          bool forward) {
-        const Eigen::Vector2d chord = p2.point - p1.point;
-        const double d = chord.norm();
-        double th1 = 0.0, th2 = 0.0;
-        // Below a few px the chord's direction is pixel noise: only the gap and d count.
-        if (d > chord_min_px) {
-          const Eigen::Vector2d t1 = forward ? p1.tangent : Eigen::Vector2d(-p1.tangent);
-          const Eigen::Vector2d t2 = forward ? p2.tangent : Eigen::Vector2d(-p2.tangent);
-          th1 = AngleBetweenDeg(t1, chord);
-          th2 = AngleBetweenDeg(t2, chord);
-        }
-        if (options.max_join_radius_dev > 0.0) {
-          const double dth = forward ? gap : -gap;  // theta(p2) - theta(p1)
-          const double dev = std::min({std::abs(p2.r - p1.r),
-                                       std::abs(p2.r - (p1.r + p1.slope * dth)),
-                                       std::abs(p1.r - (p2.r - p2.slope * dth))});
-          if (dev > options.max_join_radius_dev * std::max(p1.r, p2.r) + chord_min_px) return;
-        }
-        const double cost = JoinCost(d, Rad2Deg(std::abs(gap)), th1, th2, lambda,
-                                     options.theta_m_deg, options.p_weight);
-        if (cost < 1.0 && d < best_d) {
-          best_d = d;
-          best_seg = k;
-          best_side = side;
-          best_shift = shift;
-        }
-      };
-      // Closing join: from the back end to the front end one turn later.
-      {
-        End f = front;
-        f.theta += kTwoPi;
-        consider(-1, 0, back, f, kTwoPi - coverage, 0.0, true);
-      }
-      for (int k : order) {
-        const Segment& s = segs[k];
-        if (s.used) continue;
-        const double seg_cov = s.samples.back().theta - s.samples.front().theta;
-        // After the back end.
-        {
-          const End& p2 = s.front;
-          const double gap = WrapPi(p2.theta - back.theta);
-          if (gap >= -overlap && coverage + gap + seg_cov <= kTwoPi + overlap) {
-            const double shift = back.theta + gap - p2.theta;
-            consider(k, 0, back, p2, gap, shift, true);
-          }
-        }
-        // Before the front end.
-        {
-          const End& p2 = s.back;
-          const double gap = WrapPi(front.theta - p2.theta);
-          if (gap >= -overlap && coverage + gap + seg_cov <= kTwoPi + overlap) {
-            const double shift = front.theta - gap - p2.theta;
-            consider(k, 1, front, p2, gap, shift, false);
-          }
-        }
-      }
-      if (best_seg == -2) break;
-      ++sum.joins;
-      if (best_seg == -1) {
-        End f = front;
-        f.theta += kTwoPi;
-        Bridge(back, f, f.theta, &chain);
-        closed = true;
-        break;
-      }
-      Segment& s = segs[best_seg];
-      s.used = true;
-      PolarChain add = s.samples;
-      for (Polar& q : add) q.theta += best_shift;
-      if (best_side == 0) {
-        std::erase_if(add, [&](const Polar& q) { return q.theta <= chain.back().theta; });
-        if (add.empty()) continue;
-        End a = EndOf(add, false, window, o);
-        Bridge(back, a, a.theta, &chain);
-        chain.insert(chain.end(), add.begin(), add.end());
-      } else {
-        std::erase_if(add, [&](const Polar& q) { return q.theta >= chain.front().theta; });
-        if (add.empty()) continue;
-        End a = EndOf(add, true, window, o);
-        PolarChain joined = std::move(add);
-        Bridge(a, front, front.theta, &joined);
-        joined.insert(joined.end(), chain.begin(), chain.end());
-        chain = std::move(joined);
-      }
-    }
-    const double coverage_deg = Rad2Deg(chain.back().theta - chain.front().theta);
-    if (!closed && coverage_deg < options.min_partial_coverage_deg) continue;
-    if (chain.size() < 3) continue;
-    if (!closed && options.max_partial_roughness > 0.0 &&
-        RadialRoughness(chain) > options.max_partial_roughness) {
-      continue;
-    }
-    double mean_r = 0.0;
-    for (const Polar& q : chain) mean_r += q.r;
-    found.push_back({std::move(chain), closed, mean_r});
-  }
-
-  // 5. Output: resampled, sorted by mean distance to o.
-  for (Found& f : found) {
-    FoldContour2d c;
-    c.closed = f.closed;
-    // Start at azimuth 0 of [0, 2 pi) for a ring, so the order is by plain azimuth.
-    if (f.closed) {
-      for (Polar& q : f.chain) {
-        q.theta = std::fmod(q.theta, kTwoPi);
-        if (q.theta < 0) q.theta += kTwoPi;
-      }
-      std::stable_sort(f.chain.begin(), f.chain.end(),
-                       [](const Polar& a, const Polar& b) { return a.theta < b.theta; });
-    }
-    c.points_px = Resample(f.chain, f.closed, options.resample_step_px, o);
-    double mr = 0.0;
-    for (const Eigen::Vector2d& p : c.points_px) mr += (p - o).norm();
-    f.mean_r = mr / std::max<size_t>(1, c.points_px.size());
-    result.push_back(std::move(c));
-  }
-  std::vector<int> idx(result.size());
-  std::iota(idx.begin(), idx.end(), 0);
-  std::stable_sort(idx.begin(), idx.end(),
-                   [&](int a, int b) { return found[a].mean_r < found[b].mean_r; });
+  // 4. Grouping (Eq. 3), 5. output sorted by mean distance to o, innermost first.
+  const JoinContext context{o, &options, scales, Deg2Rad(options.max_overlap_deg)};
+  std::vector<Chain> chains = GroupSegments(context, &segments, &sum);
+  std::vector<FoldContour2d> contours;
+  for (Chain& chain : chains) contours.push_back(ToContour(options, o, &chain));
+  std::vector<int> by_radius(contours.size());
+  std::iota(by_radius.begin(), by_radius.end(), 0);
+  std::stable_sort(by_radius.begin(), by_radius.end(),
+                   [&](int a, int b) { return chains[a].mean_r_px < chains[b].mean_r_px; });
   std::vector<FoldContour2d> sorted;
-  sorted.reserve(result.size());
-  for (int i : idx) sorted.push_back(std::move(result[i]));
+  sorted.reserve(contours.size());
+  for (int i : by_radius) sorted.push_back(std::move(contours[i]));
   return sorted;
 }
 
