@@ -314,8 +314,8 @@ struct ContourScales {
 ContourScales ResolveScales(const ContourOptions& options, cv::Size size) {
   ContourScales s;
   const int min_side = std::min(size.width, size.height);
-  s.sigma_px = options.gaussian_sigma_px > 0.0 ? options.gaussian_sigma_px
-                                               : std::max(1.0, min_side / 240.0);
+  s.sigma_px =
+      options.gaussian_sigma_px > 0.0 ? options.gaussian_sigma_px : std::max(1.0, min_side / 240.0);
   s.min_edge_length_px = options.min_edge_length_px > 0.0 ? options.min_edge_length_px
                                                           : std::max(6.0, min_side / 32.0);
   s.lambda_px = options.lambda_px > 0.0 ? options.lambda_px : min_side / 10.0;
@@ -350,10 +350,10 @@ EdgeArea MakeEdgeArea(const cv::Mat& valid_mask, int margin_px, cv::Size size) {
   area.size = size;
   if (!valid_mask.empty() && cv::countNonZero(valid_mask) != static_cast<int>(valid_mask.total())) {
     cv::compare(valid_mask, 0, area.valid, cv::CMP_NE);
-    cv::erode(area.valid, area.valid,
-              cv::getStructuringElement(cv::MORPH_RECT,
-                                        cv::Size(2 * margin_px + 1, 2 * margin_px + 1)),
-              cv::Point(-1, -1), 1, cv::BORDER_CONSTANT, 0);
+    cv::erode(
+        area.valid, area.valid,
+        cv::getStructuringElement(cv::MORPH_RECT, cv::Size(2 * margin_px + 1, 2 * margin_px + 1)),
+        cv::Point(-1, -1), 1, cv::BORDER_CONSTANT, 0);
   }
   return area;
 }
@@ -378,7 +378,7 @@ cv::Mat EdgeSource(const cv::Mat& gray, double log_offset_gray) {
 // canny_min_step_gray step edge after the Gaussian, 8 step / (sqrt(2 pi) sigma). None when
 // the area has no pixel.
 std::optional<double> AutomaticCannyHigh(const cv::Mat& dx, const cv::Mat& dy, const EdgeArea& area,
-                          const ContourOptions& options, double sigma_px) {
+                                         const ContourOptions& options, double sigma_px) {
   constexpr int kBins = 2048;
   std::vector<int> hist(kBins, 0);
   int total = 0;
@@ -498,7 +498,7 @@ std::vector<std::vector<cv::Point>> EdgeComponents(const std::vector<cv::Point>&
 
 // What the grouping (Eq. 3) needs besides the segments.
 struct JoinContext {
-  Eigen::Vector2d o;             // lumen centre, px
+  Eigen::Vector2d o;  // lumen centre, px
   const ContourOptions* options;
   ContourScales scales;
   double max_overlap_rad = 0.0;  // largest azimuth overlap at a join
@@ -533,9 +533,9 @@ void ConsiderJoin(const JoinContext& context, int segment, int side, const End& 
   }
   if (options.max_join_radius_dev > 0.0) {
     const double dtheta = forward ? gap : -gap;  // theta(p2) - theta(p1)
-    const double deviation = std::min({std::abs(p2.r - p1.r),
-                                       std::abs(p2.r - (p1.r + p1.slope * dtheta)),
-                                       std::abs(p1.r - (p2.r - p2.slope * dtheta))});
+    const double deviation =
+        std::min({std::abs(p2.r - p1.r), std::abs(p2.r - (p1.r + p1.slope * dtheta)),
+                  std::abs(p1.r - (p2.r - p2.slope * dtheta))});
     if (deviation >
         options.max_join_radius_dev * std::max(p1.r, p2.r) + context.scales.chord_min_px) {
       return;
@@ -674,9 +674,8 @@ std::vector<Chain> GroupSegments(const JoinContext& context, std::vector<Segment
   const ContourOptions& options = *context.options;
   std::vector<int> order(segments->size());
   std::iota(order.begin(), order.end(), 0);
-  std::stable_sort(order.begin(), order.end(), [&](int a, int b) {
-    return (*segments)[a].min_r < (*segments)[b].min_r;
-  });
+  std::stable_sort(order.begin(), order.end(),
+                   [&](int a, int b) { return (*segments)[a].min_r < (*segments)[b].min_r; });
   std::vector<Chain> kept;
   for (int seed : order) {
     if ((*segments)[seed].used) continue;
@@ -732,7 +731,8 @@ absl::StatusOr<std::vector<FoldContour2d>> ExtractFoldContours(const cv::Mat& gr
     return std::vector<FoldContour2d>();
   }
   cv::Mat kept;
-  const std::vector<cv::Point> kept_px = KeepRidgeEdges(edges, dx, dy, area, o, options, &kept, &sum);
+  const std::vector<cv::Point> kept_px =
+      KeepRidgeEdges(edges, dx, dy, area, o, options, &kept, &sum);
   if (kept_px.empty()) return std::vector<FoldContour2d>();
 
   // 3. Segments in polar coordinates around o.

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <optional>
 
 #include <opencv2/imgproc.hpp>
 
@@ -149,6 +150,179 @@ void SmoothAlongContour(bool closed, double window_fraction, int min_half_window
   }
 }
 
+namespace {
+
+// The image scales of EstimateDepth: its options are given at 320 x 320.
+struct DepthScales {
+  double search_px = 0.0;      // search along the contour normal, each side
+  int specular_margin_px = 0;  // halo ignored around a specular highlight
+  double smoothing_sigma_px = 0.0;
+  int tangent_step = 1;  // contour points either side for the tangent
+  int steps = 1;         // samples along the normal, each side
+};
+
+DepthScales ResolveScales(const DepthOptions& options, cv::Size size) {
+  DepthScales s;
+  const double scale = std::min(size.width, size.height) / 320.0;
+  s.search_px = std::max(2.0, options.normal_search_px * scale);
+  s.specular_margin_px = static_cast<int>(std::lround(options.specular_margin_px * scale));
+  s.smoothing_sigma_px = options.smoothing_sigma_px * scale;
+  s.tangent_step = std::max(1, static_cast<int>(std::lround(2.0 * scale)));
+  s.steps = static_cast<int>(std::ceil(s.search_px));
+  return s;
+}
+
+// The gray image, Gaussian-smoothed over the region that the normal searches of the contour
+// can reach (its bounding box grown by the search, 3 sigma and 2 px), sampled bilinearly.
+class SmoothedGray {
+ public:
+  SmoothedGray(const cv::Mat& gray, const std::vector<Eigen::Vector2d>& points_px,
+               const DepthScales& scales) {
+    double min_x = 1e18, min_y = 1e18, max_x = -1e18, max_y = -1e18;
+    for (const auto& p : points_px) {
+      min_x = std::min(min_x, p.x());
+      min_y = std::min(min_y, p.y());
+      max_x = std::max(max_x, p.x());
+      max_y = std::max(max_y, p.y());
+    }
+    const int pad =
+        static_cast<int>(std::ceil(scales.search_px + 3.0 * scales.smoothing_sigma_px + 2.0));
+    cv::Rect roi(cv::Point(static_cast<int>(std::floor(min_x)) - pad,
+                           static_cast<int>(std::floor(min_y)) - pad),
+                 cv::Point(static_cast<int>(std::ceil(max_x)) + pad + 1,
+                           static_cast<int>(std::ceil(max_y)) + pad + 1));
+    roi &= cv::Rect(0, 0, gray.cols, gray.rows);
+    if (roi.empty()) return;
+    gray(roi).convertTo(smooth_, CV_32F);
+    const double sigma_px = scales.smoothing_sigma_px;
+    if (sigma_px > 0.0)
+      cv::GaussianBlur(smooth_, smooth_, cv::Size(), sigma_px, sigma_px, cv::BORDER_REPLICATE);
+    origin_x_ = roi.x;
+    origin_y_ = roi.y;
+  }
+  bool empty() const { return smooth_.empty(); }
+  // The smoothed gray (0..255) at image position (x, y), px; false outside the region.
+  bool Sample(double x, double y, double* gray) const {
+    return SampleBilinear(smooth_, x - origin_x_, y - origin_y_, gray);
+  }
+
+ private:
+  cv::Mat smooth_;  // CV_32FC1
+  double origin_x_ = 0.0, origin_y_ = 0.0;
+};
+
+// The unit normal of the contour at point i, pointing outwards (away from the lumen centre);
+// none where neither the tangent nor the direction from the lumen centre is defined.
+std::optional<Eigen::Vector2d> OutwardNormal(const std::vector<Eigen::Vector2d>& points_px, int i,
+                                             int tangent_step,
+                                             const Eigen::Vector2d& lumen_centre_px) {
+  const int n = static_cast<int>(points_px.size());
+  const Eigen::Vector2d& p = points_px[i];
+  const Eigen::Vector2d tangent =
+      points_px[std::min(n - 1, i + tangent_step)] - points_px[std::max(0, i - tangent_step)];
+  Eigen::Vector2d normal(-tangent.y(), tangent.x());
+  if (normal.norm() < 1e-9) normal = p - lumen_centre_px;
+  if (normal.norm() < 1e-9) return std::nullopt;
+  normal.normalize();
+  if (normal.dot(p - lumen_centre_px) < 0.0) normal = -normal;
+  return normal;
+}
+
+// The light as the near-light model uses it: calibrated, or C = albedo = 1 at the lens with the
+// uncalibrated gamma.
+struct NearLight {
+  double gamma = 1.0;
+  double c = 1.0;  // mm^2 when calibrated
+  double albedo = 1.0;
+  Eigen::Vector3d offset_mm = Eigen::Vector3d::Zero();
+};
+
+NearLight ResolveLight(const LightCalibration& light, const DepthOptions& options) {
+  NearLight out;
+  out.gamma = light.known ? light.gamma : options.uncalibrated_gamma;
+  out.c = light.known ? light.c : 1.0;
+  out.albedo = light.known ? light.albedo : 1.0;
+  out.offset_mm = light.known ? light.light_offset_mm : Eigen::Vector3d::Zero();
+  return out;
+}
+
+// What one point's distance is read from.
+struct PointSearch {
+  const cv::Mat& gray;        // CV_8UC1, for the specular test
+  const cv::Mat& valid_mask;  // CV_8UC1 or empty
+  const SmoothedGray& smooth;
+  const DepthOptions& options;
+  const DepthScales& scales;
+
+  // Inside the image and the mask, not specular (nor next to a highlight).
+  bool UsableAt(const Eigen::Vector2d& q) const {
+    return Usable(gray, valid_mask, q.x(), q.y(), options.specular_gray, scales.specular_margin_px);
+  }
+};
+
+// near_light: the inverse-square inversion (NearLightDistance) at the brightest non-specular
+// sample along the outward normal (the fold's camera-facing flank, outside the ridge), its gray
+// linearised by the gamma; 0 when there is none.
+double NearLightPointDistance(const PointSearch& search, const Eigen::Vector2d& p,
+                              const Eigen::Vector2d& normal, const Eigen::Vector3d& ray,
+                              const NearLight& light) {
+  const int steps = search.scales.steps;
+  double brightest = -1.0;
+  for (int s = 0; s <= steps; ++s) {
+    const Eigen::Vector2d q = p + normal * (search.scales.search_px * s / steps);
+    double g;
+    if (!search.UsableAt(q)) continue;
+    if (!search.smooth.Sample(q.x(), q.y(), &g)) continue;
+    brightest = std::max(brightest, g);
+  }
+  if (brightest <= 0.0) return 0.0;
+  const double intensity = std::pow(brightest / 255.0, light.gamma);
+  return NearLightDistance(intensity, ray, light.c, light.albedo,
+                           search.options.assumed_cos_incidence, light.offset_mm);
+}
+
+// paper: Eq. 7's terms at point p; false when the point's gray is not positive. i = the gray
+// at p / 255; w = the offset of the brightest non-specular sample along the normal (both sides)
+// over the search length; h = |mean gray inside - mean gray outside| / 255 of the samples on
+// either side.
+bool PaperPointTerms(const PointSearch& search, const Eigen::Vector2d& p,
+                     const Eigen::Vector2d& normal, PaperTerms* terms) {
+  double g0;
+  if (!search.smooth.Sample(p.x(), p.y(), &g0) || g0 <= 0.0) return false;
+  PaperTerms& t = *terms;
+  t.i = g0 / 255.0;
+  const int steps = search.scales.steps;
+  const double search_px = search.scales.search_px;
+  double brightest = -1.0, brightest_offset_px = 0.0;
+  double sum_in = 0.0, sum_out = 0.0;
+  int n_in = 0, n_out = 0;
+  for (int s = -steps; s <= steps; ++s) {
+    const double offset_px = search_px * s / steps;
+    const Eigen::Vector2d q = p + normal * offset_px;
+    double g;
+    if (!search.smooth.Sample(q.x(), q.y(), &g)) continue;
+    if (s > 0) {
+      sum_out += g;
+      ++n_out;
+    }
+    if (s < 0) {
+      sum_in += g;
+      ++n_in;
+    }
+    if (!search.UsableAt(q)) continue;
+    if (g > brightest) {
+      brightest = g;
+      brightest_offset_px = std::abs(offset_px);
+    }
+  }
+  t.w = std::clamp(brightest_offset_px / search_px, 0.0, 1.0);
+  if (n_in > 0 && n_out > 0)
+    t.h = std::clamp(std::abs(sum_in / n_in - sum_out / n_out) / 255.0, 0.0, 1.0);
+  return true;
+}
+
+}  // namespace
+
 absl::StatusOr<ContourDepth> EstimateDepth(const cv::Mat& gray, const cv::Mat& valid_mask,
                                            const std::vector<Eigen::Vector2d>& points_px,
                                            const ContourRays& rays,
@@ -171,95 +345,32 @@ absl::StatusOr<ContourDepth> EstimateDepth(const cv::Mat& gray, const cv::Mat& v
   if (paper_terms) paper_terms->assign(n, PaperTerms{});
   if (n == 0) return out;
 
-  const double scale = std::min(gray.cols, gray.rows) / 320.0;
-  const double search_px = std::max(2.0, options.normal_search_px * scale);
-  const int margin_px = static_cast<int>(std::lround(options.specular_margin_px * scale));
-  const double sigma_px = options.smoothing_sigma_px * scale;
+  const DepthScales scales = ResolveScales(options, gray.size());
+  const SmoothedGray smooth(gray, points_px, scales);
+  if (smooth.empty()) return out;
+  const PointSearch search{gray, valid_mask, smooth, options, scales};
+  const NearLight near_light = ResolveLight(light, options);
 
-  // Smooth only the region the samples can reach.
-  double min_x = 1e18, min_y = 1e18, max_x = -1e18, max_y = -1e18;
-  for (const auto& p : points_px) {
-    min_x = std::min(min_x, p.x()); min_y = std::min(min_y, p.y());
-    max_x = std::max(max_x, p.x()); max_y = std::max(max_y, p.y());
-  }
-  const int pad = static_cast<int>(std::ceil(search_px + 3.0 * sigma_px + 2.0));
-  cv::Rect roi(cv::Point(static_cast<int>(std::floor(min_x)) - pad, static_cast<int>(std::floor(min_y)) - pad),
-               cv::Point(static_cast<int>(std::ceil(max_x)) + pad + 1, static_cast<int>(std::ceil(max_y)) + pad + 1));
-  roi &= cv::Rect(0, 0, gray.cols, gray.rows);
-  if (roi.empty()) return out;
-  cv::Mat smooth;
-  gray(roi).convertTo(smooth, CV_32F);
-  if (sigma_px > 0.0) cv::GaussianBlur(smooth, smooth, cv::Size(), sigma_px, sigma_px, cv::BORDER_REPLICATE);
-  const double ox = roi.x, oy = roi.y;
-  auto sample = [&](double x, double y, double* g) {
-    return SampleBilinear(smooth, x - ox, y - oy, g);
-  };
-
-  const double gamma = light.known ? light.gamma : options.uncalibrated_gamma;
-  const double c = light.known ? light.c : 1.0;
-  const double albedo = light.known ? light.albedo : 1.0;
-  const Eigen::Vector3d light_offset = light.known ? light.light_offset_mm : Eigen::Vector3d::Zero();
-  const int tangent_step = std::max(1, static_cast<int>(std::lround(2.0 * scale)));
-  const int steps = static_cast<int>(std::ceil(search_px));
-
-  std::vector<double> raw(n, 0.0);
-  std::vector<bool> raw_valid(n, false);
+  // Per-point distances, then smoothed along the contour.
   for (int i = 0; i < n; ++i) {
     if (!rays.valid[i]) continue;
-    const Eigen::Vector2d& p = points_px[i];
-    const Eigen::Vector2d tangent = points_px[std::min(n - 1, i + tangent_step)] -
-                                    points_px[std::max(0, i - tangent_step)];
-    Eigen::Vector2d normal(-tangent.y(), tangent.x());
-    if (normal.norm() < 1e-9) normal = p - lumen_centre_px;
-    if (normal.norm() < 1e-9) continue;
-    normal.normalize();
-    if (normal.dot(p - lumen_centre_px) < 0.0) normal = -normal;  // outwards: away from the lumen
-
+    const std::optional<Eigen::Vector2d> normal =
+        OutwardNormal(points_px, i, scales.tangent_step, lumen_centre_px);
+    if (!normal) continue;
+    double d = 0.0;
     if (options.model == DepthModel::kNearLight) {
-      // Brightest non-specular sample on the camera-facing flank (outside the ridge).
-      double best = -1.0;
-      for (int s = 0; s <= steps; ++s) {
-        const Eigen::Vector2d q = p + normal * (search_px * s / steps);
-        double g;
-        if (!Usable(gray, valid_mask, q.x(), q.y(), options.specular_gray, margin_px)) continue;
-        if (!sample(q.x(), q.y(), &g)) continue;
-        best = std::max(best, g);
-      }
-      if (best <= 0.0) continue;
-      const double intensity = std::pow(best / 255.0, gamma);
-      const double d = NearLightDistance(intensity, rays.rays[i], c, albedo,
-                                         options.assumed_cos_incidence, light_offset);
-      if (d > 0.0) { raw[i] = d; raw_valid[i] = true; }
+      d = NearLightPointDistance(search, points_px[i], *normal, rays.rays[i], near_light);
     } else {
-      PaperTerms t;
-      double g0;
-      if (!sample(p.x(), p.y(), &g0) || g0 <= 0.0) continue;
-      t.i = g0 / 255.0;
-      // w: the brightest non-specular spot along the normal, both sides, normalised offset.
-      double best = -1.0, best_offset = 0.0;
-      double sum_in = 0.0, sum_out = 0.0;
-      int n_in = 0, n_out = 0;
-      for (int s = -steps; s <= steps; ++s) {
-        const double off = search_px * s / steps;
-        const Eigen::Vector2d q = p + normal * off;
-        double g;
-        if (!sample(q.x(), q.y(), &g)) continue;
-        if (s > 0) { sum_out += g; ++n_out; }
-        if (s < 0) { sum_in += g; ++n_in; }
-        if (!Usable(gray, valid_mask, q.x(), q.y(), options.specular_gray, margin_px)) continue;
-        if (g > best) { best = g; best_offset = std::abs(off); }
-      }
-      t.w = std::clamp(best_offset / search_px, 0.0, 1.0);
-      // h: the normalised gray difference of the neighbours inside vs outside.
-      if (n_in > 0 && n_out > 0) t.h = std::clamp(std::abs(sum_in / n_in - sum_out / n_out) / 255.0, 0.0, 1.0);
-      const double d = PaperDistance(t, Camera::RayAngle(rays.rays[i]), c);
-      if (paper_terms) (*paper_terms)[i] = t;
-      if (d > 0.0) { raw[i] = d; raw_valid[i] = true; }
+      PaperTerms terms;
+      if (!PaperPointTerms(search, points_px[i], *normal, &terms)) continue;
+      d = PaperDistance(terms, Camera::RayAngle(rays.rays[i]), near_light.c);  // Eq. 7
+      if (paper_terms) (*paper_terms)[i] = terms;
+    }
+    if (d > 0.0) {
+      out.distance[i] = d;
+      out.valid[i] = true;
     }
   }
-
-  out.distance = raw;
-  out.valid = raw_valid;
   SmoothAlongContour(closed, options.smoothing_window_fraction, options.min_half_window,
                      &out.distance, &out.valid);
   for (int i = 0; i < n; ++i) out.valid[i] = out.valid[i] && rays.valid[i];

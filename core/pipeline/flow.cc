@@ -64,6 +64,55 @@ absl::Status FlowOptions::Validate() const {
   return absl::OkStatus();
 }
 
+namespace {
+
+// The workspace's DIS instance (made anew when the preset changes), set up for these options.
+cv::DISOpticalFlow* ConfiguredDis(const FlowOptions& options, FlowWorkspace* cache) {
+  if (!cache->dis || cache->preset != options.dis_preset) {
+    cache->dis = cv::DISOpticalFlow::create(options.dis_preset);
+    cache->preset = options.dis_preset;
+    cache->preset_finest_scale = cache->dis->getFinestScale();
+  }
+  cv::DISOpticalFlow* dis = cache->dis.get();
+  dis->setFinestScale(options.dis_finest_scale >= 0 ? options.dis_finest_scale
+                                                    : cache->preset_finest_scale);
+  dis->setPatchSize(options.patch_size_px);
+  dis->setPatchStride(options.patch_stride_px);
+  dis->setGradientDescentIterations(options.gradient_descent_iterations);
+  dis->setVariationalRefinementIterations(0);  // refined explicitly (RefineVariational)
+  dis->setUseMeanNormalization(true);          // robust to the global brightness change
+  dis->setUseSpatialPropagation(true);
+  return dis;
+}
+
+// Eq. 8-9: minimises Brox et al.'s energy (gray and gradient constancy, smoothness, Charbonnier
+// penalty) from *flow, which it replaces, at a working size of at most
+// refinement_max_side_px (the refined flow is then of that size).
+void RefineVariational(const FlowOptions& options, const cv::Mat& ref, const cv::Mat& tgt,
+                       FlowWorkspace* cache, cv::Mat* flow) {
+  if (!cache->refine) cache->refine = cv::VariationalRefinement::create();
+  cv::VariationalRefinement* refine = cache->refine.get();
+  refine->setFixedPointIterations(options.refinement_fixed_point_iterations);
+  refine->setSorIterations(options.refinement_sor_iterations);
+  refine->setAlpha(options.refinement_alpha);
+  refine->setDelta(options.refinement_delta);
+  refine->setGamma(options.refinement_gamma);
+  const cv::Size refine_size = WorkingSize(ref.size(), options.refinement_max_side_px);
+  if (refine_size != ref.size()) {
+    cv::Mat ref_small, tgt_small, flow_small;
+    cv::resize(ref, ref_small, refine_size, 0, 0, cv::INTER_AREA);
+    cv::resize(tgt, tgt_small, refine_size, 0, 0, cv::INTER_AREA);
+    cv::resize(*flow, flow_small, refine_size, 0, 0, cv::INTER_AREA);
+    ScaleFlow(refine_size, flow->size(), &flow_small);
+    refine->calc(ref_small, tgt_small, flow_small);  // initial estimate and output
+    *flow = flow_small;
+  } else {
+    refine->calc(ref, tgt, *flow);  // flow is the initial estimate and the output
+  }
+}
+
+}  // namespace
+
 absl::StatusOr<cv::Mat> ComputeFlow(const cv::Mat& reference_gray, const cv::Mat& target_gray,
                                     const FlowOptions& options, const cv::Mat& initial_flow,
                                     FlowWorkspace* workspace) {
@@ -90,19 +139,7 @@ absl::StatusOr<cv::Mat> ComputeFlow(const cv::Mat& reference_gray, const cv::Mat
 
   FlowWorkspace local;
   FlowWorkspace& cache = workspace != nullptr ? *workspace : local;
-  if (!cache.dis || cache.preset != options.dis_preset) {
-    cache.dis = cv::DISOpticalFlow::create(options.dis_preset);
-    cache.preset = options.dis_preset;
-    cache.preset_finest_scale = cache.dis->getFinestScale();
-  }
-  cv::DISOpticalFlow* dis = cache.dis.get();
-  dis->setFinestScale(options.dis_finest_scale >= 0 ? options.dis_finest_scale : cache.preset_finest_scale);
-  dis->setPatchSize(options.patch_size_px);
-  dis->setPatchStride(options.patch_stride_px);
-  dis->setGradientDescentIterations(options.gradient_descent_iterations);
-  dis->setVariationalRefinementIterations(0);  // refined explicitly below
-  dis->setUseMeanNormalization(true);          // robust to the global brightness change
-  dis->setUseSpatialPropagation(true);
+  cv::DISOpticalFlow* dis = ConfiguredDis(options, &cache);
   cv::Mat flow;
   if (!initial_flow.empty()) {
     // DIS takes a CV_32FC2 flow of the working size as its start (downsampled internally).
@@ -114,27 +151,8 @@ absl::StatusOr<cv::Mat> ComputeFlow(const cv::Mat& reference_gray, const cv::Mat
     }
   }
   dis->calc(ref, tgt, flow);
-
   if (options.refinement_fixed_point_iterations > 0) {
-    if (!cache.refine) cache.refine = cv::VariationalRefinement::create();
-    cv::VariationalRefinement* refine = cache.refine.get();
-    refine->setFixedPointIterations(options.refinement_fixed_point_iterations);
-    refine->setSorIterations(options.refinement_sor_iterations);
-    refine->setAlpha(options.refinement_alpha);
-    refine->setDelta(options.refinement_delta);
-    refine->setGamma(options.refinement_gamma);
-    const cv::Size refine_size = WorkingSize(ref.size(), options.refinement_max_side_px);
-    if (refine_size != ref.size()) {
-      cv::Mat ref_small, tgt_small, flow_small;
-      cv::resize(ref, ref_small, refine_size, 0, 0, cv::INTER_AREA);
-      cv::resize(tgt, tgt_small, refine_size, 0, 0, cv::INTER_AREA);
-      cv::resize(flow, flow_small, refine_size, 0, 0, cv::INTER_AREA);
-      ScaleFlow(refine_size, flow.size(), &flow_small);
-      refine->calc(ref_small, tgt_small, flow_small);  // initial estimate and output
-      flow = flow_small;
-    } else {
-      refine->calc(ref, tgt, flow);  // flow is the initial estimate and the output
-    }
+    RefineVariational(options, ref, tgt, &cache, &flow);
   }
 
   if (flow.size() != reference_gray.size()) {

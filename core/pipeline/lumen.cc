@@ -105,8 +105,8 @@ namespace {
 
 // The image the analysis runs on: the input area-downsampled by an integer factor.
 struct WorkingImage {
-  cv::Mat gray;   // CV_8UC1; invalid pixels hold the mean valid gray
-  cv::Mat valid;  // CV_8UC1, 255 = valid pixel
+  cv::Mat gray;    // CV_8UC1; invalid pixels hold the mean valid gray
+  cv::Mat valid;   // CV_8UC1, 255 = valid pixel
   int factor = 1;  // downsampling factor (input px per working px, before rounding)
   double input_px_per_working_x = 1.0;
   double input_px_per_working_y = 1.0;
@@ -165,9 +165,9 @@ struct CellGrid {
   double cell_px = 0.0;  // cell side, working px
   double x0_px = 0.0;    // left and top margin of the grid, working px
   double y0_px = 0.0;
-  cv::Size image_size;   // of the working image
-  std::vector<float> gray;       // smoothed gray at each cell's centre, 0..255
-  std::vector<uint8_t> valid;    // 1 = the cell's centre and four corners are valid pixels
+  cv::Size image_size;         // of the working image
+  std::vector<float> gray;     // smoothed gray at each cell's centre, 0..255
+  std::vector<uint8_t> valid;  // 1 = the cell's centre and four corners are valid pixels
   int valid_cells = 0;
 
   int size() const { return cols * rows; }
@@ -216,9 +216,8 @@ CellGrid SampleCells(const cv::Mat& smooth, const cv::Mat& valid, double cell_px
       const cv::Point br(
           std::min(smooth.cols - 1, static_cast<int>(grid.x0_px + (c + 1) * cell_px) - 1),
           std::min(smooth.rows - 1, static_cast<int>(grid.y0_px + (r + 1) * cell_px) - 1));
-      grid.valid[i] = valid.at<uint8_t>(centre) && valid.at<uint8_t>(tl) &&
-                      valid.at<uint8_t>(br) && valid.at<uint8_t>(tl.y, br.x) &&
-                      valid.at<uint8_t>(br.y, tl.x);
+      grid.valid[i] = valid.at<uint8_t>(centre) && valid.at<uint8_t>(tl) && valid.at<uint8_t>(br) &&
+                      valid.at<uint8_t>(tl.y, br.x) && valid.at<uint8_t>(br.y, tl.x);
       grid.gray[i] = smooth.at<uint8_t>(centre);
       grid.valid_cells += grid.valid[i];
     }
@@ -230,8 +229,8 @@ CellGrid SampleCells(const cv::Mat& smooth, const cv::Mat& valid, double cell_px
 // similar pairs first, a region's gray range capped at max_region_range_gray. Returns the
 // regions (in order of their first cell) with their mean gray; region_of[i] = region of cell i,
 // -1 for invalid cells.
-std::vector<Region> MergeCells(const CellGrid& grid, double eps_gray,
-                               double max_region_range_gray, std::vector<int>* region_of) {
+std::vector<Region> MergeCells(const CellGrid& grid, double eps_gray, double max_region_range_gray,
+                               std::vector<int>* region_of) {
   struct Pair {
     float gray_difference;
     int a, b;
@@ -493,8 +492,7 @@ absl::StatusOr<Lumen> DetectLumen(const cv::Mat& gray, const cv::Mat& valid_mask
   const double dark_threshold_gray = 0.5 * (region.mean_gray + lumen_region.surround_gray);
   std::vector<cv::Point> outline;
   if (options.refine_outline) {
-    outline =
-        RefinedOutline(grid, smooth, work.valid, lumen_region, region, dark_threshold_gray);
+    outline = RefinedOutline(grid, smooth, work.valid, lumen_region, region, dark_threshold_gray);
   }
   if (outline.empty()) outline = LongestOuterContour(grid.ToPixels(lumen_region.cells));
   if (outline.empty()) return Lumen();
