@@ -228,6 +228,91 @@ std::string DetectorName(Detector detector) {
   return "none";
 }
 
+namespace {
+
+// The image at the scales the detectors run at, each made once on demand (a resize of the gray
+// image; scale 1 is the image itself).
+class ScaledImages {
+ public:
+  explicit ScaledImages(const cv::Mat& gray) : gray_(gray) {}
+  const cv::Mat& At(double scale) {
+    cv::Mat& m = scaled_[scale];
+    if (m.empty()) {
+      if (scale == 1.0) {
+        m = gray_;
+      } else {
+        cv::resize(gray_, m,
+                   cv::Size(static_cast<int>(std::lround(gray_.cols * scale)),
+                            static_cast<int>(std::lround(gray_.rows * scale))),
+                   0, 0, scale > 1.0 ? cv::INTER_LINEAR : cv::INTER_AREA);
+      }
+    }
+    return m;
+  }
+
+ private:
+  cv::Mat gray_;
+  std::map<double, cv::Mat> scaled_;
+};
+
+// The classic detector at full size or downscaled (never upscaled: it gains nothing from it),
+// then, where it fails, the sector detector, upscaled for small images. Fills *corners at the
+// detection scale and out->detector, out->detection_scale; NotFound when neither finds the
+// board.
+absl::Status FindBoard(const DetectionOptions& options, ScaledImages* images, int long_side,
+                       std::vector<cv::Point2f>* corners, DetectedCorners* out) {
+  const cv::Size pattern(options.board_cols, options.board_rows);
+  double down = 1.0;
+  if (options.downscale_above_px > 0 && long_side > options.downscale_above_px) {
+    down = static_cast<double>(options.downscale_above_px) / long_side;
+  }
+  const double up = long_side < options.upscale_below_px
+                        ? std::ceil(static_cast<double>(options.upscale_below_px) / long_side)
+                        : down;
+  if (options.use_classic_detector &&
+      cv::findChessboardCorners(images->At(down), pattern, *corners,
+                                cv::CALIB_CB_ADAPTIVE_THRESH | cv::CALIB_CB_NORMALIZE_IMAGE)) {
+    out->detector = Detector::kClassic;
+    out->detection_scale = down;
+  } else if (options.use_sector_detector &&
+             // Plain flags: CALIB_CB_NORMALIZE_IMAGE and CALIB_CB_ACCURACY each lose boards
+             // on the blurry PillCam views (8 of 9 found without, 5 and 6 of 9 with).
+             cv::findChessboardCornersSB(images->At(up), pattern, *corners, 0)) {
+    out->detector = Detector::kSector;
+    out->detection_scale = up;
+  } else {
+    return absl::NotFoundError(absl::StrFormat(
+        "no %dx%d board found (%s%s%s)", options.board_cols, options.board_rows,
+        options.use_classic_detector ? absl::StrFormat("classic at %.2gx", down) : "",
+        options.use_classic_detector && options.use_sector_detector ? ", " : "",
+        options.use_sector_detector ? absl::StrFormat("sb at %.2gx", up) : ""));
+  }
+  if (corners->size() != static_cast<size_t>(pattern.area())) {
+    return absl::NotFoundError(absl::StrCat("detector returned ", corners->size(),
+                                            " corners instead of ", pattern.area()));
+  }
+  return absl::OkStatus();
+}
+
+// Sub-pixel refinement at full resolution; at the detection scale for an upscaled sector
+// detection (its corners are already sub-pixel there, finer than at full size). Brings the
+// corners from the detection scale to full-resolution pixels.
+void RefineToFullResolution(const DetectionOptions& options, const DetectedCorners& found,
+                            ScaledImages* images, std::vector<cv::Point2f>* corners) {
+  const double refine_scale = std::max(1.0, found.detection_scale);
+  for (cv::Point2f& p : *corners) p = ToScale(p, found.detection_scale, refine_scale);
+  const bool refine = options.max_subpix_half_window_px > 0 &&
+                      (found.detector == Detector::kClassic || found.detection_scale < 1.0);
+  if (refine) {
+    RefineSubPix(images->At(refine_scale),
+                 static_cast<int>(std::lround(options.max_subpix_half_window_px * refine_scale)),
+                 options.board_cols, options.board_rows, *corners);
+  }
+  for (cv::Point2f& p : *corners) p = ToScale(p, refine_scale, 1.0);
+}
+
+}  // namespace
+
 absl::StatusOr<DetectedCorners> DetectBoardCorners(const DetectionOptions& options,
                                                    const cv::Mat& image) {
   if (absl::Status s = options.Validate(); !s.ok()) return s;
@@ -236,71 +321,16 @@ absl::StatusOr<DetectedCorners> DetectBoardCorners(const DetectionOptions& optio
     return absl::InvalidArgumentError(
         "calibration image must be a non-empty 8-bit gray or BGR image");
   }
-  const cv::Size pattern(options.board_cols, options.board_rows);
   try {
     const cv::Mat gray = ToGray8(image);
-    const int long_side = std::max(gray.cols, gray.rows);
-    // Classic detector: full size or downscaled, never upscaled (it gains nothing from it).
-    double down = 1.0;
-    if (options.downscale_above_px > 0 && long_side > options.downscale_above_px) {
-      down = static_cast<double>(options.downscale_above_px) / long_side;
-    }
-    // Sector detector: upscaled for small images.
-    const double up = long_side < options.upscale_below_px
-                          ? std::ceil(static_cast<double>(options.upscale_below_px) / long_side)
-                          : down;
-    std::map<double, cv::Mat> scaled;  // scale -> image, made on demand
-    auto at_scale = [&](double s) -> const cv::Mat& {
-      cv::Mat& m = scaled[s];
-      if (m.empty()) {
-        if (s == 1.0) {
-          m = gray;
-        } else {
-          cv::resize(gray, m,
-                     cv::Size(static_cast<int>(std::lround(gray.cols * s)),
-                              static_cast<int>(std::lround(gray.rows * s))),
-                     0, 0, s > 1.0 ? cv::INTER_LINEAR : cv::INTER_AREA);
-        }
-      }
-      return m;
-    };
-
+    ScaledImages images(gray);
     DetectedCorners out;
     std::vector<cv::Point2f> corners;
-    if (options.use_classic_detector &&
-        cv::findChessboardCorners(at_scale(down), pattern, corners,
-                                  cv::CALIB_CB_ADAPTIVE_THRESH | cv::CALIB_CB_NORMALIZE_IMAGE)) {
-      out.detector = Detector::kClassic;
-      out.detection_scale = down;
-    } else if (options.use_sector_detector &&
-               // Plain flags: CALIB_CB_NORMALIZE_IMAGE and CALIB_CB_ACCURACY each lose boards
-               // on the blurry PillCam views (8 of 9 found without, 5 and 6 of 9 with).
-               cv::findChessboardCornersSB(at_scale(up), pattern, corners, 0)) {
-      out.detector = Detector::kSector;
-      out.detection_scale = up;
-    } else {
-      return absl::NotFoundError(absl::StrFormat(
-          "no %dx%d board found (%s%s%s)", options.board_cols, options.board_rows,
-          options.use_classic_detector ? absl::StrFormat("classic at %.2gx", down) : "",
-          options.use_classic_detector && options.use_sector_detector ? ", " : "",
-          options.use_sector_detector ? absl::StrFormat("sb at %.2gx", up) : ""));
+    if (absl::Status s = FindBoard(options, &images, std::max(gray.cols, gray.rows), &corners, &out);
+        !s.ok()) {
+      return s;
     }
-    if (corners.size() != static_cast<size_t>(pattern.area())) {
-      return absl::NotFoundError(absl::StrCat("detector returned ", corners.size(),
-                                              " corners instead of ", pattern.area()));
-    }
-    // Sub-pixel refinement at full resolution; at the detection scale for an upscaled sector
-    // detection (its corners are already sub-pixel there, finer than at full size).
-    const double refine_scale = std::max(1.0, out.detection_scale);
-    for (cv::Point2f& p : corners) p = ToScale(p, out.detection_scale, refine_scale);
-    const bool refine = options.max_subpix_half_window_px > 0 &&
-                        (out.detector == Detector::kClassic || out.detection_scale < 1.0);
-    if (refine) {
-      RefineSubPix(at_scale(refine_scale),
-                   static_cast<int>(std::lround(options.max_subpix_half_window_px * refine_scale)),
-                   options.board_cols, options.board_rows, corners);
-    }
-    for (cv::Point2f& p : corners) p = ToScale(p, refine_scale, 1.0);
+    RefineToFullResolution(options, out, &images, &corners);
     out.corner_spacing_px = CornerSpacing(corners, options.board_cols, options.board_rows);
     if (out.corner_spacing_px < options.min_corner_spacing_px) {
       return absl::NotFoundError(
@@ -314,22 +344,16 @@ absl::StatusOr<DetectedCorners> DetectBoardCorners(const DetectionOptions& optio
   }
 }
 
-absl::StatusOr<CalibrationResult> CalibrateFromCorners(const CalibrationOptions& options,
-                                                       cv::Size image_size,
-                                                       const std::vector<ViewInput>& views) {
-  if (absl::Status s = options.Validate(); !s.ok()) return s;
-  if (image_size.width <= 0 || image_size.height <= 0) {
-    return absl::InvalidArgumentError(absl::StrCat("image size must be positive, got ",
-                                                   image_size.width, " x ", image_size.height));
-  }
-  const int cols = options.detection.board_cols, rows = options.detection.board_rows;
-  const std::vector<cv::Point3f> board = BoardPoints(cols, rows, options.square_mm);
+namespace {
 
-  CalibrationResult result;
-  result.views.resize(views.size());
+// The per-view results with the detection's data, and the views that can enter the solver (the
+// board found with all its corners, all finite). Counts result->views_detected.
+std::vector<int> CandidateViews(const std::vector<ViewInput>& views, int cols, int rows,
+                                size_t board_corners, CalibrationResult* result) {
+  result->views.resize(views.size());
   std::vector<int> candidates;  // indices into views
   for (size_t i = 0; i < views.size(); ++i) {
-    ViewResult& v = result.views[i];
+    ViewResult& v = result->views[i];
     v.name = views[i].name;
     v.corners_px = views[i].corners_px;
     v.detector = views[i].detector;
@@ -339,10 +363,10 @@ absl::StatusOr<CalibrationResult> CalibrateFromCorners(const CalibrationOptions&
       v.rejection = views[i].rejection.empty() ? "board not found" : views[i].rejection;
       continue;
     }
-    ++result.views_detected;
-    if (v.corners_px.size() != board.size()) {
+    ++result->views_detected;
+    if (v.corners_px.size() != board_corners) {
       v.rejection = absl::StrCat("has ", v.corners_px.size(), " corners, the ", cols, "x", rows,
-                                 " board has ", board.size());
+                                 " board has ", board_corners);
       continue;
     }
     bool finite = true;
@@ -354,49 +378,66 @@ absl::StatusOr<CalibrationResult> CalibrateFromCorners(const CalibrationOptions&
     }
     candidates.push_back(static_cast<int>(i));
   }
+  return candidates;
+}
 
-  auto run = [&](const std::vector<int>& use) {
-    std::vector<std::vector<cv::Point3f>> obj(use.size(), board);
-    std::vector<std::vector<cv::Point2f>> img;
-    img.reserve(use.size());
-    for (int i : use) img.push_back(views[i].corners_px);
-    // The default start, then (kannala_brandt, a failure that names no view) the staged one.
-    auto attempt = [&](bool staged) {
-      ++result.solver_runs;
-      SolverOutput out = RunSolver(options, image_size, obj, img, staged);
-      out.staged = staged;
-      if (out.rms_px > options.max_rms_px) {
-        CV_Error(cv::Error::StsNoConv,
-                 absl::StrFormat("the solver converged to RMS %.1f px (> max_rms_px %.1f)",
-                                 out.rms_px, options.max_rms_px));
-      }
-      return out;
-    };
-    try {
-      return attempt(false);
-    } catch (const cv::Exception& first) {
-      if (options.model != CameraModel::kKannalaBrandt || NamedView(first)) throw;
-      try {
-        return attempt(true);
-      } catch (const cv::Exception&) {
-        throw first;
-      }
+// One calibration over the views `use`: the default start, then (kannala_brandt, a failure
+// that names no view) the staged one. An RMS above max_rms_px counts as failed. Throws the
+// first failure's cv::Exception; counts *solver_runs.
+SolverOutput SolveViews(const CalibrationOptions& options, cv::Size image_size,
+                        const std::vector<cv::Point3f>& board, const std::vector<ViewInput>& views,
+                        const std::vector<int>& use, int* solver_runs) {
+  std::vector<std::vector<cv::Point3f>> obj(use.size(), board);
+  std::vector<std::vector<cv::Point2f>> img;
+  img.reserve(use.size());
+  for (int i : use) img.push_back(views[i].corners_px);
+  auto attempt = [&](bool staged) {
+    ++*solver_runs;
+    SolverOutput out = RunSolver(options, image_size, obj, img, staged);
+    out.staged = staged;
+    if (out.rms_px > options.max_rms_px) {
+      CV_Error(cv::Error::StsNoConv,
+               absl::StrFormat("the solver converged to RMS %.1f px (> max_rms_px %.1f)",
+                               out.rms_px, options.max_rms_px));
     }
+    return out;
   };
+  try {
+    return attempt(false);
+  } catch (const cv::Exception& first) {
+    if (options.model != CameraModel::kKannalaBrandt || NamedView(first)) throw;
+    try {
+      return attempt(true);
+    } catch (const cv::Exception&) {
+      throw first;
+    }
+  }
+}
 
+// Solves over *candidates, dropping the view that makes the solver fail (the one
+// CALIB_CHECK_COND names, else the one whose removal lets it succeed with the lowest RMS) and
+// trying again, at most max_dropped_views times. A dropped view's rejection says why.
+absl::StatusOr<SolverOutput> SolveDroppingViews(const CalibrationOptions& options,
+                                                cv::Size image_size,
+                                                const std::vector<cv::Point3f>& board,
+                                                const std::vector<ViewInput>& views,
+                                                std::vector<int>* candidates,
+                                                CalibrationResult* result) {
+  auto solve = [&](const std::vector<int>& use) {
+    return SolveViews(options, image_size, board, views, use, &result->solver_runs);
+  };
   int dropped = 0;
-  std::optional<SolverOutput> solved;
-  while (!solved) {
-    if (static_cast<int>(candidates.size()) < options.min_views) {
+  while (true) {
+    if (static_cast<int>(candidates->size()) < options.min_views) {
       return absl::FailedPreconditionError(absl::StrFormat(
           "calibration needs at least %d views with the %dx%d board; %d of %d detected, %d "
           "usable after dropping %d",
-          options.min_views, cols, rows, result.views_detected, static_cast<int>(views.size()),
-          static_cast<int>(candidates.size()), dropped));
+          options.min_views, options.detection.board_cols, options.detection.board_rows,
+          result->views_detected, static_cast<int>(views.size()),
+          static_cast<int>(candidates->size()), dropped));
     }
     try {
-      solved = run(candidates);
-      break;
+      return solve(*candidates);
     } catch (const cv::Exception& e) {
       const std::optional<int> named = NamedView(e);
       if (dropped >= options.max_dropped_views) {
@@ -405,18 +446,18 @@ absl::StatusOr<CalibrationResult> CalibrateFromCorners(const CalibrationOptions&
       }
       int drop_pos = -1;
       std::string why;
-      if (named && *named >= 0 && *named < static_cast<int>(candidates.size())) {
+      if (named && *named >= 0 && *named < static_cast<int>(candidates->size())) {
         drop_pos = *named;
         why = absl::StrCat("dropped: ill-conditioned pose (", ShortMessage(e), ")");
       } else {
         // Leave one out: the view whose removal lets the solver succeed with the lowest RMS.
         double best_rms = std::numeric_limits<double>::infinity();
-        for (size_t k = 0; k < candidates.size(); ++k) {
-          std::vector<int> rest = candidates;
+        for (size_t k = 0; k < candidates->size(); ++k) {
+          std::vector<int> rest = *candidates;
           rest.erase(rest.begin() + static_cast<std::ptrdiff_t>(k));
           if (static_cast<int>(rest.size()) < options.min_views) break;
           try {
-            const SolverOutput trial = run(rest);
+            const SolverOutput trial = solve(rest);
             if (trial.rms_px < best_rms) {
               best_rms = trial.rms_px;
               drop_pos = static_cast<int>(k);
@@ -430,13 +471,79 @@ absl::StatusOr<CalibrationResult> CalibrateFromCorners(const CalibrationOptions&
         }
         why = absl::StrCat("dropped: the solver fails with this view (", ShortMessage(e), ")");
       }
-      result.views[candidates[drop_pos]].rejection = why;
-      candidates.erase(candidates.begin() + drop_pos);
+      result->views[(*candidates)[drop_pos]].rejection = why;
+      candidates->erase(candidates->begin() + drop_pos);
       ++dropped;
     }
   }
+}
 
-  // Camera, per-view poses and errors.
+// Each used view's pose and reprojection errors (RMS and largest, px); returns the largest ray
+// angle of an observed corner under `model`, rad.
+double MeasureViews(const CalibrationOptions& options, const SolverOutput& solved,
+                    const Camera& model, const std::vector<cv::Point3f>& board,
+                    const std::vector<int>& candidates, CalibrationResult* result) {
+  double max_observed_rad = 0.0;
+  const cv::Mat K(solved.K);
+  for (size_t k = 0; k < candidates.size(); ++k) {
+    ViewResult& v = result->views[candidates[k]];
+    v.used = true;
+    v.rvec = solved.rvecs[k];
+    v.tvec_mm = solved.tvecs[k];
+    std::vector<cv::Point2d> projected;
+    const std::vector<cv::Point3d> obj(board.begin(), board.end());
+    if (options.model == CameraModel::kKannalaBrandt) {
+      cv::fisheye::projectPoints(obj, projected, v.rvec, v.tvec_mm, K, solved.D);
+    } else {
+      cv::projectPoints(obj, v.rvec, v.tvec_mm, K, solved.D, projected);
+    }
+    double sum_sq = 0.0;
+    for (size_t j = 0; j < board.size(); ++j) {
+      const cv::Point2d d = projected[j] - cv::Point2d(v.corners_px[j]);
+      const double e2 = d.dot(d);
+      sum_sq += e2;
+      v.max_error_px = std::max(v.max_error_px, std::sqrt(e2));
+      max_observed_rad =
+          std::max(max_observed_rad, PixelAngle(model, v.corners_px[j].x, v.corners_px[j].y));
+    }
+    v.rms_px = std::sqrt(sum_sq / static_cast<double>(board.size()));
+  }
+  return max_observed_rad;
+}
+
+// The field of view of `model` (2 x the ray angle): across the width and height through the
+// principal point and across the image diagonal, deg.
+void FieldOfView(const Camera& model, cv::Size image_size, const cv::Matx33d& K,
+                 CalibrationResult* result) {
+  const double w = image_size.width - 1.0, h = image_size.height - 1.0;
+  const double cx = K(0, 2), cy = K(1, 2);
+  auto angle = [&](double x, double y) { return PixelAngle(model, x, y); };
+  result->fov_horizontal_deg = (angle(0, cy) + angle(w, cy)) * kRadToDeg;
+  result->fov_vertical_deg = (angle(cx, 0) + angle(cx, h)) * kRadToDeg;
+  result->fov_diagonal_deg =
+      std::max(angle(0, 0) + angle(w, h), angle(w, 0) + angle(0, h)) * kRadToDeg;
+}
+
+}  // namespace
+
+absl::StatusOr<CalibrationResult> CalibrateFromCorners(const CalibrationOptions& options,
+                                                       cv::Size image_size,
+                                                       const std::vector<ViewInput>& views) {
+  if (absl::Status s = options.Validate(); !s.ok()) return s;
+  if (image_size.width <= 0 || image_size.height <= 0) {
+    return absl::InvalidArgumentError(absl::StrCat("image size must be positive, got ",
+                                                   image_size.width, " x ", image_size.height));
+  }
+  const int cols = options.detection.board_cols, rows = options.detection.board_rows;
+  const std::vector<cv::Point3f> board = BoardPoints(cols, rows, options.square_mm);
+
+  CalibrationResult result;
+  std::vector<int> candidates = CandidateViews(views, cols, rows, board.size(), &result);
+  absl::StatusOr<SolverOutput> solved =
+      SolveDroppingViews(options, image_size, board, views, &candidates, &result);
+  if (!solved.ok()) return solved.status();
+
+  // Camera, per-view poses and errors, field of view.
   const SolverOutput& s = *solved;
   absl::StatusOr<Camera> camera =
       Camera::Create(options.model, image_size.width, image_size.height, s.K(0, 0), s.K(1, 1),
@@ -454,40 +561,11 @@ absl::StatusOr<CalibrationResult> CalibrateFromCorners(const CalibrationOptions&
                                        s.K(0, 0), s.K(1, 1), s.K(0, 2), s.K(1, 2), s.D);
   double max_observed_rad = 0.0;
   try {
-    const cv::Mat K(s.K);
-    for (size_t k = 0; k < candidates.size(); ++k) {
-      ViewResult& v = result.views[candidates[k]];
-      v.used = true;
-      v.rvec = s.rvecs[k];
-      v.tvec_mm = s.tvecs[k];
-      std::vector<cv::Point2d> projected;
-      if (options.model == CameraModel::kKannalaBrandt) {
-        const std::vector<cv::Point3d> obj(board.begin(), board.end());
-        cv::fisheye::projectPoints(obj, projected, v.rvec, v.tvec_mm, K, s.D);
-      } else {
-        std::vector<cv::Point3d> obj(board.begin(), board.end());
-        cv::projectPoints(obj, v.rvec, v.tvec_mm, K, s.D, projected);
-      }
-      double sum_sq = 0.0;
-      for (size_t j = 0; j < board.size(); ++j) {
-        const cv::Point2d d = projected[j] - cv::Point2d(v.corners_px[j]);
-        const double e2 = d.dot(d);
-        sum_sq += e2;
-        v.max_error_px = std::max(v.max_error_px, std::sqrt(e2));
-        max_observed_rad =
-            std::max(max_observed_rad, PixelAngle(model, v.corners_px[j].x, v.corners_px[j].y));
-      }
-      v.rms_px = std::sqrt(sum_sq / static_cast<double>(board.size()));
-    }
+    max_observed_rad = MeasureViews(options, s, model, board, candidates, &result);
   } catch (const cv::Exception& e) {
     return absl::InternalError(absl::StrCat("reprojection failed in OpenCV: ", ShortMessage(e)));
   }
-  const double w = image_size.width - 1.0, h = image_size.height - 1.0;
-  const double cx = s.K(0, 2), cy = s.K(1, 2);
-  auto a = [&](double x, double y) { return PixelAngle(model, x, y); };
-  result.fov_horizontal_deg = (a(0, cy) + a(w, cy)) * kRadToDeg;
-  result.fov_vertical_deg = (a(cx, 0) + a(cx, h)) * kRadToDeg;
-  result.fov_diagonal_deg = std::max(a(0, 0) + a(w, h), a(w, 0) + a(0, h)) * kRadToDeg;
+  FieldOfView(model, image_size, s.K, &result);
   result.fov_observed_deg = 2.0 * max_observed_rad * kRadToDeg;
   return result;
 }
