@@ -326,7 +326,8 @@ absl::StatusOr<DetectedCorners> DetectBoardCorners(const DetectionOptions& optio
     ScaledImages images(gray);
     DetectedCorners out;
     std::vector<cv::Point2f> corners;
-    if (absl::Status s = FindBoard(options, &images, std::max(gray.cols, gray.rows), &corners, &out);
+    if (absl::Status s =
+            FindBoard(options, &images, std::max(gray.cols, gray.rows), &corners, &out);
         !s.ok()) {
       return s;
     }
@@ -417,12 +418,9 @@ SolverOutput SolveViews(const CalibrationOptions& options, cv::Size image_size,
 // Solves over *candidates, dropping the view that makes the solver fail (the one
 // CALIB_CHECK_COND names, else the one whose removal lets it succeed with the lowest RMS) and
 // trying again, at most max_dropped_views times. A dropped view's rejection says why.
-absl::StatusOr<SolverOutput> SolveDroppingViews(const CalibrationOptions& options,
-                                                cv::Size image_size,
-                                                const std::vector<cv::Point3f>& board,
-                                                const std::vector<ViewInput>& views,
-                                                std::vector<int>* candidates,
-                                                CalibrationResult* result) {
+absl::StatusOr<SolverOutput> SolveDroppingViews(
+    const CalibrationOptions& options, cv::Size image_size, const std::vector<cv::Point3f>& board,
+    const std::vector<ViewInput>& views, std::vector<int>* candidates, CalibrationResult* result) {
   auto solve = [&](const std::vector<int>& use) {
     return SolveViews(options, image_size, board, views, use, &result->solver_runs);
   };
