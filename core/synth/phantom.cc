@@ -371,48 +371,74 @@ struct Phantom::FieldSample {
   bool in_range = true;               // s within [s_min, s_max]
 };
 
-absl::StatusOr<Phantom> Phantom::Create(const PhantomOptions& options) {
-  HAUSTRA_RETURN_IF_ERROR(options.Validate());
-  Phantom p;
-  p.options_ = options;
-  const TubeOptions& tube = options.tube;
-  p.centreline_ = Centreline(tube.bend_radius_mm, tube.bend_azimuth_deg);
-  const double radius = tube.radius_mm;
+namespace {
 
-  if (!options.folds.empty()) {
-    p.folds_ = options.folds;
-  } else {
-    const FoldLayoutOptions& l = options.fold_layout;
-    std::mt19937_64 rng(SplitMix64(options.seed ^ 0xF01D5ull));
-    std::uniform_real_distribution<double> unit(0.0, 1.0);
-    double s = l.first_s_mm;
-    const double band = l.half_width_mm + radius * std::tan(Deg2Rad(l.tilt_max_deg));
-    while (s + band <= tube.s_max_mm) {
-      FoldSpec f;
-      f.s_mm = s;
-      f.height_mm = radius * (l.height_min_frac + (l.height_max_frac - l.height_min_frac) * unit(rng));
-      f.half_width_mm = l.half_width_mm;
-      f.tilt_deg = l.tilt_max_deg * unit(rng);
-      f.tilt_azimuth_deg = 360.0 * unit(rng);
-      f.asymmetry = l.asymmetry_max * unit(rng);
-      f.asymmetry_azimuth_deg = 360.0 * unit(rng);
-      p.folds_.push_back(f);
-      s += l.spacing_mm + l.spacing_jitter_mm * (2.0 * unit(rng) - 1.0);
-    }
+// The random fold layout: from first_s_mm every spacing_mm (+- spacing_jitter_mm) while a
+// fold's zone fits in the tube, each fold's height, tilt and asymmetry drawn uniformly within
+// their bounds (a generator seeded from options.seed).
+std::vector<FoldSpec> RandomFoldLayout(const PhantomOptions& options) {
+  const FoldLayoutOptions& l = options.fold_layout;
+  const double radius = options.tube.radius_mm;
+  std::mt19937_64 rng(SplitMix64(options.seed ^ 0xF01D5ull));
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  std::vector<FoldSpec> folds;
+  double s = l.first_s_mm;
+  const double band = l.half_width_mm + radius * std::tan(Deg2Rad(l.tilt_max_deg));
+  while (s + band <= options.tube.s_max_mm) {
+    FoldSpec f;
+    f.s_mm = s;
+    f.height_mm =
+        radius * (l.height_min_frac + (l.height_max_frac - l.height_min_frac) * unit(rng));
+    f.half_width_mm = l.half_width_mm;
+    f.tilt_deg = l.tilt_max_deg * unit(rng);
+    f.tilt_azimuth_deg = 360.0 * unit(rng);
+    f.asymmetry = l.asymmetry_max * unit(rng);
+    f.asymmetry_azimuth_deg = 360.0 * unit(rng);
+    folds.push_back(f);
+    s += l.spacing_mm + l.spacing_jitter_mm * (2.0 * unit(rng) - 1.0);
   }
-  std::sort(p.folds_.begin(), p.folds_.end(),
-            [](const FoldSpec& a, const FoldSpec& b) { return a.s_mm < b.s_mm; });
-  for (size_t i = 0; i + 1 < p.folds_.size(); ++i) {
-    const double gap = p.folds_[i + 1].s_mm - p.folds_[i].s_mm;
-    if (gap < BandHalf(p.folds_[i], radius) + BandHalf(p.folds_[i + 1], radius)) {
+  return folds;
+}
+
+// InvalidArgument when the zones of two neighbouring folds (sorted by s) overlap.
+absl::Status CheckFoldsApart(const std::vector<FoldSpec>& folds, double radius_mm) {
+  for (size_t i = 0; i + 1 < folds.size(); ++i) {
+    const double gap = folds[i + 1].s_mm - folds[i].s_mm;
+    if (gap < BandHalf(folds[i], radius_mm) + BandHalf(folds[i + 1], radius_mm)) {
       return absl::InvalidArgumentError(absl::StrCat(
-          "folds at s = ", p.folds_[i].s_mm, " and ", p.folds_[i + 1].s_mm,
+          "folds at s = ", folds[i].s_mm, " and ", folds[i + 1].s_mm,
           " mm overlap (each occupies half_width + radius * tan(tilt) on either side)"));
     }
   }
+  return absl::OkStatus();
+}
 
-  double max_height = 0.0, max_slope_s = 0.0, max_slope_phi = 0.0;
-  for (const FoldSpec& f : p.folds_) {
+// The folds' largest height (with asymmetry, mm) and the largest slopes they give the wall:
+// dr/ds, and the numerator of dr/dphi / rho (mm), for the marching's Lipschitz bounds.
+struct FoldSlopes {
+  double max_height_mm = 0.0;
+  double max_slope_s = 0.0;
+  double max_slope_phi_mm = 0.0;
+};
+
+FoldSlopes MaxFoldSlopes(const std::vector<FoldSpec>& folds, double radius_mm) {
+  FoldSlopes b;
+  for (const FoldSpec& f : folds) {
+    const double sweep = radius_mm * std::tan(Deg2Rad(f.tilt_deg));
+    const double h = f.height_mm * (1.0 + f.asymmetry);
+    b.max_height_mm = std::max(b.max_height_mm, h);
+    const double slope_s = kProfileMaxSlope * h / f.half_width_mm;
+    b.max_slope_s = std::max(b.max_slope_s, slope_s);
+    b.max_slope_phi_mm = std::max(b.max_slope_phi_mm, f.height_mm * f.asymmetry + slope_s * sweep);
+  }
+  return b;
+}
+
+}  // namespace
+
+void Phantom::BuildFoldTerms() {
+  const double radius = options_.tube.radius_mm;
+  for (const FoldSpec& f : folds_) {
     FoldTerm t;
     t.s_mm = f.s_mm;
     t.height_mm = f.height_mm;
@@ -424,20 +450,20 @@ absl::StatusOr<Phantom> Phantom::Create(const PhantomOptions& options) {
     t.tilt_sin = sweep * std::sin(Deg2Rad(f.tilt_azimuth_deg));
     t.asym_cos = f.asymmetry * std::cos(Deg2Rad(f.asymmetry_azimuth_deg));
     t.asym_sin = f.asymmetry * std::sin(Deg2Rad(f.asymmetry_azimuth_deg));
-    p.terms_.push_back(t);
-    p.max_band_half_mm_ = std::max(p.max_band_half_mm_, t.band_half_mm);
-    const double h = f.height_mm * (1.0 + f.asymmetry);
-    max_height = std::max(max_height, h);
-    const double slope_s = kProfileMaxSlope * h / f.half_width_mm;
-    max_slope_s = std::max(max_slope_s, slope_s);
-    max_slope_phi = std::max(max_slope_phi, f.height_mm * f.asymmetry + slope_s * sweep);
-    p.max_sweep_mm_ = std::max(p.max_sweep_mm_, sweep);
+    terms_.push_back(t);
+    max_band_half_mm_ = std::max(max_band_half_mm_, t.band_half_mm);
+    max_sweep_mm_ = std::max(max_sweep_mm_, sweep);
   }
+}
 
+absl::Status Phantom::SetLipschitzBounds() {
   // Lipschitz bounds of F near the wall (rho >= 0.8 of the free radius), with a 15 % margin.
+  const TubeOptions& tube = options_.tube;
+  const double radius = tube.radius_mm;
+  const FoldSlopes slopes = MaxFoldSlopes(folds_, radius);
   const double wall_lo = radius * (1.0 - tube.lobe_amplitude - tube.radius_variation);
   const double wall_hi = radius * (1.0 + tube.lobe_amplitude + tube.radius_variation);
-  const double free_radius = wall_lo - max_height;
+  const double free_radius = wall_lo - slopes.max_height_mm;
   if (free_radius < 0.2 * radius) {
     return absl::InvalidArgumentError("folds and lobes leave less than 0.2 * radius of lumen");
   }
@@ -446,18 +472,34 @@ absl::StatusOr<Phantom> Phantom::Create(const PhantomOptions& options) {
   const double rho_near = 0.8 * free_radius;
   const double lobe_phi = 3.0 * tube.lobe_amplitude * radius;
   const double var_s = kTwoPi * tube.radius_variation * radius / tube.radius_wavelength_mm;
-  p.lipschitz_wall_ =
+  lipschitz_wall_ =
       1.15 * std::sqrt(1.0 + std::pow(lobe_phi / rho_near, 2) + std::pow(kappa * var_s, 2));
-  p.lipschitz_fold_ =
-      1.15 * std::sqrt(1.0 + std::pow(kappa * (var_s + max_slope_s), 2) +
-                       std::pow((lobe_phi + max_slope_phi) / rho_near, 2));
-  p.band_kappa_ = 1.05 * kappa;
+  lipschitz_fold_ = 1.15 * std::sqrt(1.0 + std::pow(kappa * (var_s + slopes.max_slope_s), 2) +
+                                     std::pow((lobe_phi + slopes.max_slope_phi_mm) / rho_near, 2));
+  band_kappa_ = 1.05 * kappa;
+  return absl::OkStatus();
+}
+
+absl::StatusOr<Phantom> Phantom::Create(const PhantomOptions& options) {
+  HAUSTRA_RETURN_IF_ERROR(options.Validate());
+  Phantom p;
+  p.options_ = options;
+  const TubeOptions& tube = options.tube;
+  p.centreline_ = Centreline(tube.bend_radius_mm, tube.bend_azimuth_deg);
+  p.folds_ = options.folds.empty() ? RandomFoldLayout(options) : options.folds;
+  std::sort(p.folds_.begin(), p.folds_.end(),
+            [](const FoldSpec& a, const FoldSpec& b) { return a.s_mm < b.s_mm; });
+  HAUSTRA_RETURN_IF_ERROR(CheckFoldsApart(p.folds_, tube.radius_mm));
+  p.BuildFoldTerms();
+  HAUSTRA_RETURN_IF_ERROR(p.SetLipschitzBounds());
   p.lobe_cos3_ = tube.lobe_amplitude * std::cos(3.0 * Deg2Rad(tube.lobe_phase_deg));
   p.lobe_sin3_ = tube.lobe_amplitude * std::sin(3.0 * Deg2Rad(tube.lobe_phase_deg));
 
+  // Shading: the gray albedo that the BGR albedo encodes to, the texture's seed, the gamma table.
   const double inv_gamma = 1.0 / options.shading.gamma;
   double g = 0.0;
-  for (int c = 0; c < 3; ++c) g += kGrayWeights[c] * std::pow(options.shading.albedo_bgr[c], inv_gamma);
+  for (int c = 0; c < 3; ++c)
+    g += kGrayWeights[c] * std::pow(options.shading.albedo_bgr[c], inv_gamma);
   p.gray_albedo_ = std::pow(g, options.shading.gamma);
   p.texture_seed_ = SplitMix64(options.seed ^ 0x7E97u);
   p.gamma_table_ = MakeGammaTable(options.shading.gamma);
@@ -665,35 +707,103 @@ double Phantom::Texture(double s_mm, double arc_mm, double* vessel) const {
   return sum / norm;
 }
 
+double Phantom::ConeMarchStart(const CameraRays::Tile& tile, const Eigen::Vector3d& cam,
+                               const Eigen::Matrix3d& r_wc, int* evaluations) const {
+  // Advance along the tile's axis while the free ball around the axis point covers the cone.
+  double t0 = 0.0;
+  const Eigen::Vector3d axis = r_wc * tile.axis;
+  const double theta = tile.half_angle_rad;
+  for (int i = 0; i < 200; ++i) {
+    FieldSample f;
+    EvalWorld(cam + t0 * axis, false, &f);
+    ++*evaluations;
+    if (f.f >= 0.0 || !f.in_range) break;
+    const double delta = (FreeRadius(f) - t0 * theta) / (1.0 + theta);
+    if (delta < kConeMinAdvanceMm) break;
+    t0 += delta;
+  }
+  return t0;
+}
+
+// The light that one surface point receives and the surface there.
+struct Phantom::HitShading {
+  Eigen::Vector3d normal_world;  // unit, towards the lumen
+  double cos_incidence = 0.0;    // Lambert's cosine, >= 0
+  double specular = 0.0;         // Blinn-Phong highlight (white)
+  double scale = 0.0;            // vignette * C / (distance to the light)^2, 1 / mm^2 * mm^2
+  double texture_factor = 1.0;   // albedo factor of the texture, 1 + amplitude * texture
+  double vessel = 0.0;           // 0..1, 1 on a vessel's centre line
+};
+
+Phantom::HitShading Phantom::ShadeHit(const Eigen::Vector3d& p, const Eigen::Vector3d& dir,
+                                      const Eigen::Vector3d& dir_cam, const Eigen::Vector3d& light,
+                                      int* evaluations) const {
+  const ShadingOptions& sh = options_.shading;
+  HitShading hit;
+  FieldSample f;
+  EvalWorld(p, true, &f);
+  ++*evaluations;
+  hit.normal_world = -GradientWorld(p, f).normalized();
+  const Eigen::Vector3d& n = hit.normal_world;
+  Eigen::Vector3d to_light = light - p;
+  const double d_light = to_light.norm();
+  to_light /= d_light;
+  hit.cos_incidence = std::max(0.0, n.dot(to_light));
+  if (hit.cos_incidence > 0.0 && sh.specular > 0.0) {
+    const Eigen::Vector3d half = (to_light - dir).normalized();
+    const double cos_h = n.dot(half);
+    // Below cos_h = 1 - 14 / shininess the lobe is under 1e-6 of its peak.
+    if (cos_h > 1.0 - 14.0 / sh.shininess)
+      hit.specular = sh.specular * std::pow(cos_h, sh.shininess);
+  }
+  double vignette = 1.0;
+  if (sh.vignetting_power > 0.0)
+    vignette = std::pow(std::max(0.0, dir_cam.z()), sh.vignetting_power);
+  hit.scale = vignette * sh.c_mm2 / (d_light * d_light);
+  double tex = 0.0;
+  if (sh.texture) {
+    double phi = std::atan2(f.sin_phi, f.cos_phi);
+    if (phi < 0) phi += kTwoPi;
+    tex = Texture(f.tube.s_mm, phi * options_.tube.radius_mm, &hit.vessel);
+  }
+  hit.texture_factor = 1.0 + sh.texture_amplitude * tex;
+  return hit;
+}
+
+float Phantom::StoreRadiance(const HitShading& hit, int u, int v, cv::Mat* image_linear) const {
+  const ShadingOptions& sh = options_.shading;
+  if (!options_.color) {
+    const double albedo =
+        gray_albedo_ * hit.texture_factor * (1.0 - sh.vessel_contrast * hit.vessel * 0.7);
+    const double value = hit.scale * (albedo * hit.cos_incidence + hit.specular);
+    image_linear->ptr<float>(v)[u] = static_cast<float>(value);
+    return static_cast<float>(value);
+  }
+  // Vessels darken blue and green more than red.
+  constexpr double kVesselTint[3] = {1.0, 1.0, 0.35};
+  const double inv_gamma = 1.0 / sh.gamma;
+  cv::Vec3f& out_px = image_linear->ptr<cv::Vec3f>(v)[u];
+  double gray_encoded = 0.0;
+  for (int ch = 0; ch < 3; ++ch) {
+    const double albedo = sh.albedo_bgr[ch] * hit.texture_factor *
+                          (1.0 - sh.vessel_contrast * hit.vessel * kVesselTint[ch]);
+    const double value = hit.scale * (albedo * hit.cos_incidence + hit.specular);
+    out_px[ch] = static_cast<float>(value);
+    gray_encoded += kGrayWeights[ch] *
+                    (value <= 1.0 ? EncodeGamma(gamma_table_, value) : std::pow(value, inv_gamma));
+  }
+  return static_cast<float>(std::pow(gray_encoded, sh.gamma));
+}
+
 void Phantom::RenderTile(const CameraRays& rays, const CameraRays::Tile& tile,
                          const Eigen::Isometry3d& world_from_cam, RenderedFrame* out,
                          cv::Mat* image_linear, int64_t* evaluations) const {
   if (!tile.any_valid) return;
-  const ShadingOptions& sh = options_.shading;
-  const bool color = options_.color;
   const Eigen::Vector3d cam = world_from_cam.translation();
   const Eigen::Matrix3d r_wc = world_from_cam.linear();
-  const Eigen::Vector3d light = world_from_cam * sh.light_offset_mm;
+  const Eigen::Vector3d light = world_from_cam * options_.shading.light_offset_mm;
   int evals = 0;
-
-  // Cone march of the tile: advance while the free ball around the axis point covers the cone.
-  double t0 = 0.0;
-  {
-    const Eigen::Vector3d axis = r_wc * tile.axis;
-    const double theta = tile.half_angle_rad;
-    for (int i = 0; i < 200; ++i) {
-      FieldSample f;
-      EvalWorld(cam + t0 * axis, false, &f);
-      ++evals;
-      if (f.f >= 0.0 || !f.in_range) break;
-      const double delta = (FreeRadius(f) - t0 * theta) / (1.0 + theta);
-      if (delta < kConeMinAdvanceMm) break;
-      t0 += delta;
-    }
-  }
-
-  const double inv_gamma = 1.0 / sh.gamma;
-  const double radius = options_.tube.radius_mm;
+  const double t0 = ConeMarchStart(tile, cam, r_wc, &evals);
   for (int v = tile.rect.y; v < tile.rect.y + tile.rect.height; ++v) {
     const cv::Vec3f* ray_row = rays.rays_.ptr<cv::Vec3f>(v);
     float* depth_row = out->depth_mm.ptr<float>(v);
@@ -706,54 +816,10 @@ void Phantom::RenderTile(const CameraRays& rays, const CameraRays::Tile& tile,
       const Eigen::Vector3d dir = r_wc * dir_cam;
       const double t = March(cam, dir, t0, &evals);
       if (t < 0.0) continue;
-      const Eigen::Vector3d p = cam + t * dir;
-      FieldSample f;
-      EvalWorld(p, true, &f);
-      ++evals;
-      const Eigen::Vector3d n = -GradientWorld(p, f).normalized();  // towards the lumen
-      Eigen::Vector3d to_light = light - p;
-      const double d_light = to_light.norm();
-      to_light /= d_light;
-      const double cos_i = std::max(0.0, n.dot(to_light));
-      double spec = 0.0;
-      if (cos_i > 0.0 && sh.specular > 0.0) {
-        const Eigen::Vector3d half = (to_light - dir).normalized();
-        const double cos_h = n.dot(half);
-        // Below cos_h = 1 - 14 / shininess the lobe is under 1e-6 of its peak.
-        if (cos_h > 1.0 - 14.0 / sh.shininess) spec = sh.specular * std::pow(cos_h, sh.shininess);
-      }
-      double vignette = 1.0;
-      if (sh.vignetting_power > 0.0) vignette = std::pow(std::max(0.0, dir_cam.z()), sh.vignetting_power);
-      const double scale = vignette * sh.c_mm2 / (d_light * d_light);
-      double tex = 0.0, vessel = 0.0;
-      if (sh.texture) {
-        double phi = std::atan2(f.sin_phi, f.cos_phi);
-        if (phi < 0) phi += kTwoPi;
-        tex = Texture(f.tube.s_mm, phi * radius, &vessel);
-      }
-      const double tex_factor = 1.0 + sh.texture_amplitude * tex;
-      double gray_encoded = 0.0;
-      if (color) {
-        // Vessels darken blue and green more than red.
-        constexpr double kVesselTint[3] = {1.0, 1.0, 0.35};
-        cv::Vec3f& out_px = image_linear->ptr<cv::Vec3f>(v)[u];
-        for (int ch = 0; ch < 3; ++ch) {
-          const double albedo =
-              sh.albedo_bgr[ch] * tex_factor * (1.0 - sh.vessel_contrast * vessel * kVesselTint[ch]);
-          const double value = scale * (albedo * cos_i + spec);
-          out_px[ch] = static_cast<float>(value);
-          gray_encoded += kGrayWeights[ch] * (value <= 1.0 ? EncodeGamma(gamma_table_, value)
-                                                            : std::pow(value, inv_gamma));
-        }
-        linear_row[u] = static_cast<float>(std::pow(gray_encoded, sh.gamma));
-      } else {
-        const double albedo = gray_albedo_ * tex_factor * (1.0 - sh.vessel_contrast * vessel * 0.7);
-        const double value = scale * (albedo * cos_i + spec);
-        image_linear->ptr<float>(v)[u] = static_cast<float>(value);
-        linear_row[u] = static_cast<float>(value);
-      }
+      const HitShading hit = ShadeHit(cam + t * dir, dir, dir_cam, light, &evals);
+      linear_row[u] = StoreRadiance(hit, u, v, image_linear);
       depth_row[u] = static_cast<float>(t);
-      const Eigen::Vector3d n_cam = r_wc.transpose() * n;
+      const Eigen::Vector3d n_cam = r_wc.transpose() * hit.normal_world;
       normal_row[u] = cv::Vec3f(n_cam.x(), n_cam.y(), n_cam.z());
     }
   }

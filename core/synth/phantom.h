@@ -225,13 +225,19 @@ class Phantom {
 
  private:
   struct FieldSample;
+  struct HitShading;
   struct FoldTerm {  // FoldSpec in the form the field evaluates
     double s_mm, height_mm, inv_half_width, half_width_mm, band_half_mm;
-    double tilt_cos, tilt_sin;    // R tan(tilt) (cos az, sin az)
-    double asym_cos, asym_sin;    // asymmetry (cos az, sin az)
+    double tilt_cos, tilt_sin;  // R tan(tilt) (cos az, sin az)
+    double asym_cos, asym_sin;  // asymmetry (cos az, sin az)
   };
 
   Phantom() = default;
+  // Create's steps: the field's fold terms (terms_, max_band_half_mm_, max_sweep_mm_), and the
+  // Lipschitz bounds of F that the marching steps by (InvalidArgument when the folds and lobes
+  // leave too little lumen).
+  void BuildFoldTerms();
+  absl::Status SetLipschitzBounds();
   // Field at tube coordinates; fills dr/ds, dr/dphi when derivatives is true and the distance
   // in s to the nearest fold band (0 inside one).
   void EvalTube(const TubeCoords& c, bool derivatives, FieldSample* out) const;
@@ -246,6 +252,18 @@ class Phantom {
   void RenderTile(const CameraRays& rays, const CameraRays::Tile& tile,
                   const Eigen::Isometry3d& world_from_cam, RenderedFrame* out,
                   cv::Mat* image_linear, int64_t* evaluations) const;
+  // RenderTile's steps. The distance (mm) from the camera along the tile's axis up to which the
+  // whole cone of its rays is inside the lumen: every ray's march starts there.
+  double ConeMarchStart(const CameraRays::Tile& tile, const Eigen::Vector3d& cam,
+                        const Eigen::Matrix3d& r_wc, int* evaluations) const;
+  // The shading of the wall point p hit along the world ray dir (dir_cam in the camera), lit
+  // from light (world, mm).
+  HitShading ShadeHit(const Eigen::Vector3d& p, const Eigen::Vector3d& dir,
+                      const Eigen::Vector3d& dir_cam, const Eigen::Vector3d& light,
+                      int* evaluations) const;
+  // Writes the hit's linear radiance into *image_linear at (u, v) (each channel in colour) and
+  // returns the pixel's linear gray (colour: its gamma-encoded channels' gray, linearised).
+  float StoreRadiance(const HitShading& hit, int u, int v, cv::Mat* image_linear) const;
 
   PhantomOptions options_;
   Centreline centreline_;
