@@ -272,6 +272,9 @@ struct PhantomCase {
   cv::Size size;
   bool jpeg = false;
 };
+void PrintTo(const PhantomCase& c, std::ostream* os) {
+  *os << c.size.width << "x" << c.size.height << (c.jpeg ? " jpeg" : "");
+}
 class PhantomFrames : public ::testing::TestWithParam<PhantomCase> {};
 
 TEST_P(PhantomFrames, LumenOnTheFarAxisAndFoldRingsMatched) {

@@ -9,6 +9,7 @@
 #include <algorithm>
 #include <cstdlib>
 #include <filesystem>
+#include <ostream>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <string>
@@ -26,6 +27,9 @@ struct RealSet {
   std::string mask;               // valid mask file relative to the data folder; "" = all valid
   int max_frames = 6;             // at most this many frames, spread over the sequence
 };
+
+// gtest prints a parameter with this (else as raw bytes, pointers included, in the test names).
+inline void PrintTo(const RealSet& set, std::ostream* os) { *os << set.name; }
 
 // The sets the image stages run on.
 inline std::vector<RealSet> SharedSets() {
