@@ -45,7 +45,7 @@
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
-#include "core/pipeline/reconstructor.h"
+#include "core/pipeline/types.h"
 
 namespace haustra {
 

@@ -1,6 +1,9 @@
 # One test binary per stage or pipeline, named after it.
-haustra_add_test(NAME image_stages_test SOURCES image_stages_test.cc LIBS haustra::pipeline haustra::synth)
-haustra_add_test(NAME pipeline_test SOURCES pipeline_test.cc LIBS haustra::pipeline haustra::synth haustra::eval)
+haustra_add_test(NAME lumen_test SOURCES lumen_test.cc LIBS haustra::pipeline)
+haustra_add_test(NAME contours_test SOURCES contours_test.cc LIBS haustra::pipeline haustra::synth)
+haustra_add_test(NAME depth_test SOURCES depth_test.cc LIBS haustra::pipeline)
+haustra_add_test(NAME flow_test SOURCES flow_test.cc LIBS haustra::pipeline)
+haustra_add_test(NAME registry_test SOURCES registry_test.cc LIBS haustra::pipeline)
 haustra_add_test(NAME registration_test SOURCES registration_test.cc LIBS haustra::pipeline)
 haustra_add_test(NAME epipolar_test SOURCES epipolar_test.cc LIBS haustra::pipeline)
 haustra_add_test(NAME tracks_test SOURCES tracks_test.cc LIBS haustra::pipeline)

@@ -10,25 +10,15 @@
 
 #include "core/common/geometry.h"
 #include "core/pipeline/registration.h"
+#include "tests/pipeline/shapes.h"
 
 namespace haustra {
 namespace {
 
 constexpr double kPi = 3.14159265358979323846;
 
-std::vector<Eigen::Vector2d> Circle(const Eigen::Vector2d& c, double r, double spacing_px = 2.0) {
-  std::vector<Eigen::Vector2d> pts;
-  const int n = std::max(8, static_cast<int>(2 * kPi * r / spacing_px));
-  for (int i = 0; i < n; ++i) {
-    const double a = 2 * kPi * i / n;
-    pts.emplace_back(c.x() + r * std::cos(a), c.y() + r * std::sin(a));
-  }
-  return pts;
-}
-
-cv::Mat ConstantFlow(cv::Size size, double dx, double dy) {
-  return cv::Mat(size, CV_32FC2, cv::Scalar(dx, dy));
-}
+using shapes::Circle;
+using shapes::ConstantFlow;
 
 Points3d Ring(const Eigen::Vector3d& centre, double radius, int n, double wobble = 0.0) {
   Points3d pts;
