@@ -31,3 +31,10 @@ if(_haustra_runtime_binaries)
            COMMAND ${HAUSTRA_SYSTEM_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/check_runtime_libs.py
                    ${PROJECT_SOURCE_DIR}/deploy/install.sh ${_haustra_runtime_binaries})
 endif()
+
+# The check above on a made-up machine (stand-in ldd / dpkg / update-alternatives): a library
+# that several packages provide (liblapack.so.3 from libatlas3-base through alternatives) is
+# satisfied by any provider the runtime list brings; a package outside it still fails.
+add_test(NAME deploy_runtime_libraries_providers
+         COMMAND ${HAUSTRA_SYSTEM_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/runtime_libs_test.py
+                 ${CMAKE_CURRENT_SOURCE_DIR}/check_runtime_libs.py)

@@ -7,9 +7,20 @@ must be in the dependency closure (Depends + Pre-Depends, read with dpkg-query) 
 runtime package list parsed from install.sh, or be Essential / Priority required (present in
 every debian:12-slim). Also checks that every package install.sh names exists in Debian.
 
+A library that several packages can provide (BLAS / LAPACK: liblapack3, libatlas3-base,
+libopenblas0-*) is satisfied by any of them, so this machine's provider need not be the one the
+runtime list brings. It passes when either
+  - its path resolves through an alternatives link (/etc/alternatives/NAME, managed by
+    `update-alternatives`) and one of that group's alternatives exists here and belongs to a
+    package of the closure, or
+  - its owner Provides the library's soname (e.g. `liblapack.so.3`) and a dependency of the
+    closure names that soname (`liblapack3 | liblapack.so.3`): whichever package apt picks
+    for it in the runtime image ships the library.
+
 Usage: check_runtime_libs.py INSTALL_SH BINARY...
 """
 
+import functools
 import os
 import re
 import subprocess
@@ -28,7 +39,7 @@ def packages_from_install_sh(path, array):
 class Dpkg:
     """Every installed package's fields, read with one dpkg-query call."""
 
-    FIELDS = ("Package", "Status", "Essential", "Priority", "Depends", "Pre-Depends")
+    FIELDS = ("Package", "Status", "Essential", "Priority", "Depends", "Pre-Depends", "Provides")
 
     def __init__(self):
         fmt = "\t".join("${%s}" % f for f in self.FIELDS) + "\n"
@@ -49,24 +60,41 @@ class Dpkg:
         return subprocess.run(["apt-cache", "show", package], capture_output=True).returncode == 0
 
     def closure(self, roots):
-        seen, todo = set(), [p for p in roots if self.installed(p)]
+        """(installed packages reached from roots, every name their dependencies list).
+
+        The names include the alternatives not installed here and virtual packages (sonames
+        such as liblapack.so.3), which any of their providers satisfies."""
+        seen, depended, todo = set(), set(roots), [p for p in roots if self.installed(p)]
         while todo:
             package = todo.pop()
             if package in seen:
                 continue
             seen.add(package)
-            fields = self.packages[package]
-            depends = ",".join(filter(None, [fields.get("Depends"), fields.get("Pre-Depends")]))
-            for clause in depends.split(","):
-                for alternative in clause.split("|"):
-                    name = alternative.strip().split(" ")[0].split(":")[0]
-                    if name and self.installed(name):
-                        todo.append(name)
-        return seen
+            for name in self.depended_names(package):
+                depended.add(name)
+                if self.installed(name):
+                    todo.append(name)
+        return seen, depended
+
+    def depended_names(self, package):
+        """Package names in Depends + Pre-Depends, every alternative of every clause."""
+        fields = self.packages[package]
+        depends = ",".join(filter(None, [fields.get("Depends"), fields.get("Pre-Depends")]))
+        return [n for n in (package_name(a) for a in re.split(r"[,|]", depends)) if n]
+
+    def provides(self, package):
+        """The virtual package names `package` Provides."""
+        provides = self.packages.get(package, {}).get("Provides", "")
+        return {n for n in (package_name(p) for p in provides.split(",")) if n}
 
     def base_image_package(self, package):
         fields = self.packages.get(package, {})
         return fields.get("Essential") == "yes" or fields.get("Priority") == "required"
+
+
+def package_name(relation):
+    """'liblapack3 (>= 3.9) ' -> 'liblapack3'; 'python3:any' -> 'python3'."""
+    return relation.strip().split(" ")[0].split(":")[0]
 
 
 def owners(libraries):
@@ -97,6 +125,52 @@ def linked_libraries(binary):
     return libraries
 
 
+@functools.lru_cache(maxsize=None)
+def alternatives_selections():
+    """Alternatives group name -> the file it selects (`update-alternatives --get-selections`)."""
+    result = subprocess.run(["update-alternatives", "--get-selections"], capture_output=True,
+                            text=True)
+    return {fields[0]: fields[2] for fields in map(str.split, result.stdout.splitlines())
+            if len(fields) == 3}
+
+
+def alternatives_group(library):
+    """The alternatives group whose link `library`'s symlinks pass through, or None. A link is
+    a group's when it is named after the group and resolves to the file the group selects."""
+    path = os.path.abspath(library)
+    for _ in range(40):  # symlink hops; more is a loop
+        if not os.path.islink(path):
+            return None
+        path = os.path.normpath(os.path.join(os.path.dirname(path), os.readlink(path)))
+        selected = alternatives_selections().get(os.path.basename(path))
+        if selected and os.path.realpath(path) == os.path.realpath(selected):
+            return os.path.basename(path)
+    return None
+
+
+def alternatives(group):
+    """The files registered as alternatives of `group` (`update-alternatives --query`)."""
+    result = subprocess.run(["update-alternatives", "--query", group], capture_output=True,
+                            text=True)
+    return [line.partition(":")[2].strip() for line in result.stdout.splitlines()
+            if line.startswith("Alternative:")]
+
+
+def runtime_provider(dpkg, library, package, closure, depended):
+    """How the runtime packages provide `library` although its owner here, `package`, is not
+    among them (a sentence), or None when they do not. closure, depended: Dpkg.closure's."""
+    group = alternatives_group(library)
+    if group:
+        candidates = [path for path in alternatives(group) if os.path.exists(path)]
+        for path, owner in sorted(owners(candidates).items()):
+            if owner in closure:
+                return "alternative %s of %s belongs to %s" % (path, group, owner)
+    soname = os.path.basename(library)
+    if soname in depended and soname in dpkg.provides(package):
+        return "%s Provides %s, which the runtime packages depend on" % (package, soname)
+    return None
+
+
 def main():
     if len(sys.argv) < 3:
         sys.exit(__doc__)
@@ -111,7 +185,7 @@ def main():
     for package in runtime:
         if package.endswith("-dev"):
             failures.append("runtime list holds a -dev package: " + package)
-    provided = dpkg.closure(runtime)
+    provided, depended = dpkg.closure(runtime)
     for binary in binaries:
         if not os.path.isfile(binary):
             failures.append("%s does not exist: build it first (deploy/build.sh builds all)" % binary)
@@ -126,7 +200,12 @@ def main():
                     failures.append("%s links a library from the build tree: %s" % (binary, library))
                 continue  # e.g. a library outside any package
             checked += 1
-            if package not in provided and not dpkg.base_image_package(package):
+            if package in provided or dpkg.base_image_package(package):
+                continue
+            how = runtime_provider(dpkg, library, package, provided, depended)
+            if how:
+                print("%s: %s is %s's here; %s" % (binary, library, package, how))
+            else:
                 failures.append("%s needs %s (%s), not installed by install.sh --runtime"
                                 % (os.path.basename(binary), package, library))
         print("%s: %d of %d libraries checked against their packages"
