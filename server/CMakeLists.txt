@@ -20,6 +20,7 @@ add_library(haustra_server_lib
   worker_pool.cc worker_pool.h
   session.cc session.h
   session_registry.cc session_registry.h
+  stream_reactor.cc stream_reactor.h
   service.cc service.h
   server.cc server.h
 )

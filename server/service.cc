@@ -7,7 +7,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
 #include "proto/convert/convert.h"
-#include "server/image_header.h"
+#include "server/stream_reactor.h"
 
 namespace haustra::server {
 namespace {
@@ -31,11 +31,6 @@ absl::StatusOr<std::string> RequiredSessionId(const grpc::ServerContextBase& con
   return *id;
 }
 
-absl::Status Unavailable() {
-  return absl::UnavailableError(
-      "the server is shutting down and takes no new sessions or streams; reconnect");
-}
-
 // A unary call answered at once: fn's status, converted to gRPC's, finishes the call.
 template <typename Fn>
 grpc::ServerUnaryReactor* FinishUnary(grpc::CallbackServerContext* context, Fn&& fn) {
@@ -46,287 +41,10 @@ grpc::ServerUnaryReactor* FinishUnary(grpc::CallbackServerContext* context, Fn&&
 
 }  // namespace
 
-// ---------------------------------------------------------------------------------------------
-// Stream: one reactor per call, kept alive by self_ until OnDone (the session and the workers
-// hold weak references, so a late notification never touches a freed reactor).
-
-class StreamReactor final : public grpc::ServerBidiReactor<v1::StreamRequest, v1::StreamResponse>,
-                            public StreamSink,
-                            public std::enable_shared_from_this<StreamReactor> {
- public:
-  StreamReactor(ReconstructionService* service, grpc::CallbackServerContext* context)
-      : service_(service), context_(context) {}
-
-  void Start() {
-    self_ = shared_from_this();
-    service_->AddLive(this, self_);
-    absl::StatusOr<std::string> identity = service_->deps_.identify(*context_);
-    bool start_read = false;
-    {
-      std::lock_guard<std::mutex> lock(mu_);
-      if (!identity.ok()) {
-        finish_status_ = identity.status();
-      } else if (service_->draining_) {
-        finish_status_ = Unavailable();
-      } else {
-        identity_ = *identity;
-        reading_ = start_read = true;
-      }
-    }
-    if (start_read) {
-      StartRead(&request_);
-    } else {
-      Pump();
-    }
-  }
-
-  void OnReadDone(bool ok) override {
-    if (!ok) {
-      std::lock_guard<std::mutex> lock(mu_);
-      reading_ = false;
-      reads_done_ = true;
-      if (context_->IsCancelled()) cancelled_ = true;
-      if (!session_ && !finish_status_) {
-        finish_status_ = absl::InvalidArgumentError(
-            "the stream ended before its first request: send `open` or `resume` first");
-      }
-    } else {
-      absl::Status status = HandleRequest();
-      std::lock_guard<std::mutex> lock(mu_);
-      reading_ = false;
-      if (!status.ok() && !finish_status_) finish_status_ = status;
-    }
-    Pump();
-  }
-
-  void OnWriteDone(bool ok) override {
-    {
-      std::lock_guard<std::mutex> lock(mu_);
-      write_in_flight_ = false;
-      if (current_is_update_) {
-        if (ok) {
-          session_->Delivered(std::move(current_));
-        } else {
-          session_->ReturnUpdate(std::move(current_));
-        }
-      }
-      if (!ok) cancelled_ = true;
-    }
-    Pump();
-  }
-
-  void OnCancel() override {
-    {
-      std::lock_guard<std::mutex> lock(mu_);
-      cancelled_ = true;
-    }
-    Pump();
-  }
-
-  void OnDone() override {
-    std::shared_ptr<Session> session;
-    grpc::Status status;
-    {
-      std::lock_guard<std::mutex> lock(mu_);
-      session = session_;
-      status = final_status_;
-    }
-    if (session) {
-      session->Detach(this, service_->deps_.clock());
-      service_->deps_.logger->info(
-          "event=stream_done session={} identity={} code={} next_frame_index={}", session->id(),
-          identity_, static_cast<int>(status.error_code()), session->next_frame_index());
-    } else {
-      service_->deps_.logger->info("event=stream_done session=none identity={} code={} error=\"{}\"",
-                                   identity_, static_cast<int>(status.error_code()),
-                                   status.error_message());
-    }
-    service_->RemoveLive(this);
-    if (session && service_->deps_.on_stream_done) service_->deps_.on_stream_done(session->id());
-    std::shared_ptr<StreamReactor> self = std::move(self_);  // may free this on return
-  }
-
-  // StreamSink (from workers and other RPCs, no session lock held).
-  void OnUpdateReady() override { Pump(); }
-  void OnSessionClosed(const absl::Status& status) override {
-    {
-      std::lock_guard<std::mutex> lock(mu_);
-      if (!finish_status_) finish_status_ = status;
-    }
-    Pump();
-  }
-
-  void Drain() {
-    {
-      std::lock_guard<std::mutex> lock(mu_);
-      draining_ = true;
-    }
-    Pump();
-  }
-
- private:
-  // Handles request_ (the read just completed). Returns the error that ends the stream.
-  absl::Status HandleRequest() {
-    std::shared_ptr<Session> session;
-    bool draining;
-    {
-      std::lock_guard<std::mutex> lock(mu_);
-      session = session_;
-      draining = draining_;
-    }
-    if (!session) return HandleFirst();
-    switch (request_.kind_case()) {
-      case v1::StreamRequest::kFrame: break;
-      case v1::StreamRequest::kOpen:
-      case v1::StreamRequest::kResume:
-        return absl::InvalidArgumentError(
-            "`open` / `resume` may only be the first request of a stream; later requests carry "
-            "frames");
-      default:
-        return absl::InvalidArgumentError("a request with no frame set");
-    }
-    if (draining) return absl::OkStatus();  // not accepted: next_frame_index tells the client
-    const v1::Frame& frame = request_.frame();
-    absl::StatusOr<ImageHeader> header = ReadImageHeader(frame.image());
-    const Limits& limits = service_->limits_;
-    if (header.ok() && (header->width_px > limits.max_image_width_px ||
-                        header->height_px > limits.max_image_height_px)) {
-      return absl::ResourceExhaustedError(absl::StrCat(
-          "frame ", frame.index(), ": image of ", header->width_px, " x ", header->height_px,
-          " px exceeds this server's limit of ", limits.max_image_width_px, " x ",
-          limits.max_image_height_px, " px (see GetServerInfo)"));
-    }
-    return session->AcceptFrame(std::move(*request_.mutable_frame()));
-  }
-
-  absl::Status HandleFirst() {
-    std::shared_ptr<Session> session;
-    bool resumed = false;
-    if (request_.kind_case() == v1::StreamRequest::kOpen) {
-      absl::StatusOr<std::shared_ptr<Session>> opened =
-          service_->OpenSession(*context_, identity_, request_.open().config());
-      if (!opened.ok()) return opened.status();
-      session = *std::move(opened);
-    } else if (request_.kind_case() == v1::StreamRequest::kResume) {
-      if (service_->draining_) return Unavailable();
-      absl::StatusOr<std::shared_ptr<Session>> found = service_->FindSession(*context_, identity_);
-      if (!found.ok()) return found.status();
-      session = *std::move(found);
-      resumed = true;
-      if (request_.resume().has_last_received_index()) {
-        // Only while no other stream is attached (checked again by Attach below).
-        if (absl::Status s = session->Attach(weak_from_this(), this); !s.ok()) return s;
-        session->Resend(request_.resume().last_received_index());
-      }
-    } else {
-      return absl::InvalidArgumentError(
-          "the first request of a stream must be `open` (a new session) or `resume` (session "
-          "id in metadata \"haustra-session-id\")");
-    }
-    const bool attached = resumed && request_.resume().has_last_received_index();
-    if (!attached) {
-      if (absl::Status s = session->Attach(weak_from_this(), this); !s.ok()) {
-        if (!resumed) service_->registry_.Remove(session->id(), identity_).IgnoreError();
-        return s;
-      }
-    }
-    v1::StreamResponse opened;
-    v1::SessionOpened* o = opened.mutable_opened();
-    o->set_session_id(session->id());
-    o->set_next_frame_index(session->next_frame_index());
-    o->set_resumed(resumed);
-    *o->mutable_session() = session->Info(service_->deps_.clock());
-    context_->AddInitialMetadata(kSessionIdMetadataKey, session->id());
-    service_->deps_.logger->info("event={} session={} identity={} next_frame_index={}",
-                                 resumed ? "stream_resumed" : "stream_opened", session->id(),
-                                 identity_, o->next_frame_index());
-    std::lock_guard<std::mutex> lock(mu_);
-    session_ = std::move(session);
-    pending_opened_ = std::move(opened);
-    return absl::OkStatus();
-  }
-
-  // Decides and starts the next operations. Never called with mu_ held; never blocks.
-  void Pump() {
-    bool do_write = false, do_read = false;
-    std::optional<grpc::Status> do_finish;
-    std::shared_ptr<Session> detach;
-    {
-      std::lock_guard<std::mutex> lock(mu_);
-      if (finished_) return;
-      const bool stopping = finish_status_.has_value() || cancelled_;
-      if (!write_in_flight_ && !stopping) {
-        if (pending_opened_) {
-          current_ = std::move(*pending_opened_);
-          pending_opened_.reset();
-          current_is_update_ = false;
-          write_in_flight_ = do_write = true;
-        } else if (session_) {
-          if (std::optional<v1::StreamResponse> update = session_->TakeUpdate()) {
-            current_ = std::move(*update);
-            current_is_update_ = true;
-            write_in_flight_ = do_write = true;
-          }
-        }
-      }
-      if (session_ && !reading_ && !reads_done_ && !stopping && !draining_ &&
-          session_->undelivered() < service_->limits_.max_frames_in_flight) {
-        reading_ = do_read = true;
-      }
-      if (!write_in_flight_) {
-        if (finish_status_) {
-          do_finish = ToGrpcStatus(*finish_status_);
-        } else if (cancelled_) {
-          do_finish = grpc::Status(grpc::StatusCode::CANCELLED, "the client cancelled the stream");
-        } else if (!session_ && draining_) {
-          do_finish = ToGrpcStatus(Unavailable());
-        } else if (session_ && !pending_opened_ && (reads_done_ || draining_) &&
-                   session_->undelivered() == 0) {
-          do_finish = reads_done_ ? grpc::Status::OK
-                                  : ToGrpcStatus(absl::UnavailableError(absl::StrCat(
-                                        "the server is shutting down; every accepted frame was "
-                                        "processed and its update sent (next_frame_index ",
-                                        session_->next_frame_index(), ")")));
-        }
-        if (do_finish) {
-          finished_ = true;
-          final_status_ = *do_finish;
-          do_read = false;
-          detach = session_;
-        }
-      }
-    }
-    if (do_write) StartWrite(&current_);
-    if (do_read) StartRead(&request_);
-    if (do_finish) {
-      // The session is free for a resume before the client can learn that this stream ended
-      // (OnDone, which detaches too, may run after the client already has the status).
-      if (detach) detach->Detach(this, service_->deps_.clock());
-      Finish(*do_finish);
-    }
-  }
-
-  ReconstructionService* const service_;
-  grpc::CallbackServerContext* const context_;
-  std::shared_ptr<StreamReactor> self_;
-  std::string identity_;  // set in Start, read-only after
-
-  v1::StreamRequest request_;  // owned by the one outstanding read
-
-  std::mutex mu_;
-  std::shared_ptr<Session> session_ ABSL_GUARDED_BY(mu_);
-  std::optional<v1::StreamResponse> pending_opened_ ABSL_GUARDED_BY(mu_);
-  v1::StreamResponse current_ ABSL_GUARDED_BY(mu_);  // the one write in flight
-  bool current_is_update_ ABSL_GUARDED_BY(mu_) = false;
-  bool write_in_flight_ ABSL_GUARDED_BY(mu_) = false;
-  bool reading_ ABSL_GUARDED_BY(mu_) = false;
-  bool reads_done_ ABSL_GUARDED_BY(mu_) = false;
-  bool cancelled_ ABSL_GUARDED_BY(mu_) = false;
-  bool draining_ ABSL_GUARDED_BY(mu_) = false;
-  bool finished_ ABSL_GUARDED_BY(mu_) = false;
-  std::optional<absl::Status> finish_status_ ABSL_GUARDED_BY(mu_);
-  grpc::Status final_status_ ABSL_GUARDED_BY(mu_);
-};
+absl::Status DrainingStatus() {
+  return absl::UnavailableError(
+      "the server is shutting down and takes no new sessions or streams; reconnect");
+}
 
 // ---------------------------------------------------------------------------------------------
 // GetModel: the model is taken on the session's queue (after the frames accepted so far), then
@@ -442,7 +160,7 @@ bool ReconstructionService::WaitForStreams(absl::Time deadline) {
 absl::StatusOr<std::shared_ptr<Session>> ReconstructionService::OpenSession(
     const grpc::ServerContextBase& context, const std::string& identity,
     const v1::SessionConfig& config) {
-  if (draining_) return Unavailable();
+  if (draining_) return DrainingStatus();
   if (absl::Status s = registry_.CheckCapacity(); !s.ok()) return s;
   std::string id;
   if (std::optional<std::string> chosen = MetadataSessionId(context)) {

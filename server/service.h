@@ -58,7 +58,10 @@ inline grpc::Status ToGrpcStatus(const absl::Status& status) {
                       std::string(status.message()));
 }
 
-class StreamReactor;
+// The status of a session or stream refused because the server drains (UNAVAILABLE).
+absl::Status DrainingStatus();
+
+class StreamReactor;  // server/stream_reactor.h
 
 class ReconstructionService final : public v1::Reconstruction::CallbackService {
  public:
@@ -97,7 +100,7 @@ class ReconstructionService final : public v1::Reconstruction::CallbackService {
   int session_count() const { return registry_.size(); }
 
  private:
-  friend class StreamReactor;
+  friend class StreamReactor;  // the Stream call's reactor: sessions, limits, live streams
 
   // Opens a new session for `identity` (id from metadata or random).
   absl::StatusOr<std::shared_ptr<Session>> OpenSession(const grpc::ServerContextBase& context,
