@@ -1,5 +1,5 @@
 // The server's whole configuration in one struct: defaults here, values from flags and
-// HAUSTRA_* environment variables (server/flags.cc), checked once at start by Validate().
+// HAUSTRA_* environment variables (server/main.cc), checked once at start by Validate().
 #pragma once
 
 #include <cstdint>

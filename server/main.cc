@@ -10,6 +10,7 @@
 #include <iostream>
 #include <memory>
 #include <string>
+#include <string_view>
 
 #include <CLI/CLI.hpp>
 #include <opencv2/core/utility.hpp>
@@ -23,18 +24,17 @@
 
 namespace {
 
-std::string BoundAddress(const std::string& listen, int port) {
-  const size_t colon = listen.rfind(':');
-  return listen.substr(0, colon) + ":" + std::to_string(port);
-}
+using haustra::server::Authenticator;
+using haustra::server::HaustraServer;
+using haustra::server::ServerConfig;
+using haustra::server::TokenReloader;
 
-}  // namespace
+// Exit codes besides 0 (a clean shutdown after SIGTERM / SIGINT).
+constexpr int kExitStartFailed = 1;  // the server or the token reloader could not start
+constexpr int kExitBadConfig = 2;    // a flag, variable or file of the configuration is wrong
 
-int main(int argc, char** argv) {
-  using haustra::server::ServerConfig;
-  ServerConfig config;
-  haustra::server::Limits& limits = config.limits;
-  CLI::App app{"haustra-server: streaming reconstruction of haustral folds from capsule video"};
+// Where the server listens and with what protection.
+void AddTransportFlags(CLI::App& app, ServerConfig& config) {
   app.add_option("--listen", config.listen_address, "HOST:PORT to listen on (port 0: any free)")
       ->envname("HAUSTRA_LISTEN")
       ->capture_default_str();
@@ -51,6 +51,10 @@ int main(int argc, char** argv) {
   app.add_flag("--allow-insecure-remote", config.security.allow_insecure_remote,
                "allow plain text on a non-loopback address")
       ->envname("HAUSTRA_ALLOW_INSECURE_REMOTE");
+}
+
+// What one client may ask of the server (server/config.h, Limits).
+void AddLimitFlags(CLI::App& app, haustra::server::Limits& limits) {
   app.add_option("--max-message-bytes", limits.max_message_bytes, "largest request message")
       ->envname("HAUSTRA_MAX_MESSAGE_BYTES")
       ->capture_default_str();
@@ -77,6 +81,10 @@ int main(int argc, char** argv) {
                  "updates a session keeps after writing them, re-sent on resume")
       ->envname("HAUSTRA_RESUME_WINDOW")
       ->capture_default_str();
+}
+
+// Threads, memory, shutdown and logging of the process.
+void AddProcessFlags(CLI::App& app, ServerConfig& config) {
   app.add_option("--workers", config.worker_threads, "pipeline worker threads (0: one per core)")
       ->envname("HAUSTRA_WORKERS")
       ->capture_default_str();
@@ -97,68 +105,70 @@ int main(int argc, char** argv) {
   app.add_option("--log-level", config.log_level, "trace debug info warn error critical off")
       ->envname("HAUSTRA_LOG_LEVEL")
       ->capture_default_str();
-  CLI11_PARSE(app, argc, argv);
+}
 
+// Logs `status` as event=`event` and returns `exit_code`, for main to return.
+int LogFailure(spdlog::logger& logger, std::string_view event, const absl::Status& status,
+               int exit_code) {
+  logger.error("event={} error=\"{}\"", event, std::string(status.message()));
+  return exit_code;
+}
+
+// Structured lines on stderr, UTC timestamps with milliseconds.
+std::shared_ptr<spdlog::logger> MakeLogger() {
   auto logger = std::make_shared<spdlog::logger>(
       "haustra-server", std::make_shared<spdlog::sinks::stderr_color_sink_mt>());
   logger->set_pattern("%Y-%m-%dT%H:%M:%S.%eZ level=%l %v", spdlog::pattern_time_type::utc);
-  if (absl::Status s = config.Validate(); !s.ok()) {
-    logger->error("event=bad_config error=\"{}\"", std::string(s.message()));
-    return 2;
-  }
-  logger->set_level(spdlog::level::from_str(config.log_level));
-  // Process-wide, so here rather than in HaustraServer (several may live in one test process).
+  return logger;
+}
+
+// The process-wide settings of a validated config: OpenCV's thread count and glibc's trim and
+// mmap thresholds. Here rather than in HaustraServer (several may live in one test process).
+void ApplyProcessSettings(const ServerConfig& config) {
   if (config.opencv_threads > 0) cv::setNumThreads(config.opencv_threads);
   if (config.malloc_retain_mib > 0) {
     const int bytes = config.malloc_retain_mib * 1024 * 1024;
     mallopt(M_MMAP_THRESHOLD, std::min(bytes, 32 * 1024 * 1024));  // glibc's upper bound
     mallopt(M_TRIM_THRESHOLD, bytes);
   }
-  logger->flush_on(spdlog::level::info);
+}
 
-  // Before any thread exists: SIGTERM / SIGINT are taken by sigwait below, SIGHUP by the
-  // token reloader; every later thread inherits the blocked mask.
+// Blocks SIGTERM and SIGINT in the calling thread, for WaitForStopSignal to take them. Call
+// before any thread exists: every later thread inherits the blocked mask.
+sigset_t BlockStopSignals() {
   sigset_t stop_signals;
   sigemptyset(&stop_signals);
   sigaddset(&stop_signals, SIGTERM);
   sigaddset(&stop_signals, SIGINT);
   pthread_sigmask(SIG_BLOCK, &stop_signals, nullptr);
+  return stop_signals;
+}
 
-  absl::StatusOr<std::unique_ptr<haustra::server::Authenticator>> authenticator =
-      haustra::server::Authenticator::Create(config.security);
-  if (!authenticator.ok()) {
-    logger->error("event=bad_config error=\"{}\"", std::string(authenticator.status().message()));
-    return 2;
+// With a tokens file: a thread that re-reads it on SIGHUP and logs the outcome. Without one
+// there is nothing to re-read: SIGHUP is ignored (it must not kill the server) and the result
+// is null.
+absl::StatusOr<std::unique_ptr<TokenReloader>> StartTokenReloader(
+    const haustra::server::SecurityConfig& security, Authenticator* authenticator,
+    std::shared_ptr<spdlog::logger> logger) {
+  if (security.tokens_file.empty()) {
+    std::signal(SIGHUP, SIG_IGN);
+    return nullptr;
   }
-  std::unique_ptr<haustra::server::TokenReloader> reloader;
-  // Without a tokens file there is nothing to re-read: SIGHUP must not kill the server.
-  if (config.security.tokens_file.empty()) std::signal(SIGHUP, SIG_IGN);
-  if (!config.security.tokens_file.empty()) {
-    absl::StatusOr<std::unique_ptr<haustra::server::TokenReloader>> started =
-        haustra::server::TokenReloader::Start(
-            authenticator->get(), [logger](const absl::Status& status, size_t token_count) {
-              if (status.ok()) {
-                logger->info("event=tokens_reloaded tokens={}", token_count);
-              } else {
-                logger->warn("event=tokens_reload_failed tokens={} error=\"{}\"", token_count,
-                             std::string(status.message()));
-              }
-            });
-    if (!started.ok()) {
-      logger->error("event=start_failed error=\"{}\"", std::string(started.status().message()));
-      return 1;
-    }
-    reloader = *std::move(started);
-  }
-  absl::StatusOr<std::shared_ptr<grpc::ServerCredentials>> credentials =
-      haustra::server::MakeServerCredentials(config.security, config.listen_address);
-  if (!credentials.ok()) {
-    logger->error("event=bad_config error=\"{}\"", std::string(credentials.status().message()));
-    return 2;
-  }
-  logger->info("event=transport {}",
-               haustra::server::DescribeTransport(config.security, config.listen_address));
+  return TokenReloader::Start(
+      authenticator, [logger](const absl::Status& status, size_t token_count) {
+        if (status.ok()) {
+          logger->info("event=tokens_reloaded tokens={}", token_count);
+        } else {
+          logger->warn("event=tokens_reload_failed tokens={} error=\"{}\"", token_count,
+                       std::string(status.message()));
+        }
+      });
+}
 
+// The service's dependencies in production: the real pipelines, `authenticator` (which must
+// outlive the server) deciding who calls.
+haustra::server::ServiceDeps MakeServiceDeps(Authenticator* authenticator,
+                                             std::shared_ptr<spdlog::logger> logger) {
   haustra::server::ServiceDeps deps;
   deps.factory = [](std::string_view pipeline, const haustra::Camera& camera,
                     const haustra::LightCalibration& light,
@@ -167,25 +177,74 @@ int main(int argc, char** argv) {
   };
   deps.pipelines = haustra::PipelineNames();
   deps.default_pipeline = "bam";
-  haustra::server::Authenticator* auth = authenticator->get();
-  deps.identify = [auth](const grpc::ServerContextBase& context) { return auth->Identify(context); };
-  deps.authentication_enabled = auth->authentication_enabled();
-  deps.logger = logger;
+  deps.identify = [authenticator](const grpc::ServerContextBase& context) {
+    return authenticator->Identify(context);
+  };
+  deps.authentication_enabled = authenticator->authentication_enabled();
+  deps.logger = std::move(logger);
   deps.version = HAUSTRA_VERSION;
+  return deps;
+}
 
-  absl::StatusOr<std::unique_ptr<haustra::server::HaustraServer>> server =
-      haustra::server::HaustraServer::Start(config, *std::move(credentials), std::move(deps));
-  if (!server.ok()) {
-    logger->error("event=start_failed error=\"{}\"", std::string(server.status().message()));
-    return 1;
+std::string BoundAddress(const std::string& listen, int port) {
+  const size_t colon = listen.rfind(':');
+  return listen.substr(0, colon) + ":" + std::to_string(port);
+}
+
+// Waits for SIGTERM or SIGINT (blocked by BlockStopSignals) and logs which one came.
+void WaitForStopSignal(const sigset_t& stop_signals, spdlog::logger& logger) {
+  int signal_number = 0;
+  sigwait(&stop_signals, &signal_number);
+  logger.info("event=signal signal={}", signal_number == SIGTERM ? "SIGTERM" : "SIGINT");
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  // 1. Configuration: flags, then HAUSTRA_* variables for the flags not given.
+  ServerConfig config;
+  CLI::App app{"haustra-server: streaming reconstruction of haustral folds from capsule video"};
+  AddTransportFlags(app, config);
+  AddLimitFlags(app, config.limits);
+  AddProcessFlags(app, config);
+  CLI11_PARSE(app, argc, argv);
+
+  std::shared_ptr<spdlog::logger> logger = MakeLogger();
+  if (absl::Status s = config.Validate(); !s.ok()) {
+    return LogFailure(*logger, "bad_config", s, kExitBadConfig);
   }
+  logger->set_level(spdlog::level::from_str(config.log_level));
+  ApplyProcessSettings(config);
+  logger->flush_on(spdlog::level::info);
+  const sigset_t stop_signals = BlockStopSignals();
+
+  // 2. Who may call, and over what transport.
+  absl::StatusOr<std::unique_ptr<Authenticator>> authenticator =
+      Authenticator::Create(config.security);
+  if (!authenticator.ok()) {
+    return LogFailure(*logger, "bad_config", authenticator.status(), kExitBadConfig);
+  }
+  absl::StatusOr<std::unique_ptr<TokenReloader>> reloader =
+      StartTokenReloader(config.security, authenticator->get(), logger);
+  if (!reloader.ok()) return LogFailure(*logger, "start_failed", reloader.status(), kExitStartFailed);
+  absl::StatusOr<std::shared_ptr<grpc::ServerCredentials>> credentials =
+      haustra::server::MakeServerCredentials(config.security, config.listen_address);
+  if (!credentials.ok()) {
+    return LogFailure(*logger, "bad_config", credentials.status(), kExitBadConfig);
+  }
+  logger->info("event=transport {}",
+               haustra::server::DescribeTransport(config.security, config.listen_address));
+
+  // 3. The server.
+  absl::StatusOr<std::unique_ptr<HaustraServer>> server = HaustraServer::Start(
+      config, *std::move(credentials), MakeServiceDeps(authenticator->get(), logger));
+  if (!server.ok()) return LogFailure(*logger, "start_failed", server.status(), kExitStartFailed);
   // Scripts read the bound address (with --listen HOST:0) from this line.
   std::cout << "haustra-server listening on " << BoundAddress(config.listen_address, (*server)->port())
             << std::endl;
 
-  int signal_number = 0;
-  sigwait(&stop_signals, &signal_number);
-  logger->info("event=signal signal={}", signal_number == SIGTERM ? "SIGTERM" : "SIGINT");
+  // 4. Until SIGTERM / SIGINT, then drain: the frames in flight get shutdown_grace_s to finish.
+  WaitForStopSignal(stop_signals, *logger);
   (*server)->Shutdown(absl::Seconds(config.shutdown_grace_s));
   return 0;
 }
