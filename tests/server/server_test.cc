@@ -767,6 +767,63 @@ TEST_P(ServerTest, ResumeAfterADroppedStreamContinuesWithoutLosingUpdates) {
   EXPECT_TRUE(SameUpdates(all, Expected(0, kFrames)));
 }
 
+// A resume without last_received_index re-sends nothing: the stream carries on with the
+// frames after next_frame_index.
+TEST_P(ServerTest, ResumeWithoutLastReceivedIndexSendsOnlyNewUpdates) {
+  StartServer();
+  StreamOutcome first = Open("anonymous", TestConfig(), Frames(0, 0, 3), "plain-resume");
+  ASSERT_TRUE(first.status.ok()) << first.status.error_message();
+  ASSERT_EQ(first.updates.size(), 3u);
+  ASSERT_TRUE(done_.WaitFor("plain-resume", 1));
+
+  grpc::ClientContext context;
+  SetCaller(&context, "anonymous", "plain-resume");
+  StreamOutcome second = RunStream(stub_.get(), &context, ResumeRequest(), Frames(0, 3, 5));
+  ASSERT_TRUE(second.status.ok()) << second.status.error_message();
+  ASSERT_TRUE(second.opened.has_value());
+  EXPECT_TRUE(second.opened->resumed());
+  EXPECT_EQ(second.opened->next_frame_index(), 3);
+  EXPECT_EQ(second.metadata_session_id, "plain-resume");
+  const std::vector<v1::FrameUpdate> all = Expected(0, 5);
+  EXPECT_TRUE(SameUpdates(second.updates, {all.begin() + 3, all.end()}));
+}
+
+// A resume refused because another stream is live changes nothing for that stream: the
+// updates it already has are not queued again for it.
+TEST_P(ServerTest, RefusedResumeResendsNothingToTheLiveStream) {
+  StartServer();
+  grpc::ClientContext live;
+  SetCaller(&live, "anonymous", "busy-resend");
+  auto stream = stub_->Stream(&live);
+  ASSERT_TRUE(stream->Write(OpenRequest(TestConfig())));
+  v1::StreamResponse response;
+  ASSERT_TRUE(stream->Read(&response));
+  ASSERT_TRUE(response.has_opened());
+  // Two updates read: the first one's write has completed (one write in flight), so the
+  // session keeps it for a resume.
+  for (int i = 0; i < 2; ++i) {
+    ASSERT_TRUE(stream->Write(FrameRequest(MakeFrame(0, i))));
+    ASSERT_TRUE(stream->Read(&response));
+    ASSERT_EQ(response.update().index(), i);
+  }
+
+  grpc::ClientContext second;
+  SetCaller(&second, "anonymous", "busy-resend");
+  v1::StreamRequest resume = ResumeRequest();
+  resume.mutable_resume()->set_last_received_index(-1);  // "re-send every update you kept"
+  StreamOutcome refused = RunStream(stub_.get(), &second, resume, {});
+  EXPECT_EQ(refused.status.error_code(), grpc::StatusCode::FAILED_PRECONDITION);
+  EXPECT_FALSE(refused.opened.has_value());
+
+  // The rest of the live stream: the next frame's update alone.
+  ASSERT_TRUE(stream->Write(FrameRequest(MakeFrame(0, 2))));
+  stream->WritesDone();
+  std::vector<v1::FrameUpdate> rest;
+  while (stream->Read(&response)) rest.push_back(response.update());
+  EXPECT_TRUE(stream->Finish().ok());
+  EXPECT_TRUE(SameUpdates(rest, {Expected(0, 3)[2]}));
+}
+
 TEST_P(ServerTest, IdleSessionsExpireAndAreFreed) {
   ServerConfig config;
   config.limits.idle_timeout_s = 60;
