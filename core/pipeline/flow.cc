@@ -28,7 +28,8 @@ void ScaleFlow(cv::Size to, cv::Size from, cv::Mat* flow) {
 }  // namespace
 
 absl::Status FlowOptions::Validate() const {
-  if (dis_preset < 0 || dis_preset > 2) return absl::InvalidArgumentError("dis_preset must be 0, 1 or 2");
+  if (dis_preset != DisPreset::kUltrafast && dis_preset != DisPreset::kFast && dis_preset != DisPreset::kMedium)
+    return absl::InvalidArgumentError("dis_preset must be ultrafast, fast or medium");
   if (max_side_px < 32) return absl::InvalidArgumentError("max_side_px must be >= 32");
   if (refinement_max_side_px < 32) return absl::InvalidArgumentError("refinement_max_side_px must be >= 32");
   if (patch_size_px < 4) return absl::InvalidArgumentError("patch_size_px must be >= 4");
@@ -48,7 +49,7 @@ namespace {
 // The workspace's DIS instance (made anew when the preset changes), set up for these options.
 cv::DISOpticalFlow* ConfiguredDis(const FlowOptions& options, FlowWorkspace* cache) {
   if (!cache->dis || cache->preset != options.dis_preset) {
-    cache->dis = cv::DISOpticalFlow::create(options.dis_preset);
+    cache->dis = cv::DISOpticalFlow::create(static_cast<int>(options.dis_preset));
     cache->preset = options.dis_preset;
     cache->preset_finest_scale = cache->dis->getFinestScale();
   }

@@ -6,6 +6,8 @@
 // back to the input size, which keeps the cost per frame bounded.
 #pragma once
 
+#include <optional>
+
 #include <opencv2/core.hpp>
 #include <opencv2/video/tracking.hpp>
 
@@ -14,43 +16,35 @@
 
 namespace haustra {
 
+// cv::DISOpticalFlow's presets (its PRESET_ULTRAFAST, PRESET_FAST, PRESET_MEDIUM).
+enum class DisPreset { kUltrafast = 0, kFast = 1, kMedium = 2 };
+
 struct FlowOptions {
-  // cv::DISOpticalFlow preset: 0 = ultrafast, 1 = fast, 2 = medium.
-  int dis_preset = 1;
-  // DIS working resolution: the longer image side is scaled down to at most this many px.
+  // The DIS preset the patch settings below start from.
+  DisPreset dis_preset = DisPreset::kFast;
+  // DIS working resolution: the longer image side is scaled down to at most this many px, >= 32.
   int max_side_px = 320;
   // Refinement working resolution: the variational refinement runs on copies whose longer side
   // is at most this many px (never larger than the DIS working size), seeded with the DIS flow
-  // scaled to that size. Its cost grows with the pixel count: at 160 px it is a quarter of
-  // refining at 320 px (BM_Flow 320 x 320: ~15 -> ~5 ms), and on the eval suite (4 motions,
-  // 320 and 960, bam, near_light) the fold depth and circumference errors stayed the same and the
-  // translation and rotation errors moved within the spread of other flow perturbations
-  // (issue 3). 320 reproduces refining at the DIS resolution.
+  // scaled to that size, >= 32. Its cost grows with the pixel count (at 160 px a quarter of
+  // refining at 320 px); 320 refines at the DIS resolution.
   int refinement_max_side_px = 160;
-  // DIS patch size and stride (px at the working resolution). Stride 6 (the fast preset's 4
-  // costs ~2x at dis_finest_scale 1) and 8 iterations keep DIS at the finer level within the
-  // budget: at 320 x 320 the flow costs ~4.5 ms against ~6.5 ms with stride 4 and 16 iterations,
-  // for the same motion errors on the eval suite (issue 3).
+  // DIS patch size (>= 4) and stride (1 .. patch size), px at the working resolution.
   int patch_size_px = 8;
   int patch_stride_px = 6;
-  // Gradient-descent iterations per DIS patch.
+  // Gradient-descent iterations per DIS patch, >= 1.
   int gradient_descent_iterations = 8;
-  // Variational refinement (Eq. 9): outer fixed-point iterations (0 = DIS only), inner SOR
-  // iterations, smoothness weight alpha, gray-constancy weight delta, gradient-constancy weight
-  // gamma (OpenCV's names). 3 outer iterations (OpenCV's presets use 5) cost ~0.7 ms less at
-  // 160 px, and the eval suite's errors matched those of 5 within their noise (320: mean
-  // translation 10.8 / rotation 13.0 % against 10.9 / 12.8 %; 960: 10.6 / 51.4 against
-  // 10.7 / 52.2 %; depth and circumference unchanged).
+  // Variational refinement (Eq. 9): outer fixed-point iterations (>= 0; 0 = DIS only), inner SOR
+  // iterations (>= 1), smoothness weight alpha, gray-constancy weight delta, gradient-constancy
+  // weight gamma (OpenCV's names, >= 0).
   int refinement_fixed_point_iterations = 3;
   int refinement_sor_iterations = 5;
   float refinement_alpha = 20.0f;
   float refinement_delta = 5.0f;
   float refinement_gamma = 10.0f;
-  // DIS's finest pyramid level (0 = the working resolution; the flow is upsampled bilinearly
-  // from it); -1 = the preset's (2 for ultrafast and fast, 1 for medium). 1 (160 px at the 320 px
-  // working size) instead of the fast preset's 2: the epipolar motion needs the finer flow. On
-  // the eval suite (near_light, 4 motions) the rotation error at 960 x 720 went from 6-24 % to
-  // 5-13 % and the translation error from 11-15 % to 8-11 %.
+  // DIS's finest pyramid level, 0..6 (0 = the working resolution; the flow is upsampled
+  // bilinearly from it); -1 = the preset's (2 for ultrafast and fast, 1 for medium). The
+  // epipolar motion needs the finer flow of level 1.
   int dis_finest_scale = 1;
   absl::Status Validate() const;
 };
@@ -63,7 +57,7 @@ struct FlowOptions {
 // workspace belongs to one session, never to a thread: a session's results then depend only on
 // its own frames.
 struct FlowWorkspace {
-  int preset = -1;
+  std::optional<DisPreset> preset;
   int preset_finest_scale = 2;
   cv::Ptr<cv::DISOpticalFlow> dis;
   cv::Ptr<cv::VariationalRefinement> refine;

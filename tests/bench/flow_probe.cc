@@ -85,7 +85,7 @@ int main(int argc, char** argv) {
   if (!seq.ok() || !seq->gt_poses) { std::fprintf(stderr, "no sequence with poses at %s\n", argv[1]); return 1; }
   auto num = [&](const char* key, double def) { return std::stod(Arg(argc, argv, key, std::to_string(def))); };
   FlowOptions fo;
-  fo.dis_preset = static_cast<int>(num("preset", fo.dis_preset));
+  fo.dis_preset = static_cast<DisPreset>(static_cast<int>(num("preset", static_cast<int>(fo.dis_preset))));
   fo.max_side_px = static_cast<int>(num("side", fo.max_side_px));
   fo.refinement_max_side_px = static_cast<int>(num("refine_side", fo.refinement_max_side_px));
   fo.refinement_fixed_point_iterations = static_cast<int>(num("fixed_point", fo.refinement_fixed_point_iterations));

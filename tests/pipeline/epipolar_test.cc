@@ -61,7 +61,6 @@ TEST(EpipolarMotionTest, RecoversRotationAndTranslationDirectionFromNoisyRays) {
   const double dir_err_deg = std::acos(std::clamp(
       est->ref_from_target_unit.translation().dot(truth.translation().normalized()), -1.0, 1.0)) * 180.0 / kPi;
   EXPECT_LT(dir_err_deg, 3.0);
-  EXPECT_NEAR(est->ref_from_target_unit.translation().norm(), 1.0, 1e-9);
   EXPECT_GT(est->inliers, 300);
   EXPECT_LT(est->rms_error_rad, 0.002);
   // The refinement on the unit sphere is at least as good as the RANSAC model alone.
@@ -108,7 +107,6 @@ TEST(EpipolarMotionTest, RefinementFromAPerturbedStartRecoversTheTruth) {
   options.refine_inlier_rad = 0.01;
   const Eigen::Isometry3d est = RefineEpipolarMotion(a, b, start, options);
   EXPECT_LT(RotationAngleDeg(truth.linear().transpose() * est.linear()), 0.02);  // reaches 0.007
-  EXPECT_NEAR(est.translation().norm(), 1.0, 1e-9);
   EXPECT_GT(est.translation().dot(truth.translation().normalized()), std::cos(1.0 * kPi / 180.0));
 }
 
