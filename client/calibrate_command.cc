@@ -6,7 +6,7 @@
 
 #include "client/commands.h"
 #include "core/calib/calibrate.h"
-#include "core/io/sequence.h"
+#include "core/io/camera_yaml.h"
 
 namespace haustra::cli {
 namespace {

@@ -17,7 +17,8 @@
 #include "client/commands.h"
 #include "client/results_writer.h"
 #include "core/eval/metrics.h"
-#include "core/io/sequence.h"
+#include "core/eval/report.h"
+#include "core/io/sequence_reader.h"
 #include "core/pipeline/reconstructor.h"
 
 namespace haustra::cli {

@@ -19,8 +19,8 @@
 #include "absl/strings/str_cat.h"
 #include "client/net_client.h"
 #include "client/net_commands.h"
-#include "core/io/sequence.h"
-#include "core/synth/sequence_writer.h"
+#include "core/io/sequence_reader.h"
+#include "core/synth/render_sequence.h"
 
 namespace haustra::client {
 namespace {
@@ -65,7 +65,7 @@ int RunBench(const BenchArgs& args) {
     options.write_depth = false;
     std::fprintf(stderr, "rendering a %d x %d phantom sequence of %d frames...\n", args.width_px,
                  args.height_px, args.frames);
-    absl::StatusOr<synth::SynthSummary> summary = synth::WriteSequence(options, dir);
+    absl::StatusOr<synth::SynthSummary> summary = synth::RenderSequence(options, dir);
     if (!summary.ok()) {
       std::cerr << "haustra bench: rendering the phantom: " << summary.status().message() << "\n";
       return 1;

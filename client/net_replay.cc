@@ -27,7 +27,9 @@
 #include "client/net_commands.h"
 #include "client/results_writer.h"
 #include "core/eval/metrics.h"
-#include "core/io/sequence.h"
+#include "core/eval/report.h"
+#include "core/io/camera_yaml.h"
+#include "core/io/sequence_reader.h"
 #include "proto/convert/convert.h"
 
 namespace haustra::client {

@@ -4,6 +4,8 @@
 #include <system_error>
 
 #include "absl/strings/str_cat.h"
+#include "core/io/folds_json.h"
+#include "core/io/tum.h"
 #include "proto/convert/convert.h"
 
 namespace haustra::client {
@@ -22,16 +24,7 @@ io::FoldSet FoldSetOf(const ReconstructionModel& model) {
   io::FoldSet set;
   set.frame = "world";
   set.scale = model.metric_scale ? "metric" : "relative";
-  for (const auto& f : model.folds) {
-    io::Fold fold;
-    fold.id = f.label;
-    fold.points_world_mm = f.points_world_mm;
-    fold.circumference_mm = f.circumference_mm;
-    fold.closed = f.closed;
-    fold.first_frame = static_cast<int>(f.first_frame);
-    fold.last_frame = static_cast<int>(f.last_frame);
-    set.folds.push_back(std::move(fold));
-  }
+  set.folds = model.folds;
   return set;
 }
 

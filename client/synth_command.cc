@@ -8,7 +8,7 @@
 #include <CLI/CLI.hpp>
 
 #include "client/commands.h"
-#include "core/synth/sequence_writer.h"
+#include "core/synth/render_sequence.h"
 
 namespace haustra::cli {
 namespace {
@@ -77,7 +77,7 @@ int RunSynth(const SynthArgs& args, bool motion_given) {
   o.write_depth = !args.no_depth;
   o.name = "phantom-motion-" + o.trajectory.motion;
 
-  const absl::StatusOr<synth::SynthSummary> summary = synth::WriteSequence(o, args.out);
+  const absl::StatusOr<synth::SynthSummary> summary = synth::RenderSequence(o, args.out);
   if (!summary.ok()) {
     std::fprintf(stderr, "haustra synth: %s\n", std::string(summary.status().message()).c_str());
     return 1;

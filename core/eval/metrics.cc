@@ -3,11 +3,15 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <string>
 #include <utility>
 
 #include <Eigen/Geometry>
 
 #include "absl/strings/str_cat.h"
+#include "core/io/folds_json.h"
+#include "core/io/sequence_reader.h"
+#include "core/io/tum.h"
 
 namespace haustra::eval {
 namespace {
@@ -83,30 +87,30 @@ class AzimuthSampler {
   int k_;
 };
 
-// Timestamp matching of trajectory lines to frames.
+// Timestamp matching of trajectory lines (or depth estimates) to frames.
 struct FrameMatch {
   std::vector<int> line_of_frame;  // -1 = no line
   int unmatched_lines = 0;
 };
 
-FrameMatch MatchTimestamps(const std::vector<io::FrameEntry>& frames,
-                           const std::vector<double>& stamps, double tolerance_s) {
+// Each line goes to the nearest frame within tolerance_s; a frame claimed by several lines
+// keeps the nearest. frames_s must increase.
+FrameMatch MatchTimestamps(const std::vector<double>& frames_s, const std::vector<double>& stamps,
+                           double tolerance_s) {
   FrameMatch fm;
-  fm.line_of_frame.assign(frames.size(), -1);
-  std::vector<double> best_dt(frames.size(), std::numeric_limits<double>::infinity());
-  std::vector<int> owner(stamps.size(), -1);
+  fm.line_of_frame.assign(frames_s.size(), -1);
+  std::vector<double> best_dt(frames_s.size(), std::numeric_limits<double>::infinity());
   for (size_t j = 0; j < stamps.size(); ++j) {
     // Frames are in increasing time: binary search for the nearest.
-    auto it = std::lower_bound(frames.begin(), frames.end(), stamps[j],
-                               [](const io::FrameEntry& f, double t) { return f.timestamp_s < t; });
+    auto it = std::lower_bound(frames_s.begin(), frames_s.end(), stamps[j]);
     int best = -1;
     double dt = std::numeric_limits<double>::infinity();
-    for (auto c : {it, it == frames.begin() ? it : it - 1}) {
-      if (c == frames.end()) continue;
-      const double d = std::abs(c->timestamp_s - stamps[j]);
+    for (auto c : {it, it == frames_s.begin() ? it : it - 1}) {
+      if (c == frames_s.end()) continue;
+      const double d = std::abs(*c - stamps[j]);
       if (d < dt) {
         dt = d;
-        best = static_cast<int>(c - frames.begin());
+        best = static_cast<int>(c - frames_s.begin());
       }
     }
     if (best < 0 || dt > tolerance_s) continue;
@@ -235,22 +239,29 @@ std::optional<double> RingAngleDeg(const Points3d& gt_in_cam, bool gt_closed,
   return sum / paired;
 }
 
-std::vector<RingMatch> MatchRings(const std::vector<Ring>& gt, const std::vector<Ring>& rec,
+std::vector<FoldRing> RingsInCamera(const std::vector<FoldRing>& rings,
+                                    const Eigen::Isometry3d& cam_from_world) {
+  std::vector<FoldRing> out = rings;
+  for (FoldRing& ring : out) ring.points_world_mm = Transform(cam_from_world, ring.points_world_mm);
+  return out;
+}
+
+std::vector<RingMatch> MatchRings(const std::vector<FoldRing>& gt, const std::vector<FoldRing>& rec,
                                   const EvalOptions& options) {
   std::vector<bool> gt_ok(gt.size());
   for (size_t g = 0; g < gt.size(); ++g) {
-    gt_ok[g] = IsMatchable(gt[g].points_in_cam, gt[g].closed, options);
+    gt_ok[g] = IsMatchable(gt[g].points_world_mm, gt[g].closed, options);
   }
   // Per GT ring, the nearest reconstructed ring that chose it.
   std::vector<RingMatch> best(gt.size());
   for (size_t r = 0; r < rec.size(); ++r) {
-    if (!IsMatchable(rec[r].points_in_cam, rec[r].closed, options)) continue;
+    if (!IsMatchable(rec[r].points_world_mm, rec[r].closed, options)) continue;
     int choice = -1;
     double choice_angle = options.match_max_angle_deg;
     for (size_t g = 0; g < gt.size(); ++g) {
       if (!gt_ok[g]) continue;
-      const std::optional<double> a = RingAngleDeg(gt[g].points_in_cam, gt[g].closed,
-                                                   rec[r].points_in_cam, rec[r].closed, options);
+      const std::optional<double> a = RingAngleDeg(gt[g].points_world_mm, gt[g].closed,
+                                                   rec[r].points_world_mm, rec[r].closed, options);
       // The nearest; on a tie the first GT ring keeps it.
       if (a && (*a < choice_angle || (choice < 0 && *a <= choice_angle))) {
         choice_angle = *a;
@@ -356,262 +367,366 @@ absl::StatusOr<DepthFrameErrors> EvaluateDepthFrame(const cv::Mat& est, const cv
   return r;
 }
 
-// ---- Evaluate ----------------------------------------------------------------------------
+// ---- ground truth ------------------------------------------------------------------------
 
-absl::StatusOr<EvalReport> Evaluate(const io::Sequence& seq, const Reconstruction& rec,
-                                    const EvalOptions& options) {
+GroundTruth GroundTruthOf(const io::Sequence& seq) {
+  GroundTruth truth;
+  truth.name = seq.info.name;
+  truth.source = seq.dir;
+  truth.camera = seq.camera;
+  for (const io::FrameEntry& f : seq.frames) truth.frame_timestamps_s.push_back(f.timestamp_s);
+  if (seq.gt_poses) {
+    truth.world_from_cam.emplace();
+    for (const io::PoseStamped& p : *seq.gt_poses)
+      truth.world_from_cam->push_back(p.world_from_cam);
+  }
+  truth.folds = seq.gt_folds;
+  if (seq.has_gt_depth) {
+    truth.depth_mm = [seq](int frame) { return io::ReadGtDepth(seq, frame); };
+  }
+  return truth;
+}
+
+// ---- Evaluate: the steps -----------------------------------------------------------------
+
+namespace {
+
+// The reconstruction's lines matched to the truth's frames, and both trajectories seen from the
+// reference frame (the first frame with a line).
+struct AlignedFrames {
+  const GroundTruth* truth = nullptr;
+  const Reconstruction* rec = nullptr;
+  std::vector<int> line_of_frame;  // per frame: the trajectory line, -1 = none
+  std::vector<int> lined;          // frame indices with a line, in order
+  int ref = -1, last = -1;
+  Eigen::Isometry3d rec_ref_from_world = Eigen::Isometry3d::Identity();
+  Eigen::Isometry3d gt_ref_from_world = Eigen::Isometry3d::Identity();  // identity without GT
+
+  bool has_gt() const { return truth->world_from_cam.has_value(); }
+  Eigen::Isometry3d EstRefFrom(int i) const {
+    return rec_ref_from_world * rec->trajectory[line_of_frame[i]].world_from_cam;
+  }
+  Eigen::Isometry3d GtRefFrom(int i) const {
+    return gt_ref_from_world * (*truth->world_from_cam)[i];
+  }
+  // Positions of the lined frames, estimated and true.
+  Points3d EstPositions() const {
+    Points3d out;
+    for (int i : lined) out.push_back(EstRefFrom(i).translation());
+    return out;
+  }
+  Points3d GtPositions() const {
+    Points3d out;
+    for (int i : lined) out.push_back(GtRefFrom(i).translation());
+    return out;
+  }
+};
+
+// The scale applied to the reconstruction's motion, RPE and travel, and where it came from.
+struct MotionScale {
+  double scale = 1.0;
+  std::string source = "none";  // "metric", "fold 0#", "sim3" or "none"
+};
+
+absl::Status CheckInputs(const GroundTruth& truth, const Reconstruction& rec,
+                         const EvalOptions& options) {
   if (absl::Status st = options.Validate(); !st.ok()) return st;
-  if (seq.frames.empty()) {
-    return absl::InvalidArgumentError(absl::StrCat("sequence ", seq.dir, " has no frames"));
+  if (truth.frame_timestamps_s.empty()) {
+    return absl::InvalidArgumentError(absl::StrCat("sequence ", truth.source, " has no frames"));
   }
   if (rec.trajectory.empty()) {
     return absl::InvalidArgumentError("the reconstruction's trajectory is empty");
   }
-  if (seq.gt_poses && seq.gt_poses->size() != seq.frames.size()) {
-    return absl::InvalidArgumentError(absl::StrCat("sequence ", seq.dir, " has ",
-                                                   seq.gt_poses->size(), " GT poses for ",
-                                                   seq.frames.size(), " frames"));
+  if (truth.world_from_cam && truth.world_from_cam->size() != truth.frame_timestamps_s.size()) {
+    return absl::InvalidArgumentError(absl::StrCat("sequence ", truth.source, " has ",
+                                                   truth.world_from_cam->size(), " GT poses for ",
+                                                   truth.frame_timestamps_s.size(), " frames"));
   }
-  EvalReport report;
-  report.sequence = seq.info.name;
-  report.options = options;
-  const int n = static_cast<int>(seq.frames.size());
+  return absl::OkStatus();
+}
 
+// Frame matching: fills the frame counts of tm; FailedPrecondition when no line matches.
+absl::StatusOr<AlignedFrames> AlignFrames(const GroundTruth& truth, const Reconstruction& rec,
+                                          const EvalOptions& options, TrajectoryMetrics* tm) {
+  AlignedFrames frames;
+  frames.truth = &truth;
+  frames.rec = &rec;
   std::vector<double> stamps;
   for (const io::PoseStamped& p : rec.trajectory) stamps.push_back(p.timestamp_s);
-  const FrameMatch fm = MatchTimestamps(seq.frames, stamps, options.timestamp_tolerance_s);
-  TrajectoryMetrics& tm = report.trajectory;
-  tm.frames = n;
-  tm.unmatched_lines = fm.unmatched_lines;
-  std::vector<int> lined;  // frame indices with a line, in order
+  const FrameMatch fm =
+      MatchTimestamps(truth.frame_timestamps_s, stamps, options.timestamp_tolerance_s);
+  frames.line_of_frame = fm.line_of_frame;
+  const int n = static_cast<int>(truth.frame_timestamps_s.size());
+  tm->frames = n;
+  tm->unmatched_lines = fm.unmatched_lines;
   for (int i = 0; i < n; ++i) {
-    if (fm.line_of_frame[i] >= 0) lined.push_back(i);
+    if (fm.line_of_frame[i] >= 0) frames.lined.push_back(i);
   }
-  tm.frames_reconstructed = static_cast<int>(lined.size());
-  if (lined.empty()) {
+  tm->frames_reconstructed = static_cast<int>(frames.lined.size());
+  if (frames.lined.empty()) {
     return absl::FailedPreconditionError(
-        absl::StrCat("no trajectory line matches a frame timestamp of ", seq.dir, " (tolerance ",
-                     options.timestamp_tolerance_s, " s)"));
+        absl::StrCat("no trajectory line matches a frame timestamp of ", truth.source,
+                     " (tolerance ", options.timestamp_tolerance_s, " s)"));
   }
-  const int ref = lined.front();
-  const int last = lined.back();
-  tm.ref_index = ref;
-  tm.last_index = last;
-  const Eigen::Isometry3d rec_ref_from_world =
-      rec.trajectory[fm.line_of_frame[ref]].world_from_cam.inverse();
-  auto est_ref_from = [&](int i) {
-    return rec_ref_from_world * rec.trajectory[fm.line_of_frame[i]].world_from_cam;
-  };
-  tm.has_gt = seq.gt_poses.has_value();
-  Eigen::Isometry3d gt_ref_from_world = Eigen::Isometry3d::Identity();
-  if (tm.has_gt) gt_ref_from_world = (*seq.gt_poses)[ref].world_from_cam.inverse();
-  auto gt_ref_from = [&](int i) { return gt_ref_from_world * (*seq.gt_poses)[i].world_from_cam; };
+  frames.ref = frames.lined.front();
+  frames.last = frames.lined.back();
+  tm->ref_index = frames.ref;
+  tm->last_index = frames.last;
+  frames.rec_ref_from_world = rec.trajectory[fm.line_of_frame[frames.ref]].world_from_cam.inverse();
+  tm->has_gt = frames.has_gt();
+  if (tm->has_gt) frames.gt_ref_from_world = (*truth.world_from_cam)[frames.ref].inverse();
+  return frames;
+}
 
-  // ---- folds ----
-  FoldMetrics& fo = report.folds;
-  if (seq.gt_folds && tm.has_gt) {
-    fo.available = true;
-    std::vector<Ring> gt_rings, rec_rings;
-    for (const io::Fold& f : seq.gt_folds->folds) {
-      gt_rings.push_back(Ring{Transform(gt_ref_from_world, f.points_world_mm), f.closed});
-    }
-    for (const io::Fold& f : rec.folds.folds) {
-      rec_rings.push_back(Ring{Transform(rec_ref_from_world, f.points_world_mm), f.closed});
-    }
-    fo.gt_folds = static_cast<int>(gt_rings.size());
-    fo.rec_rings = static_cast<int>(rec_rings.size());
-    const std::vector<RingMatch> matches = MatchRings(gt_rings, rec_rings, options);
-    std::vector<std::optional<RingMatch>> match_of_gt(gt_rings.size());
-    for (const RingMatch& m : matches) match_of_gt[m.gt] = m;
-    fo.rec_unmatched = fo.rec_rings - static_cast<int>(matches.size());
+// ---- folds ----
 
-    std::vector<double> raw_rec_depth(gt_rings.size(), 0.0), raw_rec_circ(gt_rings.size(), 0.0);
-    for (size_t g = 0; g < gt_rings.size(); ++g) {
-      FoldRow row;
-      row.gt_id = seq.gt_folds->folds[g].id;
-      row.visible =
-          IsRingVisible(seq.camera, gt_rings[g].points_in_cam, options.visible_min_fraction);
-      row.matchable = IsMatchable(gt_rings[g].points_in_cam, gt_rings[g].closed, options);
-      row.depth_gt_mm =
-          FoldDepthMm(gt_rings[g].points_in_cam, gt_rings[g].closed, options.centroid_samples);
-      row.circumference_gt_mm = FoldCircumferenceMm(gt_rings[g].points_in_cam);
-      if (match_of_gt[g]) {
-        const int r = match_of_gt[g]->rec;
-        row.rec_id = rec.folds.folds[r].id;
-        row.match_angle_deg = match_of_gt[g]->angle_deg;
-        raw_rec_depth[g] =
-            FoldDepthMm(rec_rings[r].points_in_cam, rec_rings[r].closed, options.centroid_samples);
-        raw_rec_circ[g] = FoldCircumferenceMm(rec_rings[r].points_in_cam);
-        row.circumference_scored = gt_rings[g].closed && rec_rings[r].closed;
-        ++fo.matched;
-        if (row.visible) ++fo.matched_visible;
-      }
-      if (row.visible) ++fo.visible;
-      if (row.visible && !row.rec_id) ++fo.failures;
-      fo.rows.push_back(row);
+// One row per GT ring (visibility, depth, circumference, its match); raw_rec_depth /
+// raw_rec_circ get the matched rings' unscaled depth and circumference (0 when unmatched).
+void FoldRows(const std::vector<FoldRing>& gt_rings, const std::vector<FoldRing>& rec_rings,
+              const Camera& camera, const EvalOptions& options, FoldMetrics* fo,
+              std::vector<double>* raw_rec_depth, std::vector<double>* raw_rec_circ) {
+  const std::vector<RingMatch> matches = MatchRings(gt_rings, rec_rings, options);
+  std::vector<std::optional<RingMatch>> match_of_gt(gt_rings.size());
+  for (const RingMatch& m : matches) match_of_gt[m.gt] = m;
+  fo->rec_unmatched = fo->rec_rings - static_cast<int>(matches.size());
+  raw_rec_depth->assign(gt_rings.size(), 0.0);
+  raw_rec_circ->assign(gt_rings.size(), 0.0);
+  for (size_t g = 0; g < gt_rings.size(); ++g) {
+    const FoldRing& gt = gt_rings[g];
+    FoldRow row;
+    row.gt_id = gt.label;
+    row.visible = IsRingVisible(camera, gt.points_world_mm, options.visible_min_fraction);
+    row.matchable = IsMatchable(gt.points_world_mm, gt.closed, options);
+    row.depth_gt_mm = FoldDepthMm(gt.points_world_mm, gt.closed, options.centroid_samples);
+    row.circumference_gt_mm = FoldCircumferenceMm(gt.points_world_mm);
+    if (match_of_gt[g]) {
+      const FoldRing& rec = rec_rings[match_of_gt[g]->rec];
+      row.rec_id = rec.label;
+      row.match_angle_deg = match_of_gt[g]->angle_deg;
+      (*raw_rec_depth)[g] = FoldDepthMm(rec.points_world_mm, rec.closed, options.centroid_samples);
+      (*raw_rec_circ)[g] = FoldCircumferenceMm(rec.points_world_mm);
+      row.circumference_scored = gt.closed && rec.closed;
+      ++fo->matched;
+      if (row.visible) ++fo->matched_visible;
     }
+    if (row.visible) ++fo->visible;
+    if (row.visible && !row.rec_id) ++fo->failures;
+    fo->rows.push_back(row);
+  }
+}
 
-    // Scale: metric, else fold 0# = the matched fold with the least GT depth.
-    int zero = -1;
-    if (rec.metric_scale) {
-      fo.scale = 1.0;
-      fo.scale_source = "metric";
-    } else {
-      for (size_t g = 0; g < fo.rows.size(); ++g) {
-        if (fo.rows[g].rec_id && (zero < 0 || fo.rows[g].depth_gt_mm < fo.rows[zero].depth_gt_mm)) {
-          zero = static_cast<int>(g);
-        }
-      }
-      if (zero >= 0) {
-        fo.scale = fo.rows[zero].depth_gt_mm / raw_rec_depth[zero];
-        fo.scale_source = absl::StrCat("fold 0# (gt id ", fo.rows[zero].gt_id, ")");
-        fo.rows[zero].scale_reference = true;
-      } else {
-        fo.scale = 1.0;
-        fo.scale_source = "none";
-      }
-    }
-    double depth_pct = 0.0, depth_abs = 0.0, circ_pct = 0.0, circ_abs = 0.0;
-    for (size_t g = 0; g < fo.rows.size(); ++g) {
-      FoldRow& row = fo.rows[g];
-      if (!row.rec_id) continue;
-      row.depth_rec_mm = fo.scale * raw_rec_depth[g];
-      row.depth_abs_diff_mm = std::abs(row.depth_rec_mm - row.depth_gt_mm);
-      row.depth_error_pct = 100.0 * row.depth_abs_diff_mm / std::abs(row.depth_gt_mm);
-      row.circumference_rec_mm = fo.scale * raw_rec_circ[g];
-      row.circumference_abs_diff_mm = std::abs(row.circumference_rec_mm - row.circumference_gt_mm);
-      row.circumference_error_pct =
-          row.circumference_gt_mm > 0
-              ? 100.0 * row.circumference_abs_diff_mm / row.circumference_gt_mm
-              : 0.0;
-      if (row.scale_reference) continue;
-      row.scored = true;
-      ++fo.scored_depth;
-      depth_pct += row.depth_error_pct;
-      depth_abs += row.depth_abs_diff_mm;
-      if (row.circumference_scored) {
-        ++fo.scored_circumference;
-        circ_pct += row.circumference_error_pct;
-        circ_abs += row.circumference_abs_diff_mm;
-      }
-    }
-    if (fo.scored_depth > 0) {
-      fo.depth_error_pct_mean = depth_pct / fo.scored_depth;
-      fo.depth_mad_mm = depth_abs / fo.scored_depth;
-    }
-    if (fo.scored_circumference > 0) {
-      fo.circumference_error_pct_mean = circ_pct / fo.scored_circumference;
-      fo.circumference_mad_mm = circ_abs / fo.scored_circumference;
+// The scale s: metric (1), else fold 0# = the matched fold with the least GT depth, whose row
+// becomes the scale reference; "none" (1) when nothing matched.
+void FoldScale(bool metric_scale, const std::vector<double>& raw_rec_depth, FoldMetrics* fo) {
+  if (metric_scale) {
+    fo->scale = 1.0;
+    fo->scale_source = "metric";
+    return;
+  }
+  int zero = -1;
+  for (size_t g = 0; g < fo->rows.size(); ++g) {
+    if (fo->rows[g].rec_id && (zero < 0 || fo->rows[g].depth_gt_mm < fo->rows[zero].depth_gt_mm)) {
+      zero = static_cast<int>(g);
     }
   }
-  const bool fold_scale = fo.available && fo.scale_source != "none" && fo.scale_source != "metric";
+  if (zero < 0) {
+    fo->scale = 1.0;
+    fo->scale_source = "none";
+    return;
+  }
+  fo->scale = fo->rows[zero].depth_gt_mm / raw_rec_depth[zero];
+  fo->scale_source = absl::StrCat("fold 0# (gt id ", fo->rows[zero].gt_id, ")");
+  fo->rows[zero].scale_reference = true;
+}
 
-  // ---- trajectory: ATE ----
-  Points3d est_pos, gt_pos;
-  if (tm.has_gt) {
-    for (int i : lined) {
-      est_pos.push_back(est_ref_from(i).translation());
-      gt_pos.push_back(gt_ref_from(i).translation());
-    }
-    if (absl::StatusOr<AteResult> a = ComputeAte(est_pos, gt_pos, true); a.ok()) tm.ate_sim3 = *a;
-    if (rec.metric_scale) {
-      if (absl::StatusOr<AteResult> a = ComputeAte(est_pos, gt_pos, false); a.ok()) tm.ate_se3 = *a;
-    } else if (fold_scale) {
-      Points3d scaled = est_pos;
-      for (Eigen::Vector3d& p : scaled) p *= fo.scale;
-      if (absl::StatusOr<AteResult> a = ComputeAte(scaled, gt_pos, false); a.ok()) {
-        tm.ate_se3_scaled = *a;
-      }
+// The scaled errors of every matched row, and their means over the scored ones (every matched
+// fold but the scale reference; circumference only where both rings are closed).
+void FoldErrors(const std::vector<double>& raw_rec_depth, const std::vector<double>& raw_rec_circ,
+                FoldMetrics* fo) {
+  double depth_pct = 0.0, depth_abs = 0.0, circ_pct = 0.0, circ_abs = 0.0;
+  for (size_t g = 0; g < fo->rows.size(); ++g) {
+    FoldRow& row = fo->rows[g];
+    if (!row.rec_id) continue;
+    row.depth_rec_mm = fo->scale * raw_rec_depth[g];
+    row.depth_abs_diff_mm = std::abs(row.depth_rec_mm - row.depth_gt_mm);
+    row.depth_error_pct = 100.0 * row.depth_abs_diff_mm / std::abs(row.depth_gt_mm);
+    row.circumference_rec_mm = fo->scale * raw_rec_circ[g];
+    row.circumference_abs_diff_mm = std::abs(row.circumference_rec_mm - row.circumference_gt_mm);
+    row.circumference_error_pct =
+        row.circumference_gt_mm > 0
+            ? 100.0 * row.circumference_abs_diff_mm / row.circumference_gt_mm
+            : 0.0;
+    if (row.scale_reference) continue;
+    row.scored = true;
+    ++fo->scored_depth;
+    depth_pct += row.depth_error_pct;
+    depth_abs += row.depth_abs_diff_mm;
+    if (row.circumference_scored) {
+      ++fo->scored_circumference;
+      circ_pct += row.circumference_error_pct;
+      circ_abs += row.circumference_abs_diff_mm;
     }
   }
+  if (fo->scored_depth > 0) {
+    fo->depth_error_pct_mean = depth_pct / fo->scored_depth;
+    fo->depth_mad_mm = depth_abs / fo->scored_depth;
+  }
+  if (fo->scored_circumference > 0) {
+    fo->circumference_error_pct_mean = circ_pct / fo->scored_circumference;
+    fo->circumference_mad_mm = circ_abs / fo->scored_circumference;
+  }
+}
 
-  // The scale for motion, RPE and travel: metric, the fold scale, else the Sim(3) scale.
-  double motion_scale = 1.0;
-  std::string motion_scale_source = "none";
-  if (rec.metric_scale) {
-    motion_scale_source = "metric";
-  } else if (fold_scale) {
-    motion_scale = fo.scale;
-    motion_scale_source = "fold 0#";
+// Folds (Tables I and III): both ring sets moved into the reference camera, matched, scaled
+// and scored. Unavailable without GT rings or GT poses.
+FoldMetrics ScoreFolds(const AlignedFrames& frames, const EvalOptions& options) {
+  FoldMetrics fo;
+  const GroundTruth& truth = *frames.truth;
+  if (!truth.folds || !frames.has_gt()) return fo;
+  fo.available = true;
+  const std::vector<FoldRing> gt_rings =
+      RingsInCamera(truth.folds->folds, frames.gt_ref_from_world);
+  const std::vector<FoldRing> rec_rings =
+      RingsInCamera(frames.rec->folds.folds, frames.rec_ref_from_world);
+  fo.gt_folds = static_cast<int>(gt_rings.size());
+  fo.rec_rings = static_cast<int>(rec_rings.size());
+  std::vector<double> raw_rec_depth, raw_rec_circ;
+  FoldRows(gt_rings, rec_rings, truth.camera, options, &fo, &raw_rec_depth, &raw_rec_circ);
+  FoldScale(frames.rec->metric_scale, raw_rec_depth, &fo);
+  FoldErrors(raw_rec_depth, raw_rec_circ, &fo);
+  return fo;
+}
+
+bool HasFoldScale(const FoldMetrics& fo) {
+  return fo.available && fo.scale_source != "none" && fo.scale_source != "metric";
+}
+
+// ---- trajectory ----
+
+// ATE: Sim(3) always; SE(3) when metric, or SE(3) after the fold scale when there is one.
+void ScoreAte(const AlignedFrames& frames, const FoldMetrics& fo, TrajectoryMetrics* tm) {
+  if (!frames.has_gt()) return;
+  const Points3d est_pos = frames.EstPositions();
+  const Points3d gt_pos = frames.GtPositions();
+  if (absl::StatusOr<AteResult> a = ComputeAte(est_pos, gt_pos, true); a.ok()) tm->ate_sim3 = *a;
+  if (frames.rec->metric_scale) {
+    if (absl::StatusOr<AteResult> a = ComputeAte(est_pos, gt_pos, false); a.ok()) tm->ate_se3 = *a;
+  } else if (HasFoldScale(fo)) {
+    Points3d scaled = est_pos;
+    for (Eigen::Vector3d& p : scaled) p *= fo.scale;
+    if (absl::StatusOr<AteResult> a = ComputeAte(scaled, gt_pos, false); a.ok()) {
+      tm->ate_se3_scaled = *a;
+    }
+  }
+}
+
+// The scale for motion, RPE and travel: metric, the fold scale, else the Sim(3) scale.
+MotionScale ChooseMotionScale(bool metric_scale, const FoldMetrics& fo,
+                              const TrajectoryMetrics& tm) {
+  MotionScale m;
+  if (metric_scale) {
+    m.source = "metric";
+  } else if (HasFoldScale(fo)) {
+    m.scale = fo.scale;
+    m.source = "fold 0#";
   } else if (tm.ate_sim3) {
-    motion_scale = tm.ate_sim3->scale;
-    motion_scale_source = "sim3";
+    m.scale = tm.ate_sim3->scale;
+    m.source = "sim3";
   }
+  return m;
+}
 
-  // ---- motion: ref_from_last ----
-  MotionMetrics& mo = report.motion;
-  if (tm.has_gt && last > ref) {
-    mo.available = true;
-    mo.ref_index = ref;
-    mo.last_index = last;
-    mo.scale = motion_scale;
-    mo.scale_source = motion_scale_source;
-    const Eigen::Isometry3d est = est_ref_from(last);
-    const Eigen::Isometry3d gt = gt_ref_from(last);
-    mo.t_gt_mm = gt.translation();
-    mo.t_est_mm = motion_scale * est.translation();
-    mo.r_gt_deg = RotationVector(gt.rotation()) * kRadToDeg;
-    mo.r_est_deg = RotationVector(est.rotation()) * kRadToDeg;
-    mo.translation_gt_mm = mo.t_gt_mm.norm();
-    mo.rotation_gt_deg = mo.r_gt_deg.norm();
-    mo.translation_error_mm = (mo.t_est_mm - mo.t_gt_mm).norm();
-    mo.rotation_error_deg = (mo.r_est_deg - mo.r_gt_deg).norm();
-    mo.rotation_geodesic_error_deg = RotationAngleDeg(gt.rotation().transpose() * est.rotation());
-    if (mo.translation_gt_mm >= options.min_translation_for_pct_mm && mo.translation_gt_mm > 0) {
-      mo.translation_error_pct = 100.0 * mo.translation_error_mm / mo.translation_gt_mm;
-    }
-    if (mo.rotation_gt_deg >= options.min_rotation_for_pct_deg && mo.rotation_gt_deg > 0) {
-      mo.rotation_error_pct = 100.0 * mo.rotation_error_deg / mo.rotation_gt_deg;
-    }
+// Motion (Table II): ref_from_last, estimated (scaled) vs true. Needs GT poses and two frames.
+MotionMetrics ScoreMotion(const AlignedFrames& frames, const MotionScale& scale,
+                          const EvalOptions& options) {
+  MotionMetrics mo;
+  if (!frames.has_gt() || frames.last <= frames.ref) return mo;
+  mo.available = true;
+  mo.ref_index = frames.ref;
+  mo.last_index = frames.last;
+  mo.scale = scale.scale;
+  mo.scale_source = scale.source;
+  const Eigen::Isometry3d est = frames.EstRefFrom(frames.last);
+  const Eigen::Isometry3d gt = frames.GtRefFrom(frames.last);
+  mo.t_gt_mm = gt.translation();
+  mo.t_est_mm = scale.scale * est.translation();
+  mo.r_gt_deg = RotationVector(gt.rotation()) * kRadToDeg;
+  mo.r_est_deg = RotationVector(est.rotation()) * kRadToDeg;
+  mo.translation_gt_mm = mo.t_gt_mm.norm();
+  mo.rotation_gt_deg = mo.r_gt_deg.norm();
+  mo.translation_error_mm = (mo.t_est_mm - mo.t_gt_mm).norm();
+  mo.rotation_error_deg = (mo.r_est_deg - mo.r_gt_deg).norm();
+  mo.rotation_geodesic_error_deg = RotationAngleDeg(gt.rotation().transpose() * est.rotation());
+  if (mo.translation_gt_mm >= options.min_translation_for_pct_mm && mo.translation_gt_mm > 0) {
+    mo.translation_error_pct = 100.0 * mo.translation_error_mm / mo.translation_gt_mm;
   }
-
-  // ---- RPE and travel ----
-  tm.rpe_gap_frames = options.rpe_gap_frames;
-  tm.rpe_scale = motion_scale;
-  tm.rpe_scale_source = motion_scale_source;
-  tm.travel_scale = motion_scale;
-  tm.travel_scale_source = motion_scale_source;
-  if (tm.has_gt) {
-    std::vector<double> dt_sq, dr_sq;
-    for (int i : lined) {
-      const int j = i + options.rpe_gap_frames;
-      if (j >= n || fm.line_of_frame[j] < 0) continue;
-      const Eigen::Isometry3d rel_gt = gt_ref_from(i).inverse() * gt_ref_from(j);
-      Eigen::Isometry3d rel_est = est_ref_from(i).inverse() * est_ref_from(j);
-      rel_est.translation() *= motion_scale;
-      const Eigen::Isometry3d err = rel_gt.inverse() * rel_est;
-      dt_sq.push_back(err.translation().squaredNorm());
-      const double a = RotationAngleDeg(err.rotation());
-      dr_sq.push_back(a * a);
-    }
-    tm.rpe_pairs = static_cast<int>(dt_sq.size());
-    tm.rpe_translation_rmse_mm = ScaleRmse(dt_sq);
-    tm.rpe_rotation_rmse_deg = ScaleRmse(dr_sq);
-
-    if (last > ref) {
-      tm.travel_available = true;
-      Points3d gt_path;
-      for (int i = ref; i <= last; ++i) gt_path.push_back(gt_ref_from(i).translation());
-      tm.travel_gt_mm = PathLength(gt_path);
-      tm.travel_est_mm = motion_scale * PathLength(est_pos);
-      tm.travel_error_mm = std::abs(tm.travel_est_mm - tm.travel_gt_mm);
-      tm.travel_error_pct =
-          tm.travel_gt_mm > 0 ? 100.0 * tm.travel_error_mm / tm.travel_gt_mm : 0.0;
-    }
+  if (mo.rotation_gt_deg >= options.min_rotation_for_pct_deg && mo.rotation_gt_deg > 0) {
+    mo.rotation_error_pct = 100.0 * mo.rotation_error_deg / mo.rotation_gt_deg;
   }
+  return mo;
+}
 
-  // ---- dense depth ----
-  DepthMetrics& de = report.depth;
+// RPE over options.rpe_gap_frames: RMSE of the relative pose errors of every lined frame pair
+// i, i + gap (estimated translation scaled).
+void ScoreRpe(const AlignedFrames& frames, const MotionScale& scale, const EvalOptions& options,
+              TrajectoryMetrics* tm) {
+  tm->rpe_gap_frames = options.rpe_gap_frames;
+  tm->rpe_scale = scale.scale;
+  tm->rpe_scale_source = scale.source;
+  if (!frames.has_gt()) return;
+  const int n = static_cast<int>(frames.line_of_frame.size());
+  std::vector<double> dt_sq, dr_sq;
+  for (int i : frames.lined) {
+    const int j = i + options.rpe_gap_frames;
+    if (j >= n || frames.line_of_frame[j] < 0) continue;
+    const Eigen::Isometry3d rel_gt = frames.GtRefFrom(i).inverse() * frames.GtRefFrom(j);
+    Eigen::Isometry3d rel_est = frames.EstRefFrom(i).inverse() * frames.EstRefFrom(j);
+    rel_est.translation() *= scale.scale;
+    const Eigen::Isometry3d err = rel_gt.inverse() * rel_est;
+    dt_sq.push_back(err.translation().squaredNorm());
+    const double a = RotationAngleDeg(err.rotation());
+    dr_sq.push_back(a * a);
+  }
+  tm->rpe_pairs = static_cast<int>(dt_sq.size());
+  tm->rpe_translation_rmse_mm = ScaleRmse(dt_sq);
+  tm->rpe_rotation_rmse_deg = ScaleRmse(dr_sq);
+}
+
+// Travel distance: the true path over every frame from the reference to the last, the
+// estimated (scaled) path over the lined frames.
+void ScoreTravel(const AlignedFrames& frames, const MotionScale& scale, TrajectoryMetrics* tm) {
+  tm->travel_scale = scale.scale;
+  tm->travel_scale_source = scale.source;
+  if (!frames.has_gt() || frames.last <= frames.ref) return;
+  tm->travel_available = true;
+  Points3d gt_path;
+  for (int i = frames.ref; i <= frames.last; ++i)
+    gt_path.push_back(frames.GtRefFrom(i).translation());
+  tm->travel_gt_mm = PathLength(gt_path);
+  tm->travel_est_mm = scale.scale * PathLength(frames.EstPositions());
+  tm->travel_error_mm = std::abs(tm->travel_est_mm - tm->travel_gt_mm);
+  tm->travel_error_pct =
+      tm->travel_gt_mm > 0 ? 100.0 * tm->travel_error_mm / tm->travel_gt_mm : 0.0;
+}
+
+// ---- dense depth ----
+
+// Every estimate matched by timestamp to a frame with GT depth, scored and averaged. Frames
+// without GT depth, or without a valid pixel, are left unscored.
+absl::StatusOr<DepthMetrics> ScoreDenseDepth(const GroundTruth& truth, const Reconstruction& rec,
+                                             const EvalOptions& options) {
+  DepthMetrics de;
   de.cap_mm = options.depth_cap_mm;
   de.estimates = static_cast<int>(rec.depth.size());
-  if (seq.has_gt_depth && !rec.depth.empty()) {
+  if (truth.depth_mm && !rec.depth.empty()) {
     std::vector<double> depth_stamps;
     for (const DepthEstimate& d : rec.depth) depth_stamps.push_back(d.timestamp_s);
-    const FrameMatch dm = MatchTimestamps(seq.frames, depth_stamps, options.timestamp_tolerance_s);
-    const cv::Mat valid = seq.camera.ValidMask();
-    for (int i = 0; i < n; ++i) {
+    const FrameMatch dm =
+        MatchTimestamps(truth.frame_timestamps_s, depth_stamps, options.timestamp_tolerance_s);
+    const cv::Mat valid = truth.camera.ValidMask();
+    for (int i = 0; i < static_cast<int>(dm.line_of_frame.size()); ++i) {
       if (dm.line_of_frame[i] < 0) continue;
-      absl::StatusOr<cv::Mat> gt = io::ReadGtDepth(seq, i);
+      absl::StatusOr<cv::Mat> gt = truth.depth_mm(i);
       if (!gt.ok()) {
         if (gt.status().code() == absl::StatusCode::kNotFound) continue;
         return gt.status();
@@ -636,7 +751,36 @@ absl::StatusOr<EvalReport> Evaluate(const io::Sequence& seq, const Reconstructio
     }
   }
   de.estimates_unscored = de.estimates - de.frames_scored;
+  return de;
+}
+
+}  // namespace
+
+// ---- Evaluate ----------------------------------------------------------------------------
+
+absl::StatusOr<EvalReport> Evaluate(const GroundTruth& truth, const Reconstruction& rec,
+                                    const EvalOptions& options) {
+  if (absl::Status st = CheckInputs(truth, rec, options); !st.ok()) return st;
+  EvalReport report;
+  report.sequence = truth.name;
+  report.options = options;
+  absl::StatusOr<AlignedFrames> frames = AlignFrames(truth, rec, options, &report.trajectory);
+  if (!frames.ok()) return frames.status();
+  report.folds = ScoreFolds(*frames, options);
+  ScoreAte(*frames, report.folds, &report.trajectory);
+  const MotionScale scale = ChooseMotionScale(rec.metric_scale, report.folds, report.trajectory);
+  report.motion = ScoreMotion(*frames, scale, options);
+  ScoreRpe(*frames, scale, options, &report.trajectory);
+  ScoreTravel(*frames, scale, &report.trajectory);
+  absl::StatusOr<DepthMetrics> depth = ScoreDenseDepth(truth, rec, options);
+  if (!depth.ok()) return depth.status();
+  report.depth = *depth;
   return report;
+}
+
+absl::StatusOr<EvalReport> Evaluate(const io::Sequence& seq, const Reconstruction& rec,
+                                    const EvalOptions& options) {
+  return Evaluate(GroundTruthOf(seq), rec, options);
 }
 
 }  // namespace haustra::eval

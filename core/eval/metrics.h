@@ -11,9 +11,14 @@
 //
 // Conventions: all lengths are mm, angles in the report are degrees. A reconstruction's
 // trajectory is world_from_frame with world = its first reference camera; its folds are in that
-// same world frame. Frames are matched to the sequence by timestamp.
+// same world frame. Frames are matched to the ground truth by timestamp.
+//
+// The ground truth is a value (GroundTruth): from a sequence folder (GroundTruthOf), or filled
+// in memory by whoever holds it (e.g. the phantom renderer's poses and rings). The text and
+// JSON forms of a report are in report.h.
 #pragma once
 
+#include <functional>
 #include <optional>
 #include <string>
 #include <vector>
@@ -25,12 +30,32 @@
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
 #include "core/common/camera.h"
+#include "core/common/fold_ring.h"
 #include "core/common/geometry.h"
 #include "core/io/sequence.h"
 
 namespace haustra::eval {
 
 // ---- Inputs ------------------------------------------------------------------------------
+
+// What a reconstruction is scored against. Only frame_timestamps_s is required; each missing
+// part leaves its section of the report unavailable.
+struct GroundTruth {
+  std::string name;    // the report's sequence name
+  std::string source;  // where the truth came from (a folder, "phantom"), for error messages
+  Camera camera;       // visibility of the rings; its valid mask for dense depth
+  std::vector<double> frame_timestamps_s;  // one per frame, increasing (s)
+  // world_from_cam of every frame (mm), one per frame; the folds are in the same world.
+  std::optional<std::vector<Eigen::Isometry3d>> world_from_cam;
+  std::optional<io::FoldSet> folds;
+  // The ray-distance map of a frame (CV_32F mm, 0 = unknown); NotFound when that frame has
+  // none. Empty function = no dense depth truth.
+  std::function<absl::StatusOr<cv::Mat>(int frame)> depth_mm;
+};
+
+// The ground truth of a sequence folder: its frames' timestamps, gt/poses.txt, gt/folds.json,
+// and gt/depth read on demand (io::ReadGtDepth on a copy of seq's metadata).
+GroundTruth GroundTruthOf(const io::Sequence& seq);
 
 // One estimated dense depth map: ray distance from the camera centre (as gt/depth stores it),
 // CV_32F, any unit (median scaling removes it); <= 0 or NaN = no estimate.
@@ -125,14 +150,15 @@ struct RingMatch {
   int rec = -1;  // index into the reconstructed ring list
   double angle_deg = 0.0;
 };
-struct Ring {
-  Points3d points_in_cam;
-  bool closed = true;
-};
-// Each reconstructed ring picks the nearest matchable GT ring within match_max_angle_deg; a GT
-// ring picked by several keeps the nearest. Result sorted by GT index.
-std::vector<RingMatch> MatchRings(const std::vector<Ring>& gt, const std::vector<Ring>& rec,
+// Both ring lists seen from the camera: their points_world_mm are in that camera's
+// coordinates (RingsInCamera). Each reconstructed ring picks the nearest matchable GT ring
+// within match_max_angle_deg; a GT ring picked by several keeps the nearest. Result sorted by
+// GT index.
+std::vector<RingMatch> MatchRings(const std::vector<FoldRing>& gt, const std::vector<FoldRing>& rec,
                                   const EvalOptions& options);
+// The rings with their points moved into a camera's coordinates (cam_from_world * p).
+std::vector<FoldRing> RingsInCamera(const std::vector<FoldRing>& rings,
+                                    const Eigen::Isometry3d& cam_from_world);
 
 struct AteResult {
   int n = 0;
@@ -183,7 +209,7 @@ struct FoldRow {
 };
 
 struct FoldMetrics {
-  bool available = false;  // the sequence has gt/folds.json
+  bool available = false;  // the truth has fold rings and poses
   int gt_folds = 0;
   int visible = 0;  // GT folds visible from the reference camera
   int matched = 0;  // GT folds with a matched ring (visible or not)
@@ -228,7 +254,7 @@ struct TrajectoryMetrics {
   int unmatched_lines = 0;       // trajectory lines that match no frame
   int ref_index = -1;            // reference frame: the first frame with a line
   int last_index = -1;           // the last frame with a line
-  bool has_gt = false;           // the sequence has gt/poses.txt
+  bool has_gt = false;           // the truth has poses (a sequence: gt/poses.txt)
   std::optional<AteResult> ate_sim3;
   std::optional<AteResult> ate_se3;         // when the reconstruction is metric
   std::optional<AteResult> ate_se3_scaled;  // SE(3) after the fold scale, when from folds
@@ -268,18 +294,15 @@ struct EvalReport {
   DepthMetrics depth;
 };
 
-// Scores a reconstruction of seq. Errors (InvalidArgument / FailedPrecondition) for bad options,
-// an empty trajectory, or a trajectory that matches none of the frames. Missing ground truth
-// leaves the corresponding section with available = false.
+// Scores a reconstruction against the truth: the named steps of evaluation.md in order (frame
+// matching, folds, ATE, motion, RPE, travel, dense depth). Errors (InvalidArgument /
+// FailedPrecondition) for bad options, an empty trajectory, a pose count other than the frame
+// count, or a trajectory that matches none of the frames. Missing ground truth leaves the
+// corresponding section with available = false.
+absl::StatusOr<EvalReport> Evaluate(const GroundTruth& truth, const Reconstruction& rec,
+                                    const EvalOptions& options = EvalOptions());
+// The same against a sequence folder's ground truth (GroundTruthOf(seq)).
 absl::StatusOr<EvalReport> Evaluate(const io::Sequence& seq, const Reconstruction& rec,
                                     const EvalOptions& options = EvalOptions());
-
-// Plain-text tables in the layout of Xu et al.: Table I/III per fold (depth and circumference,
-// GT vs reconstructed, absolute difference, % error, MAD), Table II (ref_from_last motion),
-// followed by the trajectory and dense-depth figures; each states its alignment and scale.
-std::string FormatPaperTables(const EvalReport& report);
-
-// The whole report as JSON (nlohmann_json), keys named as the struct fields.
-std::string ReportToJson(const EvalReport& report);
 
 }  // namespace haustra::eval

@@ -1,11 +1,11 @@
-// Text tables and JSON for an EvalReport.
+#include "core/eval/report.h"
+
 #include <string>
 
 #include <nlohmann/json.hpp>
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
-#include "core/eval/metrics.h"
 
 namespace haustra::eval {
 namespace {
@@ -25,9 +25,8 @@ std::string Pct(const std::optional<double>& v) {
   return v ? absl::StrFormat("%.1f %%", *v) : std::string("n/a");
 }
 
-}  // namespace
-
-std::string FormatPaperTables(const EvalReport& r) {
+// The sequence and its frame counts.
+std::string HeaderLines(const EvalReport& r) {
   std::string out;
   absl::StrAppend(&out, "Sequence ", r.sequence, ": ", r.trajectory.frames_reconstructed, " / ",
                   r.trajectory.frames, " frames reconstructed");
@@ -37,7 +36,49 @@ std::string FormatPaperTables(const EvalReport& r) {
   }
   absl::StrAppend(&out, "\n\n");
 
-  // Table I / III: folds.
+  return out;
+}
+
+// One row of Table I/III.
+std::string FoldRowLine(const FoldRow& row) {
+  std::string out;
+  const std::string rec_id = row.rec_id ? absl::StrCat(*row.rec_id) : "-";
+  std::string note;
+  if (row.scale_reference)
+    note = "0#: scale reference";
+  else if (!row.rec_id && row.visible)
+    note = "NOT FOUND (failure)";
+  else if (!row.rec_id)
+    note = "not visible";
+  else if (!row.visible)
+    note = "matched, not visible";
+  if (row.rec_id)
+    absl::StrAppend(&note, note.empty() ? "" : "; ",
+                    absl::StrFormat("angle %.2f deg", row.match_angle_deg));
+  if (!row.rec_id) {
+    absl::StrAppend(
+        &out, absl::StrFormat("  %-6d %-5s %-5s | %9.2f %9s %8s %7s | %9.2f %9s %8s %7s | %s\n",
+                              row.gt_id, rec_id, row.visible ? "yes" : "no", row.depth_gt_mm, "-",
+                              "-", "-", row.circumference_gt_mm, "-", "-", "-", note));
+    return out;
+  }
+  const std::string circ_rec =
+      row.circumference_scored ? absl::StrFormat("%9.2f", row.circumference_rec_mm) : "open";
+  const std::string circ_diff =
+      row.circumference_scored ? absl::StrFormat("%8.2f", row.circumference_abs_diff_mm) : "-";
+  const std::string circ_pct =
+      row.circumference_scored ? absl::StrFormat("%7.1f", row.circumference_error_pct) : "-";
+  absl::StrAppend(
+      &out, absl::StrFormat("  %-6d %-5s %-5s | %9.2f %9.2f %8.2f %7.1f | %9.2f %9s %8s %7s | %s\n",
+                            row.gt_id, rec_id, row.visible ? "yes" : "no", row.depth_gt_mm,
+                            row.depth_rec_mm, row.depth_abs_diff_mm, row.depth_error_pct,
+                            row.circumference_gt_mm, circ_rec, circ_diff, circ_pct, note));
+  return out;
+}
+
+// Table I / III: folds.
+std::string FoldTable(const EvalReport& r) {
+  std::string out;
   const FoldMetrics& f = r.folds;
   absl::StrAppend(&out, "Table I/III. Fold depth and circumference (reference camera = frame ",
                   r.trajectory.ref_index, ")\n");
@@ -57,40 +98,7 @@ std::string FormatPaperTables(const EvalReport& r) {
         &out, absl::StrFormat("  %-6s %-5s %-5s | %9s %9s %8s %7s | %9s %9s %8s %7s | %s\n", "fold",
                               "rec", "vis", "depth GT", "depth rec", "|diff|", "err %", "circ GT",
                               "circ rec", "|diff|", "err %", "note"));
-    for (const FoldRow& row : f.rows) {
-      const std::string rec_id = row.rec_id ? absl::StrCat(*row.rec_id) : "-";
-      std::string note;
-      if (row.scale_reference)
-        note = "0#: scale reference";
-      else if (!row.rec_id && row.visible)
-        note = "NOT FOUND (failure)";
-      else if (!row.rec_id)
-        note = "not visible";
-      else if (!row.visible)
-        note = "matched, not visible";
-      if (row.rec_id)
-        absl::StrAppend(&note, note.empty() ? "" : "; ",
-                        absl::StrFormat("angle %.2f deg", row.match_angle_deg));
-      if (!row.rec_id) {
-        absl::StrAppend(
-            &out, absl::StrFormat("  %-6d %-5s %-5s | %9.2f %9s %8s %7s | %9.2f %9s %8s %7s | %s\n",
-                                  row.gt_id, rec_id, row.visible ? "yes" : "no", row.depth_gt_mm,
-                                  "-", "-", "-", row.circumference_gt_mm, "-", "-", "-", note));
-        continue;
-      }
-      const std::string circ_rec =
-          row.circumference_scored ? absl::StrFormat("%9.2f", row.circumference_rec_mm) : "open";
-      const std::string circ_diff =
-          row.circumference_scored ? absl::StrFormat("%8.2f", row.circumference_abs_diff_mm) : "-";
-      const std::string circ_pct =
-          row.circumference_scored ? absl::StrFormat("%7.1f", row.circumference_error_pct) : "-";
-      absl::StrAppend(
-          &out,
-          absl::StrFormat("  %-6d %-5s %-5s | %9.2f %9.2f %8.2f %7.1f | %9.2f %9s %8s %7s | %s\n",
-                          row.gt_id, rec_id, row.visible ? "yes" : "no", row.depth_gt_mm,
-                          row.depth_rec_mm, row.depth_abs_diff_mm, row.depth_error_pct,
-                          row.circumference_gt_mm, circ_rec, circ_diff, circ_pct, note));
-    }
+    for (const FoldRow& row : f.rows) absl::StrAppend(&out, FoldRowLine(row));
     absl::StrAppend(
         &out,
         absl::StrFormat(
@@ -100,7 +108,12 @@ std::string FormatPaperTables(const EvalReport& r) {
             f.circumference_error_pct_mean, f.scored_circumference));
   }
 
-  // Table II: motion.
+  return out;
+}
+
+// Table II: motion ref_from_last.
+std::string MotionTable(const EvalReport& r) {
+  std::string out;
   const MotionMetrics& m = r.motion;
   absl::StrAppend(&out, "Table II. Motion ref_from_last");
   if (!m.available) {
@@ -130,7 +143,12 @@ std::string FormatPaperTables(const EvalReport& r) {
             Pct(m.rotation_error_pct), m.rotation_geodesic_error_deg));
   }
 
-  // Trajectory.
+  return out;
+}
+
+// ATE, RPE and travel distance.
+std::string TrajectorySection(const EvalReport& r) {
+  std::string out;
   const TrajectoryMetrics& t = r.trajectory;
   absl::StrAppend(&out, "Trajectory\n");
   if (!t.has_gt) {
@@ -168,7 +186,12 @@ std::string FormatPaperTables(const EvalReport& r) {
     absl::StrAppend(&out, "\n");
   }
 
-  // Dense depth.
+  return out;
+}
+
+// Dense depth.
+std::string DenseDepthSection(const EvalReport& r) {
+  std::string out;
   const DepthMetrics& d = r.depth;
   absl::StrAppend(&out, "Dense depth (per-frame median scaling");
   if (d.cap_mm > 0) absl::StrAppend(&out, absl::StrFormat(", cap %.0f mm", d.cap_mm));
@@ -186,47 +209,46 @@ std::string FormatPaperTables(const EvalReport& r) {
   return out;
 }
 
-std::string ReportToJson(const EvalReport& r) {
-  nlohmann::json j;
-  j["sequence"] = r.sequence;
-  const EvalOptions& o = r.options;
-  j["options"] = {{"timestamp_tolerance_s", o.timestamp_tolerance_s},
-                  {"visible_min_fraction", o.visible_min_fraction},
-                  {"match_max_angle_deg", o.match_max_angle_deg},
-                  {"min_ring_points", o.min_ring_points},
-                  {"match_azimuths", o.match_azimuths},
-                  {"min_paired_azimuths", o.min_paired_azimuths},
-                  {"centroid_samples", o.centroid_samples},
-                  {"min_translation_for_pct_mm", o.min_translation_for_pct_mm},
-                  {"min_rotation_for_pct_deg", o.min_rotation_for_pct_deg},
-                  {"rpe_gap_frames", o.rpe_gap_frames},
-                  {"depth_cap_mm", o.depth_cap_mm}};
+nlohmann::json OptionsJson(const EvalOptions& o) {
+  return {{"timestamp_tolerance_s", o.timestamp_tolerance_s},
+          {"visible_min_fraction", o.visible_min_fraction},
+          {"match_max_angle_deg", o.match_max_angle_deg},
+          {"min_ring_points", o.min_ring_points},
+          {"match_azimuths", o.match_azimuths},
+          {"min_paired_azimuths", o.min_paired_azimuths},
+          {"centroid_samples", o.centroid_samples},
+          {"min_translation_for_pct_mm", o.min_translation_for_pct_mm},
+          {"min_rotation_for_pct_deg", o.min_rotation_for_pct_deg},
+          {"rpe_gap_frames", o.rpe_gap_frames},
+          {"depth_cap_mm", o.depth_cap_mm}};
+}
 
-  const TrajectoryMetrics& t = r.trajectory;
-  j["trajectory"] = {{"frames", t.frames},
-                     {"frames_reconstructed", t.frames_reconstructed},
-                     {"unmatched_lines", t.unmatched_lines},
-                     {"ref_index", t.ref_index},
-                     {"last_index", t.last_index},
-                     {"has_gt", t.has_gt},
-                     {"ate_sim3", AteJson(t.ate_sim3)},
-                     {"ate_se3", AteJson(t.ate_se3)},
-                     {"ate_se3_scaled", AteJson(t.ate_se3_scaled)},
-                     {"rpe_gap_frames", t.rpe_gap_frames},
-                     {"rpe_pairs", t.rpe_pairs},
-                     {"rpe_scale", t.rpe_scale},
-                     {"rpe_scale_source", t.rpe_scale_source},
-                     {"rpe_translation_rmse_mm", t.rpe_translation_rmse_mm},
-                     {"rpe_rotation_rmse_deg", t.rpe_rotation_rmse_deg},
-                     {"travel_available", t.travel_available},
-                     {"travel_scale", t.travel_scale},
-                     {"travel_scale_source", t.travel_scale_source},
-                     {"travel_gt_mm", t.travel_gt_mm},
-                     {"travel_est_mm", t.travel_est_mm},
-                     {"travel_error_mm", t.travel_error_mm},
-                     {"travel_error_pct", t.travel_error_pct}};
+nlohmann::json TrajectoryJson(const TrajectoryMetrics& t) {
+  return {{"frames", t.frames},
+          {"frames_reconstructed", t.frames_reconstructed},
+          {"unmatched_lines", t.unmatched_lines},
+          {"ref_index", t.ref_index},
+          {"last_index", t.last_index},
+          {"has_gt", t.has_gt},
+          {"ate_sim3", AteJson(t.ate_sim3)},
+          {"ate_se3", AteJson(t.ate_se3)},
+          {"ate_se3_scaled", AteJson(t.ate_se3_scaled)},
+          {"rpe_gap_frames", t.rpe_gap_frames},
+          {"rpe_pairs", t.rpe_pairs},
+          {"rpe_scale", t.rpe_scale},
+          {"rpe_scale_source", t.rpe_scale_source},
+          {"rpe_translation_rmse_mm", t.rpe_translation_rmse_mm},
+          {"rpe_rotation_rmse_deg", t.rpe_rotation_rmse_deg},
+          {"travel_available", t.travel_available},
+          {"travel_scale", t.travel_scale},
+          {"travel_scale_source", t.travel_scale_source},
+          {"travel_gt_mm", t.travel_gt_mm},
+          {"travel_est_mm", t.travel_est_mm},
+          {"travel_error_mm", t.travel_error_mm},
+          {"travel_error_pct", t.travel_error_pct}};
+}
 
-  const FoldMetrics& f = r.folds;
+nlohmann::json FoldsJson(const FoldMetrics& f) {
   nlohmann::json rows = nlohmann::json::array();
   for (const FoldRow& row : f.rows) {
     rows.push_back({{"gt_id", row.gt_id},
@@ -246,51 +268,70 @@ std::string ReportToJson(const EvalReport& r) {
                     {"circumference_abs_diff_mm", row.circumference_abs_diff_mm},
                     {"circumference_error_pct", row.circumference_error_pct}});
   }
-  j["folds"] = {{"available", f.available},
-                {"gt_folds", f.gt_folds},
-                {"visible", f.visible},
-                {"matched", f.matched},
-                {"matched_visible", f.matched_visible},
-                {"failures", f.failures},
-                {"rec_rings", f.rec_rings},
-                {"rec_unmatched", f.rec_unmatched},
-                {"scale", f.scale},
-                {"scale_source", f.scale_source},
-                {"scored_depth", f.scored_depth},
-                {"scored_circumference", f.scored_circumference},
-                {"depth_error_pct_mean", f.depth_error_pct_mean},
-                {"depth_mad_mm", f.depth_mad_mm},
-                {"circumference_error_pct_mean", f.circumference_error_pct_mean},
-                {"circumference_mad_mm", f.circumference_mad_mm},
-                {"rows", rows}};
+  return {{"available", f.available},
+          {"gt_folds", f.gt_folds},
+          {"visible", f.visible},
+          {"matched", f.matched},
+          {"matched_visible", f.matched_visible},
+          {"failures", f.failures},
+          {"rec_rings", f.rec_rings},
+          {"rec_unmatched", f.rec_unmatched},
+          {"scale", f.scale},
+          {"scale_source", f.scale_source},
+          {"scored_depth", f.scored_depth},
+          {"scored_circumference", f.scored_circumference},
+          {"depth_error_pct_mean", f.depth_error_pct_mean},
+          {"depth_mad_mm", f.depth_mad_mm},
+          {"circumference_error_pct_mean", f.circumference_error_pct_mean},
+          {"circumference_mad_mm", f.circumference_mad_mm},
+          {"rows", rows}};
+}
 
-  const MotionMetrics& m = r.motion;
-  j["motion"] = {{"available", m.available},
-                 {"ref_index", m.ref_index},
-                 {"last_index", m.last_index},
-                 {"scale", m.scale},
-                 {"scale_source", m.scale_source},
-                 {"t_gt_mm", Vec(m.t_gt_mm)},
-                 {"t_est_mm", Vec(m.t_est_mm)},
-                 {"r_gt_deg", Vec(m.r_gt_deg)},
-                 {"r_est_deg", Vec(m.r_est_deg)},
-                 {"translation_gt_mm", m.translation_gt_mm},
-                 {"rotation_gt_deg", m.rotation_gt_deg},
-                 {"translation_error_mm", m.translation_error_mm},
-                 {"rotation_error_deg", m.rotation_error_deg},
-                 {"rotation_geodesic_error_deg", m.rotation_geodesic_error_deg},
-                 {"translation_error_pct", OptJson(m.translation_error_pct)},
-                 {"rotation_error_pct", OptJson(m.rotation_error_pct)}};
+nlohmann::json MotionJson(const MotionMetrics& m) {
+  return {{"available", m.available},
+          {"ref_index", m.ref_index},
+          {"last_index", m.last_index},
+          {"scale", m.scale},
+          {"scale_source", m.scale_source},
+          {"t_gt_mm", Vec(m.t_gt_mm)},
+          {"t_est_mm", Vec(m.t_est_mm)},
+          {"r_gt_deg", Vec(m.r_gt_deg)},
+          {"r_est_deg", Vec(m.r_est_deg)},
+          {"translation_gt_mm", m.translation_gt_mm},
+          {"rotation_gt_deg", m.rotation_gt_deg},
+          {"translation_error_mm", m.translation_error_mm},
+          {"rotation_error_deg", m.rotation_error_deg},
+          {"rotation_geodesic_error_deg", m.rotation_geodesic_error_deg},
+          {"translation_error_pct", OptJson(m.translation_error_pct)},
+          {"rotation_error_pct", OptJson(m.rotation_error_pct)}};
+}
 
-  const DepthMetrics& d = r.depth;
-  j["depth"] = {{"available", d.available},
-                {"estimates", d.estimates},
-                {"frames_scored", d.frames_scored},
-                {"estimates_unscored", d.estimates_unscored},
-                {"cap_mm", d.cap_mm},
-                {"abs_rel", d.abs_rel},
-                {"rmse_mm", d.rmse_mm},
-                {"delta_1_25", d.delta_1_25}};
+nlohmann::json DepthJson(const DepthMetrics& d) {
+  return {{"available", d.available},
+          {"estimates", d.estimates},
+          {"frames_scored", d.frames_scored},
+          {"estimates_unscored", d.estimates_unscored},
+          {"cap_mm", d.cap_mm},
+          {"abs_rel", d.abs_rel},
+          {"rmse_mm", d.rmse_mm},
+          {"delta_1_25", d.delta_1_25}};
+}
+
+}  // namespace
+
+std::string FormatPaperTables(const EvalReport& r) {
+  return absl::StrCat(HeaderLines(r), FoldTable(r), MotionTable(r), TrajectorySection(r),
+                      DenseDepthSection(r));
+}
+
+std::string ReportToJson(const EvalReport& r) {
+  nlohmann::json j;
+  j["sequence"] = r.sequence;
+  j["options"] = OptionsJson(r.options);
+  j["trajectory"] = TrajectoryJson(r.trajectory);
+  j["folds"] = FoldsJson(r.folds);
+  j["motion"] = MotionJson(r.motion);
+  j["depth"] = DepthJson(r.depth);
   return j.dump(2);
 }
 

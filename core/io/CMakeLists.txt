@@ -1,4 +1,13 @@
-add_library(haustra_io sequence.cc)
+# One reader / writer pair per file format; sequence.h holds the value types they share.
+add_library(haustra_io
+  files.cc
+  camera_yaml.cc
+  light_yaml.cc
+  tum.cc
+  folds_json.cc
+  sequence_reader.cc
+  sequence_writer.cc
+)
 add_library(haustra::io ALIAS haustra_io)
 haustra_target_defaults(haustra_io)
 target_link_libraries(haustra_io PUBLIC haustra::core opencv_imgcodecs

@@ -18,6 +18,7 @@
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
 #include "core/common/camera.h"
+#include "core/common/fold_ring.h"
 #include "core/common/geometry.h"
 #include "core/common/light.h"
 
@@ -91,15 +92,7 @@ struct FrameResult {
 };
 
 // A fold of the session's registered model: every observation of one label fused in the world.
-struct RegisteredFold {
-  int label = 0;
-  Points3d points_world_mm;
-  double circumference_mm = 0.0;
-  bool closed = false;
-  int64_t first_frame = 0;
-  int64_t last_frame = 0;
-  int observations = 0;
-};
+using RegisteredFold = FoldRing;
 
 struct TrajectoryPoint {
   int64_t index = 0;

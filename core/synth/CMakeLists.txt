@@ -1,7 +1,7 @@
 add_library(haustra_synth
   phantom.cc
   trajectory.cc
-  sequence_writer.cc
+  render_sequence.cc
 )
 add_library(haustra::synth ALIAS haustra_synth)
 haustra_target_defaults(haustra_synth)

@@ -2,7 +2,8 @@
 # bam_tune: accuracy loop over rendered phantom sequences (see its header comment).
 add_executable(bam_tune bam_tune.cc)
 haustra_target_defaults(bam_tune)
-target_link_libraries(bam_tune PRIVATE haustra::pipeline haustra::synth haustra::io opencv_imgcodecs absl::strings absl::str_format)
+target_link_libraries(bam_tune PRIVATE haustra::pipeline haustra::synth haustra::io haustra::eval
+                      haustra::results_writer opencv_imgcodecs absl::strings absl::str_format)
 
 # pipeline_bench: Google Benchmark of the stages and whole frames (a build target; run by hand).
 find_package(benchmark REQUIRED)

@@ -1,5 +1,8 @@
 // Development loop for the pipelines' accuracy: renders (once, cached) the phantom sequences of
-// Xu et al.'s four motions, runs a pipeline and prints quick scores (tests/bench/quick_score.h).
+// Xu et al.'s four motions, runs a pipeline and scores its model in memory with core/eval
+// (../shared/docs/evaluation.md): visible GT folds, those matched, frames with a pose, fold
+// depth and circumference error (%, after the 0# scale), ref_from_last translation and
+// rotation error (%; n/a below evaluation.md's thresholds).
 //   bam_tune CACHE_DIR [motions=1234] [sizes=320,960] [pipelines=bam,single-frame]
 //            [depth=near_light,paper] [frames=0] [verbose=0] [seed=1]
 //            [flow_side=PX] [refine_side=PX] [fixed_point=N] [sor=N] [dis_iterations=N]
@@ -10,6 +13,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <map>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -18,17 +22,62 @@
 #include <opencv2/imgproc.hpp>
 
 #include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
 #include "absl/strings/str_split.h"
-#include "core/io/sequence.h"
+#include "client/results_writer.h"
+#include "core/eval/metrics.h"
+#include "core/io/sequence_reader.h"
 #include "core/pipeline/bam.h"
 #include "core/pipeline/reconstructor.h"
-#include "core/synth/sequence_writer.h"
-#include "tests/bench/quick_score.h"
+#include "core/synth/render_sequence.h"
 #include "tests/bench/args.h"
 
 namespace {
 
 using haustra::bench::Arg;
+
+// A percentage, or n/a.
+std::string Pct(const std::optional<double>& v) {
+  return v ? absl::StrFormat("%8.1f", *v) : std::string("     n/a");
+}
+
+// The model's scores as table columns (after name, pipeline and depth model); *detail gets the
+// scored folds' depths and circumferences (GT / scaled estimate, mm) and the motion.
+std::string ScoreColumns(const haustra::ReconstructionModel& model,
+                         const haustra::eval::GroundTruth& truth, std::string* detail) {
+  using namespace haustra;
+  const eval::Reconstruction rec{client::TrajectoryOf(model), client::FoldSetOf(model),
+                                 model.metric_scale, {}};
+  const absl::StatusOr<eval::EvalReport> report = eval::Evaluate(truth, rec);
+  if (!report.ok()) {
+    return absl::StrFormat("%5s %5s %5d  not scored: %s", "-", "-", 0, report.status().message());
+  }
+  const eval::FoldMetrics& f = report->folds;
+  const eval::MotionMetrics& m = report->motion;
+  std::string out = absl::StrFormat(
+      "%5d %5d %5d %s %s %s %s", f.visible, f.matched_visible,
+      report->trajectory.frames_reconstructed,
+      Pct(f.scored_depth > 0 ? std::optional<double>(f.depth_error_pct_mean) : std::nullopt),
+      Pct(f.scored_circumference > 0 ? std::optional<double>(f.circumference_error_pct_mean)
+                                     : std::nullopt),
+      Pct(m.translation_error_pct), Pct(m.rotation_error_pct));
+  for (const eval::FoldRow& row : f.rows) {
+    if (!row.scored) continue;
+    absl::StrAppend(detail, absl::StrFormat(" d%.0f/%.0f", row.depth_gt_mm, row.depth_rec_mm));
+    if (row.circumference_scored) {
+      absl::StrAppend(detail, absl::StrFormat(" c%.0f/%.0f", row.circumference_gt_mm,
+                                               row.circumference_rec_mm));
+    }
+  }
+  if (m.available) {
+    absl::StrAppend(detail, absl::StrFormat(
+        " t_gt=(%.2f %.2f %.2f) t=(%.2f %.2f %.2f) r_gt=(%.2f %.2f %.2f) r=(%.2f %.2f %.2f)",
+        m.t_gt_mm.x(), m.t_gt_mm.y(), m.t_gt_mm.z(), m.t_est_mm.x(), m.t_est_mm.y(),
+        m.t_est_mm.z(), m.r_gt_deg.x(), m.r_gt_deg.y(), m.r_gt_deg.z(), m.r_est_deg.x(),
+        m.r_est_deg.y(), m.r_est_deg.z()));
+  }
+  return out;
+}
 
 }  // namespace
 
@@ -66,7 +115,7 @@ int main(int argc, char** argv) {
         so.phantom.parallel = true;
         so.phantom.seed = seed;
         so.name = name;
-        auto sum = synth::WriteSequence(so, dir);
+        auto sum = synth::RenderSequence(so, dir);
         if (!sum.ok()) { std::fprintf(stderr, "%s: %s\n", name.c_str(), std::string(sum.status().message()).c_str()); return 1; }
         std::fprintf(stderr, "rendered %s: %d frames, %.0f ms/frame\n", name.c_str(), sum->frames, sum->render_ms_per_frame);
       }
@@ -75,8 +124,7 @@ int main(int argc, char** argv) {
       if (!seq.ok()) { std::fprintf(stderr, "%s\n", std::string(seq.status().message()).c_str()); return 1; }
       std::vector<Eigen::Isometry3d> gt;
       for (const auto& p : *seq->gt_poses) gt.push_back(p.world_from_cam);
-      std::vector<quick::GtRing> rings;
-      for (const auto& f : seq->gt_folds->folds) rings.push_back({f.points_world_mm, f.closed});
+      const eval::GroundTruth truth = eval::GroundTruthOf(*seq);
       std::vector<cv::Mat> images;
       for (size_t i = 0; i < seq->frames.size(); ++i) images.push_back(*io::ReadFrame(*seq, static_cast<int>(i)));
       for (const std::string& pipe : pipelines) {
@@ -171,8 +219,8 @@ int main(int argc, char** argv) {
               cv::Mat vis = images[0].clone();
               if (vis.channels() == 1) cv::cvtColor(vis, vis, cv::COLOR_GRAY2BGR);
               const Eigen::Isometry3d cam_from_world = gt[0].inverse();
-              for (const auto& ring : rings) {
-                for (const auto& p : ring.points_world) {
+              for (const FoldRing& ring : seq->gt_folds->folds) {
+                for (const auto& p : ring.points_world_mm) {
                   const auto px = seq->camera.Project(cam_from_world * p);
                   if (px && seq->camera.IsValidPixel(*px)) cv::circle(vis, cv::Point(std::lround(px->x()), std::lround(px->y())), 0, cv::Scalar(0, 255, 0), -1);
                 }
@@ -196,10 +244,10 @@ int main(int argc, char** argv) {
             }
           }
           const ReconstructionModel model = (*rec)->Model();
-          const quick::Score s = quick::ScoreModel(model, seq->camera, gt, {}, rings);
-          std::printf("%-14s %-12s %-10s %5d %5d %5d %8.1f %8.1f %8.1f %8.1f %6.1f %s\n", name.c_str(), pipe.c_str(), dm.c_str(),
-                      s.visible, s.matched, s.frames_with_pose, s.depth_err_pct, s.circ_err_pct, s.trans_err_pct, s.rot_err_pct,
-                      total_ms / images.size(), verbose ? s.detail.c_str() : "");
+          std::string detail;
+          const std::string scores = ScoreColumns(model, truth, &detail);
+          std::printf("%-14s %-12s %-10s %s %6.1f %s\n", name.c_str(), pipe.c_str(), dm.c_str(),
+                      scores.c_str(), total_ms / images.size(), verbose ? detail.c_str() : "");
           if (verbose) {
             for (const auto& [k, v] : stage_ms) std::printf("   %s %.2f ms/frame\n", k.c_str(), v / images.size());
           }

@@ -50,7 +50,7 @@
 
 #include "absl/strings/str_split.h"
 #include "core/common/geometry.h"
-#include "core/io/sequence.h"
+#include "core/io/sequence_reader.h"
 #include "core/pipeline/flow.h"
 #include "core/pipeline/motion.h"
 #include "tests/bench/args.h"

@@ -18,7 +18,7 @@
 #include "core/pipeline/reconstructor.h"
 #include "core/pipeline/single_frame.h"
 #include "core/synth/phantom.h"
-#include "core/synth/sequence_writer.h"
+#include "core/synth/render_sequence.h"
 #include "core/synth/trajectory.h"
 
 namespace haustra {

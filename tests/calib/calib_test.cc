@@ -17,7 +17,7 @@
 
 #include "core/calib/calibrate.h"
 #include "core/common/camera.h"
-#include "core/io/sequence.h"
+#include "core/io/camera_yaml.h"
 
 namespace haustra::calib {
 namespace {

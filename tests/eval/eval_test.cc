@@ -12,7 +12,11 @@
 #include "core/common/camera.h"
 #include "core/common/geometry.h"
 #include "core/eval/metrics.h"
-#include "core/io/sequence.h"
+#include "core/eval/report.h"
+#include "core/io/folds_json.h"
+#include "core/io/sequence_reader.h"
+#include "core/io/sequence_writer.h"
+#include "core/io/tum.h"
 
 namespace haustra::eval {
 namespace {
@@ -46,11 +50,41 @@ Camera WideCamera() {
 const Eigen::Isometry3d kWorldFromRef =
     MakeIsometry(Eigen::Vector3d(0.3, -0.2, 0.5), Eigen::Vector3d(100.0, -50.0, 20.0));
 
-// An in-memory sequence: n frames at 0.2 s, GT poses world_from_ref * ref_from_frame(i), GT
+// GT rings given in reference-camera coordinates, moved into the GT world.
+io::FoldSet GtFolds(const std::vector<Points3d>& rings_in_ref, const std::vector<bool>& closed) {
+  io::FoldSet folds;
+  for (size_t k = 0; k < rings_in_ref.size(); ++k) {
+    FoldRing f;
+    f.label = static_cast<int>(k);
+    f.points_world_mm = Transform(kWorldFromRef, rings_in_ref[k]);
+    f.closed = closed.empty() ? true : closed[k];
+    f.circumference_mm = PolylineLength(f.points_world_mm, f.closed);
+    folds.folds.push_back(f);
+  }
+  return folds;
+}
+
+// In-memory ground truth: n frames at 0.2 s, GT poses world_from_ref * ref_from_frame(i), GT
 // rings given in reference-camera coordinates.
+GroundTruth MakeTruth(const std::vector<Eigen::Isometry3d>& ref_from_frame,
+                      const std::vector<Points3d>& rings_in_ref,
+                      const std::vector<bool>& closed = {}) {
+  GroundTruth truth;
+  truth.name = "hand";
+  truth.source = "in-memory";
+  truth.camera = WideCamera();
+  truth.world_from_cam.emplace();
+  for (size_t i = 0; i < ref_from_frame.size(); ++i) {
+    truth.frame_timestamps_s.push_back(0.2 * i);
+    truth.world_from_cam->push_back(kWorldFromRef * ref_from_frame[i]);
+  }
+  truth.folds = GtFolds(rings_in_ref, closed);
+  return truth;
+}
+
+// The same truth as a sequence's metadata (no folder behind it, no depth).
 io::Sequence MakeSequence(const std::vector<Eigen::Isometry3d>& ref_from_frame,
-                          const std::vector<Points3d>& rings_in_ref,
-                          const std::vector<bool>& closed = {}) {
+                          const std::vector<Points3d>& rings_in_ref) {
   io::Sequence seq;
   seq.dir = "in-memory";
   seq.info.name = "hand";
@@ -61,16 +95,16 @@ io::Sequence MakeSequence(const std::vector<Eigen::Isometry3d>& ref_from_frame,
     poses.push_back(io::PoseStamped{0.2 * i, kWorldFromRef * ref_from_frame[i]});
   }
   seq.gt_poses = poses;
-  io::FoldSet folds;
-  for (size_t k = 0; k < rings_in_ref.size(); ++k) {
-    io::Fold f;
-    f.id = static_cast<int>(k);
-    f.points_world_mm = Transform(kWorldFromRef, rings_in_ref[k]);
-    f.closed = closed.empty() ? true : closed[k];
-    folds.folds.push_back(f);
-  }
-  seq.gt_folds = folds;
+  seq.gt_folds = GtFolds(rings_in_ref, {});
   return seq;
+}
+
+// A ring seen from a camera: its points in camera coordinates.
+FoldRing CamRing(const Points3d& points_in_cam, bool closed = true) {
+  FoldRing ring;
+  ring.points_world_mm = points_in_cam;
+  ring.closed = closed;
+  return ring;
 }
 
 // Reconstruction trajectory: world = reference camera (frame 0), translations scaled by s.
@@ -89,9 +123,10 @@ io::FoldSet RecFolds(const std::vector<Points3d>& rings, std::vector<int> ids = 
   io::FoldSet set;
   set.scale = "relative";
   for (size_t k = 0; k < rings.size(); ++k) {
-    io::Fold f;
-    f.id = ids.empty() ? static_cast<int>(100 + k) : ids[k];
+    FoldRing f;
+    f.label = ids.empty() ? static_cast<int>(100 + k) : ids[k];
     f.points_world_mm = rings[k];
+    f.closed = true;
     set.folds.push_back(f);
   }
   return set;
@@ -193,11 +228,13 @@ TEST(RingAngle, AClosedRingBesideASmallRingDoesNotLineUpWithIt) {
   // GT: a ring of 2.8 deg angular radius centred 16 deg off the optical axis (at 300 mm); rec:
   // a ring of 13 deg radius around the axis (at 80 mm), whose edge passes ~1 deg from it.
   Points3d gt;
-  const Eigen::Vector3d centre = 300.0 * Eigen::Vector3d(std::sin(16.0 * kDeg), 0.0, std::cos(16.0 * kDeg));
+  const Eigen::Vector3d centre =
+      300.0 * Eigen::Vector3d(std::sin(16.0 * kDeg), 0.0, std::cos(16.0 * kDeg));
   const Eigen::Vector3d u = Eigen::Vector3d(std::cos(16.0 * kDeg), 0.0, -std::sin(16.0 * kDeg));
   for (int i = 0; i < 90; ++i) {
     const double a = 2.0 * M_PI * i / 90;
-    gt.push_back(centre + 300.0 * std::tan(2.8 * kDeg) * (std::cos(a) * u + std::sin(a) * Eigen::Vector3d::UnitY()));
+    gt.push_back(centre + 300.0 * std::tan(2.8 * kDeg) *
+                              (std::cos(a) * u + std::sin(a) * Eigen::Vector3d::UnitY()));
   }
   const Points3d rec = Circle(80.0 * std::tan(13.0 * kDeg), 80.0);
   opts.min_closed_paired_fraction = 0.0;  // the partial pairing alone: a small angle
@@ -213,10 +250,10 @@ TEST(RingAngle, AClosedRingBesideASmallRingDoesNotLineUpWithIt) {
 TEST(MatchRings, NearestWithinFourDegreesOnePerGt) {
   const EvalOptions opts;
   const double alpha = std::atan(20.0 / 40.0);
-  const std::vector<Ring> gt = {{Circle(20.0, 40.0), true}};
-  const Ring off3{Circle(40.0 * std::tan(alpha + 3.0 * kDeg), 40.0), true};
-  const Ring off2{Circle(40.0 * std::tan(alpha - 2.0 * kDeg), 40.0), true};
-  const Ring off5{Circle(40.0 * std::tan(alpha + 5.0 * kDeg), 40.0), true};
+  const std::vector<FoldRing> gt = {CamRing(Circle(20.0, 40.0))};
+  const FoldRing off3 = CamRing(Circle(40.0 * std::tan(alpha + 3.0 * kDeg), 40.0));
+  const FoldRing off2 = CamRing(Circle(40.0 * std::tan(alpha - 2.0 * kDeg), 40.0));
+  const FoldRing off5 = CamRing(Circle(40.0 * std::tan(alpha + 5.0 * kDeg), 40.0));
 
   std::vector<RingMatch> m = MatchRings(gt, {off5}, opts);
   EXPECT_TRUE(m.empty()) << "a ring 5 degrees off must not match";
@@ -232,13 +269,13 @@ TEST(MatchRings, NearestWithinFourDegreesOnePerGt) {
 
 TEST(MatchRings, TooFewPointsOrBehindIsNotMatched) {
   const EvalOptions opts;
-  const std::vector<Ring> gt = {{Circle(20.0, 40.0), true}};
-  EXPECT_TRUE(MatchRings(gt, {{Circle(20.0, 40.0, 7), true}}, opts).empty());
-  EXPECT_EQ(MatchRings(gt, {{Circle(20.0, 40.0, 8), true}}, opts).size(), 1u);
+  const std::vector<FoldRing> gt = {CamRing(Circle(20.0, 40.0))};
+  EXPECT_TRUE(MatchRings(gt, {CamRing(Circle(20.0, 40.0, 7))}, opts).empty());
+  EXPECT_EQ(MatchRings(gt, {CamRing(Circle(20.0, 40.0, 8))}, opts).size(), 1u);
   // Behind the camera: the same rays reversed.
-  EXPECT_TRUE(MatchRings(gt, {{Scaled(Circle(20.0, 40.0), -1.0), true}}, opts).empty());
+  EXPECT_TRUE(MatchRings(gt, {CamRing(Scaled(Circle(20.0, 40.0), -1.0))}, opts).empty());
   EXPECT_TRUE(
-      MatchRings({{Scaled(Circle(20.0, 40.0), -1.0), true}}, {{Circle(20.0, 40.0), true}}, opts)
+      MatchRings({CamRing(Scaled(Circle(20.0, 40.0), -1.0))}, {CamRing(Circle(20.0, 40.0))}, opts)
           .empty());
 }
 
@@ -316,13 +353,13 @@ TEST(DenseDepth, HandMadeMaps) {
 
 TEST(Evaluate, HalfScaleReconstructionHasZeroErrorAfterFoldScale) {
   const auto motion = Forward(5, 2.0, 1.0);
-  const io::Sequence seq = MakeSequence(motion, kGtRings);
+  const GroundTruth truth = MakeTruth(motion, kGtRings);
   Reconstruction rec;
   rec.trajectory = Trajectory(motion, 0.5);
   std::vector<Points3d> rings;
   for (const auto& r : kGtRings) rings.push_back(Scaled(r, 0.5));
   rec.folds = RecFolds(rings);
-  absl::StatusOr<EvalReport> report = Evaluate(seq, rec);
+  absl::StatusOr<EvalReport> report = Evaluate(truth, rec);
   ASSERT_TRUE(report.ok()) << report.status();
   const FoldMetrics& f = report->folds;
   ASSERT_TRUE(f.available);
@@ -367,14 +404,14 @@ TEST(Evaluate, HalfScaleReconstructionHasZeroErrorAfterFoldScale) {
 
 TEST(Evaluate, RingTenPercentTooDeepGivesTenPercent) {
   const auto motion = Forward(3, 2.0);
-  const io::Sequence seq = MakeSequence(motion, kGtRings);
+  const GroundTruth truth = MakeTruth(motion, kGtRings);
   Reconstruction rec;
   rec.trajectory = Trajectory(motion, 0.5);
   std::vector<Points3d> rings;
   for (const auto& r : kGtRings) rings.push_back(Scaled(r, 0.5));
   rings[2] = Scaled(rings[2], 1.1);  // same rays, 10 % deeper and 10 % larger
   rec.folds = RecFolds(rings);
-  absl::StatusOr<EvalReport> report = Evaluate(seq, rec);
+  absl::StatusOr<EvalReport> report = Evaluate(truth, rec);
   ASSERT_TRUE(report.ok()) << report.status();
   const FoldMetrics& f = report->folds;
   EXPECT_EQ(f.matched, 4);
@@ -390,13 +427,13 @@ TEST(Evaluate, RingTenPercentTooDeepGivesTenPercent) {
 
 TEST(Evaluate, MetricScaleScoresEveryFoldAndMissingFoldIsAFailure) {
   const auto motion = Forward(3, 2.0);
-  const io::Sequence seq = MakeSequence(motion, kGtRings);
+  const GroundTruth truth = MakeTruth(motion, kGtRings);
   Reconstruction rec;
   rec.trajectory = Trajectory(motion, 1.0);
   rec.metric_scale = true;
   // Folds 0..2, fold 0 5 % too near; fold 3 not found; plus a stray ring that matches nothing.
   rec.folds = RecFolds({Scaled(kGtRings[0], 0.95), kGtRings[1], kGtRings[2], Circle(30.0, 10.0)});
-  absl::StatusOr<EvalReport> report = Evaluate(seq, rec);
+  absl::StatusOr<EvalReport> report = Evaluate(truth, rec);
   ASSERT_TRUE(report.ok()) << report.status();
   const FoldMetrics& f = report->folds;
   EXPECT_EQ(f.scale_source, "metric");
@@ -421,12 +458,12 @@ TEST(Evaluate, OpenRingScoredOnDepthOnlyAndInvisibleRingsCounted) {
   // GT fold 1 is open; GT fold 2 lies mostly outside the 170 degree field of view (a wide
   // ring close to the lens: 85 % of the angle beyond 85 degrees).
   std::vector<Points3d> gt = {kGtRings[0], kGtRings[1], Circle(40.0, 2.0)};
-  const io::Sequence seq = MakeSequence(motion, gt, {true, false, true});
+  const GroundTruth truth = MakeTruth(motion, gt, {true, false, true});
   Reconstruction rec;
   rec.trajectory = Trajectory(motion, 1.0);
   rec.metric_scale = true;
   rec.folds = RecFolds({kGtRings[0], Scaled(kGtRings[1], 1.2)});
-  absl::StatusOr<EvalReport> report = Evaluate(seq, rec);
+  absl::StatusOr<EvalReport> report = Evaluate(truth, rec);
   ASSERT_TRUE(report.ok()) << report.status();
   const FoldMetrics& f = report->folds;
   EXPECT_EQ(f.visible, 2);
@@ -448,12 +485,12 @@ TEST(Evaluate, MotionErrorsAbsoluteAndPercent) {
       MakeIsometry(Eigen::Vector3d(0, 10 * kDeg, 0), Eigen::Vector3d(0, 0, 20))};
   std::vector<Eigen::Isometry3d> est = gt;
   est[2] = MakeIsometry(Eigen::Vector3d(0, 11 * kDeg, 0), Eigen::Vector3d(2, 0, 20));
-  io::Sequence seq = MakeSequence(gt, {});
-  seq.gt_folds.reset();
+  GroundTruth truth = MakeTruth(gt, {});
+  truth.folds.reset();
   Reconstruction rec;
   rec.trajectory = Trajectory(est, 1.0);
   rec.metric_scale = true;
-  absl::StatusOr<EvalReport> report = Evaluate(seq, rec);
+  absl::StatusOr<EvalReport> report = Evaluate(truth, rec);
   ASSERT_TRUE(report.ok()) << report.status();
   const MotionMetrics& m = report->motion;
   ASSERT_TRUE(m.available);
@@ -475,11 +512,11 @@ TEST(Evaluate, SmallMotionHasNoPercentAndSim3ScaleWithoutFolds) {
       Eigen::Isometry3d::Identity(),
       MakeIsometry(Eigen::Vector3d(0.15 * kDeg, 0, 0), Eigen::Vector3d(0.2, 0, 0.25)),
       MakeIsometry(Eigen::Vector3d(0.3 * kDeg, 0, 0), Eigen::Vector3d(0.3, 0.1, 0.4))};
-  io::Sequence seq = MakeSequence(gt, {});
-  seq.gt_folds.reset();
+  GroundTruth truth = MakeTruth(gt, {});
+  truth.folds.reset();
   Reconstruction rec;
   rec.trajectory = Trajectory(gt, 0.25);  // relative scale, no folds: Sim(3) gives s = 4
-  absl::StatusOr<EvalReport> report = Evaluate(seq, rec);
+  absl::StatusOr<EvalReport> report = Evaluate(truth, rec);
   ASSERT_TRUE(report.ok()) << report.status();
   const MotionMetrics& m = report->motion;
   EXPECT_EQ(m.scale_source, "sim3");
@@ -495,13 +532,13 @@ TEST(Evaluate, RpeAndTravelDistance) {
   // travel 9 mm true vs 9.9 mm: 0.9 mm, 10 %.
   const auto gt = Forward(10, 1.0);
   const auto est = Forward(10, 1.1);
-  io::Sequence seq = MakeSequence(gt, {});
-  seq.gt_folds.reset();
+  GroundTruth truth = MakeTruth(gt, {});
+  truth.folds.reset();
   Reconstruction rec;
   rec.trajectory = Trajectory(est, 1.0);
   rec.metric_scale = true;
   EvalOptions opts;
-  absl::StatusOr<EvalReport> report = Evaluate(seq, rec, opts);
+  absl::StatusOr<EvalReport> report = Evaluate(truth, rec, opts);
   ASSERT_TRUE(report.ok()) << report.status();
   const TrajectoryMetrics& t = report->trajectory;
   EXPECT_EQ(t.rpe_pairs, 9);
@@ -512,7 +549,7 @@ TEST(Evaluate, RpeAndTravelDistance) {
   EXPECT_NEAR(t.travel_error_mm, 0.9, 1e-9);
   EXPECT_NEAR(t.travel_error_pct, 10.0, 1e-9);
   opts.rpe_gap_frames = 3;
-  report = Evaluate(seq, rec, opts);
+  report = Evaluate(truth, rec, opts);
   ASSERT_TRUE(report.ok());
   EXPECT_EQ(report->trajectory.rpe_pairs, 7);
   EXPECT_NEAR(report->trajectory.rpe_translation_rmse_mm, 0.3, 1e-9);
@@ -520,8 +557,8 @@ TEST(Evaluate, RpeAndTravelDistance) {
 
 TEST(Evaluate, FramesMatchedByTimestampAndMissingFramesAreFailures) {
   const auto gt = Forward(5, 1.0);
-  io::Sequence seq = MakeSequence(gt, {});
-  seq.gt_folds.reset();
+  GroundTruth truth = MakeTruth(gt, {});
+  truth.folds.reset();
   Reconstruction rec;
   rec.metric_scale = true;
   const auto full = Trajectory(gt, 1.0);
@@ -531,7 +568,7 @@ TEST(Evaluate, FramesMatchedByTimestampAndMissingFramesAreFailures) {
                     io::PoseStamped{100.0, full[4].world_from_cam}};
   rec.trajectory[1].timestamp_s += 5e-5;
   rec.trajectory[2].timestamp_s += 5e-4;
-  absl::StatusOr<EvalReport> report = Evaluate(seq, rec);
+  absl::StatusOr<EvalReport> report = Evaluate(truth, rec);
   ASSERT_TRUE(report.ok()) << report.status();
   const TrajectoryMetrics& t = report->trajectory;
   EXPECT_EQ(t.frames, 5);
@@ -550,13 +587,13 @@ TEST(Evaluate, FramesMatchedByTimestampAndMissingFramesAreFailures) {
   EXPECT_THAT(FormatPaperTables(*report), HasSubstr("3 / 5 frames reconstructed"));
 
   rec.trajectory = {io::PoseStamped{50.0, Eigen::Isometry3d::Identity()}};
-  EXPECT_EQ(Evaluate(seq, rec).status().code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_EQ(Evaluate(truth, rec).status().code(), absl::StatusCode::kFailedPrecondition);
 }
 
 TEST(Evaluate, ReferenceOtherThanFrameZeroMovesGtRingsIntoItsCamera) {
   // The reconstruction starts at frame 2 (4 mm along): GT rings appear 4 mm nearer to it.
   const auto motion = Forward(5, 2.0);
-  const io::Sequence seq = MakeSequence(motion, kGtRings);
+  const GroundTruth truth = MakeTruth(motion, kGtRings);
   Reconstruction rec;
   rec.metric_scale = true;
   const Eigen::Isometry3d ref_from_world = motion[2].inverse();
@@ -565,12 +602,86 @@ TEST(Evaluate, ReferenceOtherThanFrameZeroMovesGtRingsIntoItsCamera) {
   std::vector<Points3d> rings;
   for (const auto& r : kGtRings) rings.push_back(Transform(ref_from_world, r));
   rec.folds = RecFolds(rings);
-  absl::StatusOr<EvalReport> report = Evaluate(seq, rec);
+  absl::StatusOr<EvalReport> report = Evaluate(truth, rec);
   ASSERT_TRUE(report.ok()) << report.status();
   EXPECT_EQ(report->motion.ref_index, 2);
   EXPECT_EQ(report->folds.matched, 4);
   EXPECT_NEAR(report->folds.rows[0].depth_gt_mm, 26.0, 1e-9);
   EXPECT_NEAR(report->folds.depth_mad_mm, 0.0, 1e-9);
+}
+
+// ---- ground truth: in memory or from a sequence ------------------------------------------
+
+TEST(GroundTruth, SequenceAdapterScoresAsTheTruthInMemory) {
+  const auto motion = Forward(5, 2.0, 0.5);
+  Reconstruction rec;
+  rec.trajectory = Trajectory(motion, 0.5);
+  std::vector<Points3d> rings;
+  for (const auto& r : kGtRings) rings.push_back(Scaled(r, 0.5 * 1.05));
+  rec.folds = RecFolds(rings);
+  const io::Sequence seq = MakeSequence(motion, kGtRings);
+  const GroundTruth truth = GroundTruthOf(seq);
+  EXPECT_EQ(truth.name, "hand");
+  EXPECT_EQ(truth.source, "in-memory");
+  ASSERT_EQ(truth.frame_timestamps_s.size(), 5u);
+  EXPECT_DOUBLE_EQ(truth.frame_timestamps_s[4], 0.8);
+  ASSERT_TRUE(truth.world_from_cam.has_value());
+  EXPECT_TRUE(truth.world_from_cam->back().isApprox((*seq.gt_poses)[4].world_from_cam));
+  ASSERT_TRUE(truth.folds.has_value());
+  EXPECT_EQ(truth.folds->folds.size(), kGtRings.size());
+  EXPECT_FALSE(truth.depth_mm);  // the sequence has no gt/depth
+  absl::StatusOr<EvalReport> from_seq = Evaluate(seq, rec);
+  absl::StatusOr<EvalReport> in_memory = Evaluate(MakeTruth(motion, kGtRings), rec);
+  ASSERT_TRUE(from_seq.ok()) << from_seq.status();
+  ASSERT_TRUE(in_memory.ok()) << in_memory.status();
+  EXPECT_EQ(from_seq->folds.matched, 4);
+  EXPECT_EQ(ReportToJson(*from_seq), ReportToJson(*in_memory));
+}
+
+TEST(GroundTruth, InputsAreChecked) {
+  GroundTruth truth = MakeTruth(Forward(3, 1.0), kGtRings);
+  Reconstruction rec;
+  rec.trajectory = Trajectory(Forward(3, 1.0), 1.0);
+  truth.world_from_cam->pop_back();
+  absl::StatusOr<EvalReport> report = Evaluate(truth, rec);
+  EXPECT_EQ(report.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(report.status().message(), HasSubstr("2 GT poses for 3 frames"));
+  truth.frame_timestamps_s.clear();
+  EXPECT_THAT(Evaluate(truth, rec).status().message(), HasSubstr("in-memory has no frames"));
+  rec.trajectory.clear();
+  EXPECT_EQ(Evaluate(MakeTruth(Forward(3, 1.0), {}), rec).status().code(),
+            absl::StatusCode::kInvalidArgument);
+}
+
+// Dense depth truth handed over in memory: frames without a map (NotFound) are not scored, other
+// errors are returned.
+TEST(GroundTruth, DenseDepthInMemory) {
+  absl::StatusOr<Camera> cam = Camera::Create(CameraModel::kPinhole, 4, 2, 5, 5, 1.5, 0.5, {});
+  ASSERT_TRUE(cam.ok());
+  GroundTruth truth;
+  truth.source = "memory";
+  truth.camera = *cam;
+  truth.frame_timestamps_s = {0.0, 0.2, 0.4};
+  const cv::Mat gt0 = (cv::Mat_<float>(2, 4) << 10, 10, 10, 0, 20, 20, 20, 0);
+  truth.depth_mm = [&](int frame) -> absl::StatusOr<cv::Mat> {
+    if (frame == 0) return gt0;
+    if (frame == 1) return absl::NotFoundError("no depth for frame 1");
+    return absl::DataLossError("broken map");
+  };
+  Reconstruction rec;
+  rec.trajectory = {io::PoseStamped{0.0, Eigen::Isometry3d::Identity()}};
+  rec.depth = {DepthEstimate{0.0, gt0 / 3.0}, DepthEstimate{0.2, gt0}};
+  absl::StatusOr<EvalReport> report = Evaluate(truth, rec);
+  ASSERT_TRUE(report.ok()) << report.status();
+  EXPECT_TRUE(report->depth.available);
+  EXPECT_EQ(report->depth.frames_scored, 1);
+  EXPECT_EQ(report->depth.estimates_unscored, 1);
+  EXPECT_NEAR(report->depth.abs_rel, 0.0, 1e-6);
+  EXPECT_FALSE(report->folds.available);  // no poses: no folds, motion or trajectory scores
+  EXPECT_FALSE(report->motion.available);
+  EXPECT_FALSE(report->trajectory.has_gt);
+  rec.depth.push_back(DepthEstimate{0.4, gt0});
+  EXPECT_EQ(Evaluate(truth, rec).status().code(), absl::StatusCode::kDataLoss);
 }
 
 TEST(Evaluate, DenseDepthThroughASequenceFolder) {
@@ -614,14 +725,14 @@ TEST(Evaluate, DenseDepthThroughASequenceFolder) {
 
 TEST(Report, JsonCarriesTheNumbersAndScaleSources) {
   const auto motion = Forward(4, 2.0);
-  const io::Sequence seq = MakeSequence(motion, kGtRings);
+  const GroundTruth truth = MakeTruth(motion, kGtRings);
   Reconstruction rec;
   rec.trajectory = Trajectory(motion, 0.5);
   std::vector<Points3d> rings;
   for (const auto& r : kGtRings) rings.push_back(Scaled(r, 0.5));
   rings[3] = Scaled(rings[3], 0.9);
   rec.folds = RecFolds(rings);
-  absl::StatusOr<EvalReport> report = Evaluate(seq, rec);
+  absl::StatusOr<EvalReport> report = Evaluate(truth, rec);
   ASSERT_TRUE(report.ok()) << report.status();
   const nlohmann::json j = nlohmann::json::parse(ReportToJson(*report));
   EXPECT_EQ(j["folds"]["scale_source"], "fold 0# (gt id 0)");

@@ -16,7 +16,7 @@
 #include "core/pipeline/contours.h"
 #include "core/pipeline/lumen.h"
 #include "core/synth/phantom.h"
-#include "core/synth/sequence_writer.h"
+#include "core/synth/render_sequence.h"
 #include "core/synth/trajectory.h"
 
 namespace haustra {
@@ -347,9 +347,9 @@ std::vector<VisibleRing> VisibleRings(const synth::Phantom& phantom, const Camer
                                       const cv::Mat& depth_mm) {
   std::vector<VisibleRing> out;
   const Eigen::Isometry3d cam_from_world = world_from_cam.inverse();
-  for (const io::Fold& fold : phantom.FoldRings(360).folds) {
+  for (const FoldRing& fold : phantom.FoldRings(360).folds) {
     VisibleRing ring;
-    ring.id = fold.id;
+    ring.id = fold.label;
     ring.total = static_cast<int>(fold.points_world_mm.size());
     for (const Eigen::Vector3d& pw : fold.points_world_mm) {
       const Eigen::Vector3d pc = cam_from_world * pw;

@@ -21,9 +21,9 @@
 #include "core/pipeline/tracks.h"
 #include "core/pipeline/reconstructor.h"
 #include "core/eval/metrics.h"
-#include "core/io/sequence.h"
+#include "core/io/sequence_reader.h"
 #include "core/synth/phantom.h"
-#include "core/synth/sequence_writer.h"
+#include "core/synth/render_sequence.h"
 #include "core/synth/trajectory.h"
 
 namespace haustra {

@@ -1,1 +1,2 @@
-haustra_add_test(NAME synth_test SOURCES synth_test.cc LIBS haustra::synth haustra::io opencv_imgproc)
+haustra_add_test(NAME synth_test SOURCES synth_test.cc
+  LIBS haustra::synth haustra::io haustra::eval opencv_imgproc)

@@ -10,9 +10,10 @@
 #include <opencv2/imgproc.hpp>
 
 #include "core/common/geometry.h"
-#include "core/io/sequence.h"
+#include "core/eval/metrics.h"
+#include "core/io/sequence_reader.h"
 #include "core/synth/phantom.h"
-#include "core/synth/sequence_writer.h"
+#include "core/synth/render_sequence.h"
 #include "core/synth/trajectory.h"
 
 namespace haustra::synth {
@@ -159,14 +160,14 @@ TEST(PhantomTest, FoldRingsAreTheInwardMostRidge) {
   ASSERT_EQ(rings.folds.size(), phantom.folds().size());
   const double radius = phantom.options().tube.radius_mm;
   for (size_t k = 0; k < rings.folds.size(); ++k) {
-    const io::Fold& fold = rings.folds[k];
+    const FoldRing& fold = rings.folds[k];
     ASSERT_EQ(fold.points_world_mm.size(), 180u);
-    ASSERT_TRUE(fold.circumference_mm.has_value());
-    EXPECT_NEAR(*fold.circumference_mm, PolylineLength(fold.points_world_mm, true), 1e-9);
+    ASSERT_GT(fold.circumference_mm, 0.0);  // the phantom stores it
+    EXPECT_NEAR(fold.circumference_mm, PolylineLength(fold.points_world_mm, true), 1e-9);
     const FoldSpec& spec = phantom.folds()[k];
     // The ring lies at the fold's mean radius R - h, within the asymmetry and the lobes.
     const double nominal = 2 * kPi * (radius - spec.height_mm);
-    EXPECT_NEAR(*fold.circumference_mm, nominal, 0.15 * nominal);
+    EXPECT_NEAR(fold.circumference_mm, nominal, 0.15 * nominal);
     for (const Eigen::Vector3d& p : fold.points_world_mm) {
       EXPECT_NEAR(phantom.Field(p), 0.0, 1e-9);  // on the wall
       const TubeCoords c = phantom.centreline().ToTube(p);
@@ -188,7 +189,7 @@ TEST(PhantomTest, FoldsAreAtThePapersDepths) {
   const Trajectory traj = TrajectoryOrDie(TrajectoryOptions(), phantom);
   const Eigen::Isometry3d cam_from_world = traj.world_from_cam.front().inverse();
   std::vector<double> depths;
-  for (const io::Fold& f : phantom.FoldRings().folds) {
+  for (const FoldRing& f : phantom.FoldRings().folds) {
     depths.push_back((cam_from_world * ArcLengthCentroid(f.points_world_mm, true)).z());
   }
   ASSERT_FALSE(depths.empty());
@@ -217,7 +218,7 @@ TEST(PhantomTest, RidgeRingsFallOnDepthEdges) {
   // Fraction of ring points (visible, not hidden behind a nearer fold) with a depth jump of
   // more than 8 % between neighbouring samples within +-2 px along the direction to the ring's
   // centre. shift_px moves the points outwards first (a control that must fail).
-  auto on_edge_fraction = [&](const io::Fold& fold, double shift_px, int* tested) {
+  auto on_edge_fraction = [&](const FoldRing& fold, double shift_px, int* tested) {
     const Eigen::Vector3d centre_cam = cam_from_world * ArcLengthCentroid(fold.points_world_mm, true);
     const auto centre_px = camera.Project(centre_cam);
     int ok = 0, n = 0;
@@ -248,17 +249,17 @@ TEST(PhantomTest, RidgeRingsFallOnDepthEdges) {
     return n > 0 ? static_cast<double>(ok) / n : 0.0;
   };
   int folds_checked = 0;
-  for (const io::Fold& fold : phantom.FoldRings(360).folds) {
+  for (const FoldRing& fold : phantom.FoldRings(360).folds) {
     const double z = (cam_from_world * ArcLengthCentroid(fold.points_world_mm, true)).z();
     if (z < 25 || z > 110) continue;
     int tested = 0, tested_control = 0;
     const double fraction = on_edge_fraction(fold, 0.0, &tested);
     if (tested < 90) continue;  // mostly hidden
     ++folds_checked;
-    EXPECT_GE(fraction, 0.9) << "fold " << fold.id << " at " << z << " mm, " << tested << " points";
+    EXPECT_GE(fraction, 0.9) << "fold " << fold.label << " at " << z << " mm, " << tested << " points";
     // Control: the ring moved 5 px outwards misses the edge (only where rings are far apart).
     if (z < 75) {
-      EXPECT_LE(on_edge_fraction(fold, 5.0, &tested_control), 0.3) << "fold " << fold.id;
+      EXPECT_LE(on_edge_fraction(fold, 5.0, &tested_control), 0.3) << "fold " << fold.label;
     }
   }
   EXPECT_GE(folds_checked, 3);
@@ -585,6 +586,43 @@ TEST(TrajectoryTest, LongPassStaysInTheLumenAndComesBack) {
 // ---------------------------------------------------------------------------------------------
 // Sequence folder.
 
+// The renderer's truth handed to the evaluation in memory, with no sequence folder: the true
+// motion and rings, as a metric reconstruction, score zero error on every visible fold.
+TEST(SequenceTest, TruthInMemoryScoresWithoutAFolder) {
+  const Phantom phantom = MakePhantom(PhantomOptions());
+  TrajectoryOptions t;
+  t.motion = "2";
+  t.num_frames = 5;
+  const Trajectory traj = TrajectoryOrDie(t, phantom);
+  eval::GroundTruth truth;
+  truth.name = "phantom";
+  truth.source = "phantom";
+  truth.camera = MakeCamera(320, 320);
+  truth.frame_timestamps_s = traj.timestamps_s;
+  truth.world_from_cam = traj.world_from_cam;
+  truth.folds = phantom.FoldRings(180);
+  eval::Reconstruction rec;
+  rec.metric_scale = true;
+  const Eigen::Isometry3d ref_from_world = traj.world_from_cam.front().inverse();
+  for (size_t i = 0; i < traj.world_from_cam.size(); ++i) {
+    rec.trajectory.push_back({traj.timestamps_s[i], ref_from_world * traj.world_from_cam[i]});
+  }
+  rec.folds.folds = eval::RingsInCamera(truth.folds->folds, ref_from_world);
+  absl::StatusOr<eval::EvalReport> report = eval::Evaluate(truth, rec);
+  ASSERT_TRUE(report.ok()) << report.status();
+  EXPECT_EQ(report->trajectory.frames_reconstructed, 5);
+  EXPECT_GE(report->folds.visible, 2);
+  EXPECT_EQ(report->folds.failures, 0);
+  EXPECT_EQ(report->folds.scored_depth, report->folds.matched);
+  EXPECT_NEAR(report->folds.depth_mad_mm, 0.0, 1e-9);
+  EXPECT_NEAR(report->folds.circumference_mad_mm, 0.0, 1e-9);
+  ASSERT_TRUE(report->motion.available);
+  EXPECT_GT(report->motion.translation_gt_mm, 1.0);
+  EXPECT_NEAR(report->motion.translation_error_mm, 0.0, 1e-9);
+  ASSERT_TRUE(report->trajectory.ate_se3.has_value());
+  EXPECT_NEAR(report->trajectory.ate_se3->rmse_mm, 0.0, 1e-9);
+}
+
 TEST(SequenceTest, WrittenSequenceRoundTrips) {
   const std::string dir =
       (std::filesystem::path(::testing::TempDir()) / "synth_round_trip").string();
@@ -595,7 +633,7 @@ TEST(SequenceTest, WrittenSequenceRoundTrips) {
   o.trajectory.num_frames = 3;
   o.trajectory.motion = "2";
   o.ring_points = 180;
-  absl::StatusOr<SynthSummary> summary = WriteSequence(o, dir);
+  absl::StatusOr<SynthSummary> summary = RenderSequence(o, dir);
   ASSERT_TRUE(summary.ok()) << summary.status();
   EXPECT_EQ(summary->frames, 3);
   EXPECT_GE(summary->folds_in_view, 3);
@@ -621,7 +659,7 @@ TEST(SequenceTest, WrittenSequenceRoundTrips) {
   ASSERT_TRUE(seq->gt_folds.has_value());
   const io::FoldSet rings = phantom.FoldRings(180);
   ASSERT_EQ(seq->gt_folds->folds.size(), rings.folds.size());
-  EXPECT_NEAR(seq->gt_folds->folds[0].circumference_mm.value_or(0), *rings.folds[0].circumference_mm, 1e-3);
+  EXPECT_NEAR(seq->gt_folds->folds[0].circumference_mm, rings.folds[0].circumference_mm, 1e-3);
   EXPECT_NEAR((seq->gt_folds->folds[0].points_world_mm[7] - rings.folds[0].points_world_mm[7]).norm(), 0, 1e-3);
 
   const CameraRays rays = RaysOrDie(camera);
@@ -645,7 +683,7 @@ TEST(SequenceTest, JpegFramesAreWrittenAsJpeg) {
   o.trajectory.num_frames = 2;
   o.writer.frame_extension = ".jpg";
   o.writer.jpeg_quality = 80;
-  ASSERT_TRUE(WriteSequence(o, dir).ok());
+  ASSERT_TRUE(RenderSequence(o, dir).ok());
   absl::StatusOr<io::Sequence> seq = io::ReadSequence(dir);
   ASSERT_TRUE(seq.ok()) << seq.status();
   ASSERT_EQ(seq->frames.size(), 2u);

@@ -1,6 +1,7 @@
 // Rendering a whole phantom sequence into a sequence folder (../shared/docs/sequence-format.md)
 // with its ground truth: gt/poses.txt (world_from_cam, world = the tube frame of phantom.h),
-// gt/depth/ (ray distance), gt/folds.json (ridge rings) and light.yaml.
+// gt/depth/ (ray distance), gt/folds.json (ridge rings) and light.yaml. The folder is written by
+// io::SequenceWriter, the one writer of sequences.
 #pragma once
 
 #include <optional>
@@ -9,7 +10,7 @@
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
 #include "core/common/camera.h"
-#include "core/io/sequence.h"
+#include "core/io/sequence_writer.h"
 #include "core/synth/phantom.h"
 #include "core/synth/trajectory.h"
 
@@ -27,7 +28,7 @@ struct SynthOptions {
   TrajectoryOptions trajectory;
   int width_px = 320;
   int height_px = 320;
-  std::optional<Camera> camera;       // overrides DefaultCamera(width_px, height_px)
+  std::optional<Camera> camera;        // overrides DefaultCamera(width_px, height_px)
   io::SequenceWriter::Options writer;  // ".png" (default) or ".jpg" with its quality
   bool write_depth = true;             // gt/depth/*.png
   int ring_points = 360;               // points per ridge ring in gt/folds.json
@@ -39,13 +40,13 @@ struct SynthSummary {
   int frames = 0;
   int width_px = 0, height_px = 0;
   int folds = 0;
-  int folds_in_view = 0;     // folds whose ring centroid lies 10..150 mm ahead of frame 0
+  int folds_in_view = 0;             // folds whose ring centroid lies 10..150 mm ahead of frame 0
   double render_ms_per_frame = 0.0;  // rendering alone
   double total_s = 0.0;              // with encoding and writing
 };
 
-// Renders every frame of the trajectory and writes the folder (which must not hold a
-// sequence already: the writer decides). Deterministic for given options.
-absl::StatusOr<SynthSummary> WriteSequence(const SynthOptions& options, const std::string& dir);
+// Renders every frame of the trajectory and writes the folder with io::SequenceWriter (which
+// refuses a folder that holds a sequence already). Deterministic for given options.
+absl::StatusOr<SynthSummary> RenderSequence(const SynthOptions& options, const std::string& dir);
 
 }  // namespace haustra::synth

@@ -1,285 +1,22 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
-#include <cmath>
 #include <filesystem>
-#include <fstream>
-#include <random>
 #include <string>
 
 #include <opencv2/imgcodecs.hpp>
-#include <opencv2/imgproc.hpp>
 
 #include "core/common/geometry.h"
-#include "core/io/sequence.h"
+#include "core/io/sequence_reader.h"
+#include "core/io/sequence_writer.h"
+#include "tests/io/io_test_util.h"
 
 namespace haustra::io {
 namespace {
 
 namespace fs = std::filesystem;
 using ::testing::HasSubstr;
-
-// A fresh, empty folder per test.
-std::string FreshDir(const std::string& name) {
-  const fs::path dir =
-      fs::path(::testing::TempDir()) / "haustra_io_test" /
-      (std::string(::testing::UnitTest::GetInstance()->current_test_info()->name()) + "_" + name);
-  fs::remove_all(dir);
-  fs::create_directories(dir);
-  return dir.string();
-}
-
-void WriteFile(const std::string& path, const std::string& text) {
-  fs::create_directories(fs::path(path).parent_path());
-  std::ofstream out(path, std::ios::binary | std::ios::trunc);
-  out << text;
-}
-
-std::string ReadFileText(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  return std::string(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
-}
-
-cv::Mat CircleMask(int w, int h, int radius) {
-  cv::Mat mask(h, w, CV_8UC1, cv::Scalar(0));
-  cv::circle(mask, cv::Point(w / 2, h / 2), radius, cv::Scalar(255), cv::FILLED);
-  return mask;
-}
-
-Camera KbCamera(bool with_mask) {
-  absl::StatusOr<Camera> cam = Camera::Create(CameraModel::kKannalaBrandt, 64, 48, 20.5, 21.25,
-                                              31.75, 23.5, {0.01, -0.002, 0.0003, -0.00004}, 156.0,
-                                              with_mask ? CircleMask(64, 48, 20) : cv::Mat());
-  EXPECT_TRUE(cam.ok()) << cam.status();
-  return *cam;
-}
-
-// ---- camera.yaml -------------------------------------------------------------------------
-
-TEST(CameraYaml, KannalaBrandtWithMaskRoundTrips) {
-  const std::string dir = FreshDir("cam");
-  const Camera cam = KbCamera(/*with_mask=*/true);
-  ASSERT_TRUE(WriteCameraYaml(dir + "/camera.yaml", cam, "mask.png").ok());
-  EXPECT_TRUE(fs::exists(dir + "/mask.png"));
-  absl::StatusOr<Camera> back = ReadCameraYaml(dir + "/camera.yaml");
-  ASSERT_TRUE(back.ok()) << back.status();
-  EXPECT_EQ(back->model(), CameraModel::kKannalaBrandt);
-  EXPECT_EQ(back->width_px(), 64);
-  EXPECT_EQ(back->height_px(), 48);
-  EXPECT_DOUBLE_EQ(back->fx_px(), 20.5);
-  EXPECT_DOUBLE_EQ(back->fy_px(), 21.25);
-  EXPECT_DOUBLE_EQ(back->cx_px(), 31.75);
-  EXPECT_DOUBLE_EQ(back->cy_px(), 23.5);
-  ASSERT_EQ(back->distortion().size(), 4u);
-  for (int i = 0; i < 4; ++i) EXPECT_DOUBLE_EQ(back->distortion()[i], cam.distortion()[i]);
-  EXPECT_TRUE(back->has_explicit_fov());
-  EXPECT_NEAR(back->fov_deg(), cam.fov_deg(), 1e-9);
-  ASSERT_FALSE(back->mask().empty());
-  EXPECT_EQ(cv::countNonZero(back->mask() != cam.mask()), 0);
-  EXPECT_EQ(back->mask().at<uint8_t>(24, 32), 255);
-  EXPECT_EQ(back->mask().at<uint8_t>(0, 0), 0);
-}
-
-TEST(CameraYaml, PinholeRoundTripsWithFourAndFiveCoefficients) {
-  const std::string dir = FreshDir("cam");
-  for (const std::vector<double>& d : {std::vector<double>{0.1, -0.05, 0.001, 0.002},
-                                       std::vector<double>{0.1, -0.05, 0.001, 0.002, 0.03}}) {
-    absl::StatusOr<Camera> cam =
-        Camera::Create(CameraModel::kPinhole, 100, 80, 90.0, 91.0, 49.5, 39.5, d);
-    ASSERT_TRUE(cam.ok()) << cam.status();
-    ASSERT_TRUE(WriteCameraYaml(dir + "/camera.yaml", *cam).ok());
-    EXPECT_FALSE(fs::exists(dir + "/mask.png"));
-    absl::StatusOr<Camera> back = ReadCameraYaml(dir + "/camera.yaml");
-    ASSERT_TRUE(back.ok()) << back.status();
-    EXPECT_EQ(back->model(), CameraModel::kPinhole);
-    EXPECT_DOUBLE_EQ(back->fx_px(), 90.0);
-    EXPECT_DOUBLE_EQ(back->fy_px(), 91.0);
-    EXPECT_FALSE(back->has_explicit_fov());
-    EXPECT_TRUE(back->mask().empty());
-    ASSERT_EQ(back->distortion().size(), 5u);  // Camera stores k3 (0 when 4 were given)
-    for (size_t i = 0; i < d.size(); ++i) EXPECT_DOUBLE_EQ(back->distortion()[i], d[i]);
-  }
-}
-
-TEST(CameraYaml, ReadsEquidistantWithoutDAndPlainSequences) {
-  const std::string dir = FreshDir("cam");
-  WriteFile(dir + "/camera.yaml",
-            "%YAML:1.0\n---\nmodel: equidistant\nimage_width: 320\nimage_height: 320\n"
-            "K: [ 100., 0., 159.5, 0., 100., 159.5, 0., 0., 1. ]\nfov_deg: 160\n");
-  absl::StatusOr<Camera> cam = ReadCameraYaml(dir + "/camera.yaml");
-  ASSERT_TRUE(cam.ok()) << cam.status();
-  EXPECT_EQ(cam->model(), CameraModel::kKannalaBrandt);
-  for (double d : cam->distortion()) EXPECT_EQ(d, 0.0);
-  EXPECT_NEAR(cam->fov_deg(), 160.0, 1e-9);
-  // Equidistant: a ray 45 degrees off axis lands at r = f * pi/4.
-  const std::optional<Eigen::Vector2d> px = cam->Project(Eigen::Vector3d(1.0, 0.0, 1.0));
-  ASSERT_TRUE(px.has_value());
-  EXPECT_NEAR(px->x() - 159.5, 100.0 * M_PI / 4.0, 1e-6);
-}
-
-// ---- TUM --------------------------------------------------------------------------------
-
-TEST(Tum, RoundTripsToNanoPrecision) {
-  const std::string dir = FreshDir("tum");
-  std::mt19937 rng(7);
-  std::uniform_real_distribution<double> u(-1.0, 1.0);
-  std::vector<PoseStamped> poses;
-  for (int i = 0; i < 20; ++i) {
-    PoseStamped p;
-    p.timestamp_s = i / 30.0;
-    p.world_from_cam = MakeIsometry(Eigen::Vector3d(u(rng), u(rng), u(rng)) * 2.0,
-                                    Eigen::Vector3d(u(rng), u(rng), u(rng)) * 300.0);
-    poses.push_back(p);
-  }
-  ASSERT_TRUE(WriteTum(dir + "/t.txt", poses, {"a comment"}).ok());
-  EXPECT_THAT(ReadFileText(dir + "/t.txt"), ::testing::StartsWith("# a comment\n"));
-  absl::StatusOr<std::vector<PoseStamped>> back = ReadTum(dir + "/t.txt");
-  ASSERT_TRUE(back.ok()) << back.status();
-  ASSERT_EQ(back->size(), poses.size());
-  for (size_t i = 0; i < poses.size(); ++i) {
-    EXPECT_NEAR((*back)[i].timestamp_s, poses[i].timestamp_s, 1e-9);
-    EXPECT_LT(((*back)[i].world_from_cam.matrix() - poses[i].world_from_cam.matrix())
-                  .cwiseAbs()
-                  .maxCoeff(),
-              1e-9);
-  }
-}
-
-TEST(Tum, ReadsCommentsAndKnownQuaternion) {
-  const std::string dir = FreshDir("tum");
-  // 90 degrees about z: qz = qw = sqrt(1/2).
-  WriteFile(dir + "/t.txt",
-            "# timestamp tx ty tz qx qy qz qw\n\n"
-            "0.5 1 2 3 0 0 0.70710678118654752 0.70710678118654752\n");
-  absl::StatusOr<std::vector<PoseStamped>> poses = ReadTum(dir + "/t.txt");
-  ASSERT_TRUE(poses.ok()) << poses.status();
-  ASSERT_EQ(poses->size(), 1u);
-  EXPECT_DOUBLE_EQ((*poses)[0].timestamp_s, 0.5);
-  const Eigen::Vector3d x = (*poses)[0].world_from_cam * Eigen::Vector3d(1, 0, 0);
-  EXPECT_NEAR((x - Eigen::Vector3d(1, 3, 3)).norm(), 0.0, 1e-12);  // R x = y, plus t
-}
-
-TEST(Tum, MalformedLineNamesFileAndLine) {
-  const std::string dir = FreshDir("tum");
-  WriteFile(dir + "/poses.txt", "# header\n0 0 0 0 0 0 0 1\n0.2 0 0 0 0 0 1\n");
-  absl::StatusOr<std::vector<PoseStamped>> poses = ReadTum(dir + "/poses.txt");
-  ASSERT_FALSE(poses.ok());
-  EXPECT_THAT(poses.status().message(), HasSubstr("poses.txt line 3"));
-  WriteFile(dir + "/poses.txt", "0 0 0 0 0 0 0 1\n0.2 0 zero 0 0 0 0 1\n");
-  poses = ReadTum(dir + "/poses.txt");
-  ASSERT_FALSE(poses.ok());
-  EXPECT_THAT(poses.status().message(), HasSubstr("line 2"));
-  EXPECT_THAT(poses.status().message(), HasSubstr("zero"));
-  WriteFile(dir + "/poses.txt", "0 0 0 0 0 0 0 2\n");
-  EXPECT_THAT(ReadTum(dir + "/poses.txt").status().message(), HasSubstr("unit length"));
-}
-
-// ---- folds.json ------------------------------------------------------------------------
-
-Points3d Circle(double radius_mm, double z_mm, int n) {
-  Points3d pts;
-  for (int i = 0; i < n; ++i) {
-    const double a = 2.0 * M_PI * i / n;
-    pts.emplace_back(radius_mm * std::cos(a), radius_mm * std::sin(a), z_mm);
-  }
-  return pts;
-}
-
-TEST(FoldsJson, RoundTrips) {
-  const std::string dir = FreshDir("folds");
-  FoldSet set;
-  set.scale = "relative";
-  Fold a;
-  a.id = 3;
-  a.points_world_mm = Circle(20.0, 30.0, 16);
-  Fold b;
-  b.id = 7;
-  b.points_world_mm = {{0, 0, 10}, {1.25, 0, 10}, {1.25, 2.5, 10.5}};
-  b.closed = false;
-  b.circumference_mm = 99.5;
-  b.first_frame = 2;
-  b.last_frame = 9;
-  set.folds = {a, b};
-  ASSERT_TRUE(WriteFoldsJson(dir + "/folds.json", set).ok());
-  absl::StatusOr<FoldSet> back = ReadFoldsJson(dir + "/folds.json");
-  ASSERT_TRUE(back.ok()) << back.status();
-  EXPECT_EQ(back->frame, "world");
-  EXPECT_EQ(back->scale, "relative");
-  ASSERT_EQ(back->folds.size(), 2u);
-  EXPECT_EQ(back->folds[0].id, 3);
-  EXPECT_TRUE(back->folds[0].closed);
-  ASSERT_TRUE(back->folds[0].circumference_mm.has_value());
-  // Written from the closed polyline: 16 chords of a radius-20 circle.
-  EXPECT_NEAR(*back->folds[0].circumference_mm, 16 * 2 * 20.0 * std::sin(M_PI / 16), 1e-9);
-  EXPECT_FALSE(back->folds[0].first_frame.has_value());
-  ASSERT_EQ(back->folds[0].points_world_mm.size(), 16u);
-  for (int i = 0; i < 16; ++i) {
-    EXPECT_LT((back->folds[0].points_world_mm[i] - a.points_world_mm[i]).norm(), 1e-12);
-  }
-  EXPECT_EQ(back->folds[1].id, 7);
-  EXPECT_FALSE(back->folds[1].closed);
-  EXPECT_DOUBLE_EQ(*back->folds[1].circumference_mm, 99.5);
-  EXPECT_EQ(back->folds[1].first_frame, 2);
-  EXPECT_EQ(back->folds[1].last_frame, 9);
-  EXPECT_EQ(back->folds[1].points_world_mm[2], Eigen::Vector3d(1.25, 2.5, 10.5));
-}
-
-TEST(FoldsJson, ReadsMinimalFileWithDefaults) {
-  const std::string dir = FreshDir("folds");
-  WriteFile(dir + "/folds.json", R"({"folds": [{"points_world": [[0,0,1],[1,0,1],[1,1,1]]}]})");
-  absl::StatusOr<FoldSet> set = ReadFoldsJson(dir + "/folds.json");
-  ASSERT_TRUE(set.ok()) << set.status();
-  EXPECT_EQ(set->scale, "metric");
-  ASSERT_EQ(set->folds.size(), 1u);
-  EXPECT_EQ(set->folds[0].id, 0);
-  EXPECT_TRUE(set->folds[0].closed);
-  EXPECT_FALSE(set->folds[0].circumference_mm.has_value());
-}
-
-TEST(FoldsJson, RejectsBadJsonAndBadPoints) {
-  const std::string dir = FreshDir("folds");
-  WriteFile(dir + "/folds.json", R"({"folds": [ {"points_world": [[0,0,1]] )");
-  EXPECT_THAT(ReadFoldsJson(dir + "/folds.json").status().message(),
-              HasSubstr("folds.json: bad JSON"));
-  WriteFile(dir + "/folds.json", R"({"folds": [{"points_world": [[0,0]]}]})");
-  EXPECT_THAT(ReadFoldsJson(dir + "/folds.json").status().message(),
-              HasSubstr("folds[0]: points_world[0]"));
-  WriteFile(dir + "/folds.json", R"({"units": "cm", "folds": []})");
-  EXPECT_THAT(ReadFoldsJson(dir + "/folds.json").status().message(), HasSubstr("units"));
-}
-
-// ---- light.yaml ------------------------------------------------------------------------
-
-TEST(LightYaml, RoundTripsAndRequiresC) {
-  const std::string dir = FreshDir("light");
-  LightCalibration light;
-  light.known = true;
-  light.c = 1234.5;
-  light.gamma = 2.2;
-  light.light_offset_mm = Eigen::Vector3d(0.5, -1.25, 0.0);
-  light.albedo = 0.8;
-  ASSERT_TRUE(WriteLightYaml(dir + "/light.yaml", light).ok());
-  absl::StatusOr<LightCalibration> back = ReadLightYaml(dir + "/light.yaml");
-  ASSERT_TRUE(back.ok()) << back.status();
-  EXPECT_TRUE(back->known);
-  EXPECT_DOUBLE_EQ(back->c, 1234.5);
-  EXPECT_DOUBLE_EQ(back->gamma, 2.2);
-  EXPECT_EQ(back->light_offset_mm, light.light_offset_mm);
-  EXPECT_DOUBLE_EQ(back->albedo, 0.8);
-
-  WriteFile(dir + "/light.yaml", "%YAML:1.0\n---\nC: 50.\n");
-  back = ReadLightYaml(dir + "/light.yaml");
-  ASSERT_TRUE(back.ok()) << back.status();
-  EXPECT_DOUBLE_EQ(back->c, 50.0);
-  EXPECT_DOUBLE_EQ(back->gamma, 1.0);
-  EXPECT_EQ(back->light_offset_mm, Eigen::Vector3d::Zero());
-
-  WriteFile(dir + "/light.yaml", "%YAML:1.0\n---\ngamma: 2.2\n");
-  back = ReadLightYaml(dir + "/light.yaml");
-  ASSERT_FALSE(back.ok());
-  EXPECT_THAT(back.status().message(), HasSubstr("light.yaml"));
-  EXPECT_THAT(back.status().message(), HasSubstr("\"C\""));
-}
+using namespace ::haustra::io::testing;  // NOLINT(build/namespaces)
 
 // ---- whole sequences -----------------------------------------------------------------
 
@@ -308,8 +45,10 @@ std::string WriteSmallSequence(const std::string& name, const std::string& ext =
   light.c = 77.0;
   EXPECT_TRUE(w->SetLight(light).ok());
   FoldSet folds;
-  Fold f;
+  FoldRing f;
   f.points_world_mm = Circle(15.0, 40.0, 32);
+  f.closed = true;
+  f.circumference_mm = PolylineLength(f.points_world_mm, true);
   folds.folds = {f};
   EXPECT_TRUE(w->SetGtFolds(folds).ok());
   EXPECT_TRUE(w->Finish().ok());
