@@ -35,8 +35,9 @@ struct FoldSet {
   std::vector<FoldRing> folds;
 };
 
-// The former fold shape (id instead of label, an optional circumference), kept so that code
-// still building it compiles; it converts into a FoldRing. New code uses FoldRing.
+// A fold ring under folds.json's key names (id; circumference optional) for code that builds
+// rings that way; it converts into a FoldRing, an unset circumference becoming
+// PolylineLength(points, closed). FoldSet holds FoldRing.
 struct Fold {
   int id = 0;
   Points3d points_world_mm;

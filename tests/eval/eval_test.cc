@@ -351,7 +351,7 @@ TEST(DenseDepth, HandMadeMaps) {
 
 // ---- Evaluate --------------------------------------------------------------------------
 
-TEST(Evaluate, HalfScaleReconstructionHasZeroErrorAfterFoldScale) {
+TEST(EvaluateFolds, HalfScaleReconstructionHasZeroErrorAfterFoldScale) {
   const auto motion = Forward(5, 2.0, 1.0);
   const GroundTruth truth = MakeTruth(motion, kGtRings);
   Reconstruction rec;
@@ -402,7 +402,7 @@ TEST(Evaluate, HalfScaleReconstructionHasZeroErrorAfterFoldScale) {
   EXPECT_NEAR(t.rpe_translation_rmse_mm, 0.0, 1e-9);
 }
 
-TEST(Evaluate, RingTenPercentTooDeepGivesTenPercent) {
+TEST(EvaluateFolds, RingTenPercentTooDeepGivesTenPercent) {
   const auto motion = Forward(3, 2.0);
   const GroundTruth truth = MakeTruth(motion, kGtRings);
   Reconstruction rec;
@@ -425,7 +425,7 @@ TEST(Evaluate, RingTenPercentTooDeepGivesTenPercent) {
   EXPECT_NEAR(f.circumference_mad_mm, 0.1 * FoldCircumferenceMm(kGtRings[2]) / 3.0, 1e-9);
 }
 
-TEST(Evaluate, MetricScaleScoresEveryFoldAndMissingFoldIsAFailure) {
+TEST(EvaluateFolds, MetricScaleScoresEveryFoldAndMissingFoldIsAFailure) {
   const auto motion = Forward(3, 2.0);
   const GroundTruth truth = MakeTruth(motion, kGtRings);
   Reconstruction rec;
@@ -453,7 +453,7 @@ TEST(Evaluate, MetricScaleScoresEveryFoldAndMissingFoldIsAFailure) {
   EXPECT_THAT(tables, HasSubstr("source: metric"));
 }
 
-TEST(Evaluate, OpenRingScoredOnDepthOnlyAndInvisibleRingsCounted) {
+TEST(EvaluateFolds, OpenRingScoredOnDepthOnlyAndInvisibleRingsCounted) {
   const auto motion = Forward(3, 2.0);
   // GT fold 1 is open; GT fold 2 lies mostly outside the 170 degree field of view (a wide
   // ring close to the lens: 85 % of the angle beyond 85 degrees).
@@ -476,7 +476,7 @@ TEST(Evaluate, OpenRingScoredOnDepthOnlyAndInvisibleRingsCounted) {
   EXPECT_EQ(f.scored_circumference, 1);
 }
 
-TEST(Evaluate, MotionErrorsAbsoluteAndPercent) {
+TEST(EvaluateMotion, MotionErrorsAbsoluteAndPercent) {
   // GT ref_from_last: 20 mm forward, 10 degrees about y. Estimate (metric): 2 mm off in x,
   // 11 degrees: translation error 2 mm = 10 %, rotation 1 degree = 10 %.
   std::vector<Eigen::Isometry3d> gt = {
@@ -506,7 +506,7 @@ TEST(Evaluate, MotionErrorsAbsoluteAndPercent) {
   EXPECT_FALSE(report->folds.available);
 }
 
-TEST(Evaluate, SmallMotionHasNoPercentAndSim3ScaleWithoutFolds) {
+TEST(EvaluateMotion, SmallMotionHasNoPercentAndSim3ScaleWithoutFolds) {
   // 0.5 mm and 0.3 degrees: below the thresholds, so only absolute errors.
   std::vector<Eigen::Isometry3d> gt = {
       Eigen::Isometry3d::Identity(),
@@ -527,7 +527,7 @@ TEST(Evaluate, SmallMotionHasNoPercentAndSim3ScaleWithoutFolds) {
   EXPECT_THAT(FormatPaperTables(*report), HasSubstr("n/a"));
 }
 
-TEST(Evaluate, RpeAndTravelDistance) {
+TEST(EvaluateRpeAndTravel, RpeAndTravelDistance) {
   // GT 1 mm per frame, estimate 1.1 mm per frame (metric): RPE = 0.1 mm per frame of gap,
   // travel 9 mm true vs 9.9 mm: 0.9 mm, 10 %.
   const auto gt = Forward(10, 1.0);
@@ -555,7 +555,7 @@ TEST(Evaluate, RpeAndTravelDistance) {
   EXPECT_NEAR(report->trajectory.rpe_translation_rmse_mm, 0.3, 1e-9);
 }
 
-TEST(Evaluate, FramesMatchedByTimestampAndMissingFramesAreFailures) {
+TEST(EvaluateFrameMatching, FramesMatchedByTimestampAndMissingFramesAreFailures) {
   const auto gt = Forward(5, 1.0);
   GroundTruth truth = MakeTruth(gt, {});
   truth.folds.reset();
@@ -590,7 +590,7 @@ TEST(Evaluate, FramesMatchedByTimestampAndMissingFramesAreFailures) {
   EXPECT_EQ(Evaluate(truth, rec).status().code(), absl::StatusCode::kFailedPrecondition);
 }
 
-TEST(Evaluate, ReferenceOtherThanFrameZeroMovesGtRingsIntoItsCamera) {
+TEST(EvaluateFrameMatching, ReferenceOtherThanFrameZeroMovesGtRingsIntoItsCamera) {
   // The reconstruction starts at frame 2 (4 mm along): GT rings appear 4 mm nearer to it.
   const auto motion = Forward(5, 2.0);
   const GroundTruth truth = MakeTruth(motion, kGtRings);
@@ -684,7 +684,7 @@ TEST(GroundTruth, DenseDepthInMemory) {
   EXPECT_EQ(Evaluate(truth, rec).status().code(), absl::StatusCode::kDataLoss);
 }
 
-TEST(Evaluate, DenseDepthThroughASequenceFolder) {
+TEST(EvaluateDenseDepth, DenseDepthThroughASequenceFolder) {
   const std::string dir =
       (std::filesystem::path(::testing::TempDir()) / "haustra_eval_test_depth").string();
   std::filesystem::remove_all(dir);
