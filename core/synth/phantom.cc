@@ -923,8 +923,8 @@ io::FoldSet Phantom::FoldRings(int points_per_ring) const {
   points_per_ring = std::max(points_per_ring, 8);
   for (size_t k = 0; k < terms_.size(); ++k) {
     const FoldTerm& t = terms_[k];
-    io::Fold fold;
-    fold.id = static_cast<int>(k);
+    FoldRing fold;
+    fold.label = static_cast<int>(k);
     fold.closed = true;
     for (int i = 0; i < points_per_ring; ++i) {
       const double phi = kTwoPi * i / points_per_ring;

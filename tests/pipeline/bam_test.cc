@@ -10,7 +10,7 @@
 #include <gtest/gtest.h>
 
 #include "core/eval/metrics.h"
-#include "core/io/sequence.h"
+#include "core/io/sequence_reader.h"
 #include "core/pipeline/bam.h"
 #include "core/pipeline/pipelines.h"
 #include "tests/pipeline/phantom_session.h"

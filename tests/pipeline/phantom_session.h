@@ -15,7 +15,7 @@
 #include "core/pipeline/bam.h"
 #include "core/pipeline/pipelines.h"
 #include "core/synth/phantom.h"
-#include "core/synth/sequence_writer.h"
+#include "core/synth/render_sequence.h"
 #include "core/synth/trajectory.h"
 
 namespace haustra::pipeline_test {
@@ -91,13 +91,7 @@ class PhantomSessionTest : public ::testing::Test {
     out.metric_scale = model.metric_scale;
     for (const auto& p : model.trajectory) out.trajectory.push_back({p.timestamp_s, p.world_from_frame});
     out.folds.scale = "relative";
-    for (const auto& f : model.folds) {
-      io::Fold fold;
-      fold.id = f.label;
-      fold.points_world_mm = f.points_world_mm;
-      fold.closed = f.closed;
-      out.folds.folds.push_back(fold);
-    }
+    out.folds.folds = model.folds;
     auto report = eval::Evaluate(*seq_, out);
     EXPECT_TRUE(report.ok()) << report.status();
     if (report.ok()) {

@@ -10,7 +10,7 @@
 #include <opencv2/core.hpp>
 
 #include "core/pipeline/pipelines.h"
-#include "core/synth/sequence_writer.h"
+#include "core/synth/render_sequence.h"
 
 namespace haustra {
 namespace {
