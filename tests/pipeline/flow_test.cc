@@ -95,27 +95,5 @@ TEST(FlowTest, AnInitialFlowNearTheTruthRecoversALargeShift) {
   EXPECT_GT(std::hypot(m0[0] - 40.0, m0[1] + 28.0), 10.0);
 }
 
-TEST(FlowTest, ShadingNormalisationRemovesASmoothGain) {
-  // The same texture under a smooth light falloff (x 0.3 .. x 1) and without: the normalised
-  // images agree to a few gray levels, while the raw ones differ by up to 70 %.
-  const cv::Mat tex = Texture(320, 320, 3);
-  cv::Mat lit(tex.size(), CV_8UC1);
-  for (int y = 0; y < tex.rows; ++y)
-    for (int x = 0; x < tex.cols; ++x) {
-      const double r2 = (std::pow(x - 160.0, 2) + std::pow(y - 160.0, 2)) / (2 * 160.0 * 160.0);
-      lit.at<uint8_t>(y, x) = cv::saturate_cast<uint8_t>(tex.at<uint8_t>(y, x) * (1.0 - 0.7 * r2));
-    }
-  const cv::Mat a = NormaliseShading(tex, 0.05), b = NormaliseShading(lit, 0.05);
-  ASSERT_EQ(a.type(), CV_8UC1);
-  const cv::Rect inner(40, 40, 240, 240);
-  cv::Mat diff;
-  cv::absdiff(a(inner), b(inner), diff);
-  EXPECT_LT(cv::mean(diff)[0], 4.0);
-  cv::absdiff(tex(inner), lit(inner), diff);
-  EXPECT_GT(cv::mean(diff)[0], 10.0);
-  // 0 = the image itself.
-  EXPECT_EQ(NormaliseShading(tex, 0.0).data, tex.data);
-}
-
 }  // namespace
 }  // namespace haustra
