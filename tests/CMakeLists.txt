@@ -4,12 +4,20 @@ include(GoogleTest)
 # Where the shared public data lives (tests skip with a message when it is absent).
 set(HAUSTRA_SHARED_DATA_DIR "${PROJECT_SOURCE_DIR}/../shared/data" CACHE PATH "shared/data folder")
 
-# haustra_add_test(NAME name SOURCES ... LIBS ...): one gtest binary per module, registered with ctest.
+# haustra_add_test(NAME name SOURCES ... LIBS ...): one gtest binary per module (one source file per
+# stage or format), registered with ctest.
 function(haustra_add_test)
   cmake_parse_arguments(T "" "NAME" "SOURCES;LIBS" ${ARGN})
   add_executable(${T_NAME} ${T_SOURCES})
   haustra_target_defaults(${T_NAME})
   target_link_libraries(${T_NAME} PRIVATE ${T_LIBS} GTest::gtest GTest::gmock GTest::gtest_main)
+  # A binary of several files (the core modules' tests, all on OpenCV and Eigen) parses the
+  # headers every test includes once instead of once per file.
+  list(LENGTH T_SOURCES n_sources)
+  if(n_sources GREATER 1)
+    target_precompile_headers(${T_NAME} PRIVATE <gtest/gtest.h> <gmock/gmock.h> <opencv2/core.hpp>
+                              <Eigen/Core> <Eigen/Geometry> <string> <vector>)
+  endif()
   target_compile_definitions(${T_NAME} PRIVATE
     HAUSTRA_SHARED_DATA_DIR="${HAUSTRA_SHARED_DATA_DIR}"
     HAUSTRA_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

@@ -1,13 +1,7 @@
-# One test binary per stage or pipeline, named after it.
-haustra_add_test(NAME lumen_test SOURCES lumen_test.cc LIBS haustra::pipeline)
-haustra_add_test(NAME contours_test SOURCES contours_test.cc LIBS haustra::pipeline haustra::synth)
-haustra_add_test(NAME depth_test SOURCES depth_test.cc LIBS haustra::pipeline)
-haustra_add_test(NAME flow_test SOURCES flow_test.cc LIBS haustra::pipeline)
-haustra_add_test(NAME registry_test SOURCES registry_test.cc LIBS haustra::pipeline)
-haustra_add_test(NAME registration_test SOURCES registration_test.cc LIBS haustra::pipeline)
-haustra_add_test(NAME epipolar_test SOURCES epipolar_test.cc LIBS haustra::pipeline)
-haustra_add_test(NAME tracks_test SOURCES tracks_test.cc LIBS haustra::pipeline)
-haustra_add_test(NAME fusion_test SOURCES fusion_test.cc LIBS haustra::pipeline)
-haustra_add_test(NAME pipelines_test SOURCES pipelines_test.cc LIBS haustra::pipeline haustra::synth)
-haustra_add_test(NAME bam_test SOURCES bam_test.cc LIBS haustra::pipeline haustra::synth haustra::eval)
-haustra_add_test(NAME single_frame_test SOURCES single_frame_test.cc LIBS haustra::pipeline haustra::synth haustra::eval)
+# One test file per stage or pipeline, named after it; one binary for the module.
+haustra_add_test(NAME pipeline_test
+  SOURCES
+    lumen_test.cc contours_test.cc depth_test.cc flow_test.cc registry_test.cc
+    registration_test.cc epipolar_test.cc tracks_test.cc fusion_test.cc
+    pipelines_test.cc bam_test.cc single_frame_test.cc
+  LIBS haustra::pipeline haustra::synth haustra::eval)

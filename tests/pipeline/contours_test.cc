@@ -112,9 +112,9 @@ TEST(ExtractFoldContours, NoLumenGivesNoContours) {
   }
 }
 
-class DrawnScene : public ::testing::TestWithParam<cv::Size> {};
+class ContoursOnDrawnScene : public ::testing::TestWithParam<cv::Size> {};
 
-TEST_P(DrawnScene, FoldRingsRecovered) {
+TEST_P(ContoursOnDrawnScene, FoldRingsRecovered) {
   const Scene s = DefaultScene(GetParam().width, GetParam().height);
   cv::Mat mask;
   const cv::Mat img = DrawScene(s, &mask);
@@ -157,7 +157,7 @@ TEST_P(DrawnScene, FoldRingsRecovered) {
   }
 }
 
-TEST_P(DrawnScene, ContoursAreDeterministic) {
+TEST_P(ContoursOnDrawnScene, ContoursAreDeterministic) {
   const Scene s = DefaultScene(GetParam().width, GetParam().height);
   cv::Mat mask;
   const cv::Mat img = DrawScene(s, &mask);
@@ -175,7 +175,7 @@ TEST_P(DrawnScene, ContoursAreDeterministic) {
 
 // Speed is measured by tests/bench (pipeline_bench), not asserted here.
 
-INSTANTIATE_TEST_SUITE_P(Resolutions, DrawnScene,
+INSTANTIATE_TEST_SUITE_P(Resolutions, ContoursOnDrawnScene,
                          ::testing::Values(cv::Size(320, 320), cv::Size(960, 720)),
                          [](const auto& info) {
                            return std::to_string(info.param.width) + "x" +
@@ -421,9 +421,9 @@ INSTANTIATE_TEST_SUITE_P(Resolutions, PhantomFrames,
 
 // Real frames (skipped when the shared data is absent): no error; contours only with a lumen,
 // inside the valid image, ordered by azimuth around the lumen centre.
-class RealFrames : public ::testing::TestWithParam<real_frames::RealSet> {};
+class ContoursOnRealFrames : public ::testing::TestWithParam<real_frames::RealSet> {};
 
-TEST_P(RealFrames, ContoursRunAndStayInsideTheValidImage) {
+TEST_P(ContoursOnRealFrames, ContoursRunAndStayInsideTheValidImage) {
   std::string skip_reason;
   const std::vector<real_frames::RealFrame> frames =
       real_frames::LoadFrames(GetParam(), &skip_reason);
@@ -461,7 +461,7 @@ TEST_P(RealFrames, ContoursRunAndStayInsideTheValidImage) {
             << " closed and " << partial << " partial folds\n";
 }
 
-INSTANTIATE_TEST_SUITE_P(Sets, RealFrames, ::testing::ValuesIn(real_frames::SharedSets()),
+INSTANTIATE_TEST_SUITE_P(Sets, ContoursOnRealFrames, ::testing::ValuesIn(real_frames::SharedSets()),
                          [](const auto& info) { return info.param.name; });
 
 }  // namespace

@@ -75,9 +75,9 @@ TEST(DetectLumen, NoLumenInBlackSaturatedUniformNoiseOrWallFrames) {
   }
 }
 
-class DrawnScene : public ::testing::TestWithParam<cv::Size> {};
+class LumenOnDrawnScene : public ::testing::TestWithParam<cv::Size> {};
 
-TEST_P(DrawnScene, LumenCentreFound) {
+TEST_P(LumenOnDrawnScene, LumenCentreFound) {
   const Scene s = DefaultScene(GetParam().width, GetParam().height);
   cv::Mat mask;
   const cv::Mat img = DrawScene(s, &mask);
@@ -95,7 +95,7 @@ TEST_P(DrawnScene, LumenCentreFound) {
   EXPECT_GT(lumen->outline_px.size(), 20u);
 }
 
-TEST_P(DrawnScene, LumenIsDeterministic) {
+TEST_P(LumenOnDrawnScene, LumenIsDeterministic) {
   const Scene s = DefaultScene(GetParam().width, GetParam().height);
   cv::Mat mask;
   const cv::Mat img = DrawScene(s, &mask);
@@ -109,7 +109,7 @@ TEST_P(DrawnScene, LumenIsDeterministic) {
 
 // Speed is measured by tests/bench (pipeline_bench), not asserted here.
 
-INSTANTIATE_TEST_SUITE_P(Resolutions, DrawnScene,
+INSTANTIATE_TEST_SUITE_P(Resolutions, LumenOnDrawnScene,
                          ::testing::Values(cv::Size(320, 320), cv::Size(960, 720)),
                          [](const auto& info) {
                            return std::to_string(info.param.width) + "x" +
@@ -118,9 +118,9 @@ INSTANTIATE_TEST_SUITE_P(Resolutions, DrawnScene,
 
 // Real frames (skipped when the shared data is absent): no error, and a lumen found lies inside
 // the image.
-class RealFrames : public ::testing::TestWithParam<real_frames::RealSet> {};
+class LumenOnRealFrames : public ::testing::TestWithParam<real_frames::RealSet> {};
 
-TEST_P(RealFrames, LumenRunsAndStaysInsideTheImage) {
+TEST_P(LumenOnRealFrames, LumenRunsAndStaysInsideTheImage) {
   std::string skip_reason;
   const std::vector<real_frames::RealFrame> frames =
       real_frames::LoadFrames(GetParam(), &skip_reason);
@@ -144,7 +144,7 @@ TEST_P(RealFrames, LumenRunsAndStaysInsideTheImage) {
             << lumens << "\n";
 }
 
-INSTANTIATE_TEST_SUITE_P(Sets, RealFrames, ::testing::ValuesIn(real_frames::SharedSets()),
+INSTANTIATE_TEST_SUITE_P(Sets, LumenOnRealFrames, ::testing::ValuesIn(real_frames::SharedSets()),
                          [](const auto& info) { return info.param.name; });
 
 }  // namespace
