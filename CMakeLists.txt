@@ -21,6 +21,14 @@ function(haustra_target_defaults target)
   target_compile_options(${target} PRIVATE -Wall -Wextra -Wno-unused-parameter)
 endfunction()
 
+# The core's libraries (several files each, all on OpenCV, Eigen and Abseil's status types)
+# parse those headers once per library instead of once per file.
+function(haustra_core_precompiled_headers target)
+  target_precompile_headers(${target} PRIVATE <opencv2/core.hpp> <opencv2/imgproc.hpp>
+                            <Eigen/Core> <Eigen/Geometry> <string> <vector>
+                            <absl/status/statusor.h>)
+endfunction()
+
 # Eigen and OpenCV as SYSTEM includes: GCC 12 false positives inside Eigen::umeyama.
 set_target_properties(Eigen3::Eigen PROPERTIES SYSTEM TRUE)
 

@@ -10,6 +10,9 @@ function(haustra_add_test)
   cmake_parse_arguments(T "" "NAME" "SOURCES;LIBS" ${ARGN})
   add_executable(${T_NAME} ${T_SOURCES})
   haustra_target_defaults(${T_NAME})
+  # Line tables only: a failing test's backtrace names its lines, at a fraction of the full debug
+  # information's compile and link time.
+  target_compile_options(${T_NAME} PRIVATE $<$<CONFIG:RelWithDebInfo>:-g1>)
   target_link_libraries(${T_NAME} PRIVATE ${T_LIBS} GTest::gtest GTest::gmock GTest::gtest_main)
   # A binary of several files (the core modules' tests, all on OpenCV and Eigen) parses the
   # headers every test includes once instead of once per file.

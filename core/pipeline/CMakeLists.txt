@@ -20,4 +20,5 @@ add_library(haustra_pipeline
 )
 add_library(haustra::pipeline ALIAS haustra_pipeline)
 haustra_target_defaults(haustra_pipeline)
+haustra_core_precompiled_headers(haustra_pipeline)
 target_link_libraries(haustra_pipeline PUBLIC haustra::core opencv_video opencv_optflow)
