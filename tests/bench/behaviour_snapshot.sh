@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # A snapshot of what the pipelines write, to check that a refactoring changed no behaviour:
 #   tests/bench/behaviour_snapshot.sh BUILD_DIR OUT_DIR [SEQUENCE_CACHE]
-# Runs `haustra eval` (bam with both depth models, single-frame; --light ignore, and bam with
+# Runs `haustra eval` (both pipelines with both depth models, --light ignore; and with
 # --light auto where a light.yaml exists) over the phantom's four motions at 320 x 320 and
 # 960 x 720 (rendered once into SEQUENCE_CACHE, default OUT_DIR/../sequences), the long
 # 120-frame session and every sequence of ../shared/data. Compare two snapshots with
@@ -26,7 +26,7 @@ seqs=("$CACHE"/m?_*/ "$CACHE/long_320x320/")
 for d in "$ROOT"/../shared/data/*/*/; do [[ -f "$d/camera.yaml" ]] && seqs+=("$d"); done
 for seq in "${seqs[@]}"; do
   name="$(basename "$seq")"
-  runs=("bam near_light ignore" "bam paper ignore" "single-frame near_light ignore")
+  runs=("bam near_light ignore" "bam paper ignore" "single-frame near_light ignore" "single-frame paper ignore")
   [[ -f "$seq/light.yaml" ]] && runs+=("bam near_light auto" "single-frame near_light auto")
   for run in "${runs[@]}"; do
     read -r pipe depth light <<<"$run"
