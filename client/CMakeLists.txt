@@ -39,7 +39,5 @@ add_executable(haustra
   calibrate_command.cc
 )
 haustra_target_defaults(haustra)
-target_link_libraries(haustra PRIVATE haustra::core haustra::io haustra::synth haustra::eval
-                      haustra::pipeline haustra::results_writer CLI11::CLI11
+target_link_libraries(haustra PRIVATE haustra::core haustra::results_writer CLI11::CLI11
                       haustra::net_client)  # net_client: issue 4
-target_link_libraries(haustra PRIVATE haustra::calib)

@@ -28,7 +28,7 @@ add_library(haustra_proto_convert convert/convert.cc convert/convert.h)
 add_library(haustra::proto_convert ALIAS haustra_proto_convert)
 haustra_target_defaults(haustra_proto_convert)
 target_link_libraries(haustra_proto_convert
-  PUBLIC haustra::proto haustra::core haustra::pipeline
+  PUBLIC haustra::proto haustra::common haustra::pipeline
   PRIVATE opencv_imgcodecs absl::strings)
 
 # gRPC's own health service (grpc.health.v1) for clients: `haustra health` and the tests.

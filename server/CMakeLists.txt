@@ -27,7 +27,7 @@ add_library(haustra_server_lib
 add_library(haustra::server ALIAS haustra_server_lib)
 haustra_target_defaults(haustra_server_lib)
 target_link_libraries(haustra_server_lib
-  PUBLIC haustra::proto haustra::proto_convert haustra::core haustra::security
+  PUBLIC haustra::proto haustra::proto_convert haustra::common haustra::security
          gRPC::grpc++ gRPC::grpc++_reflection spdlog::spdlog absl::status absl::statusor
          absl::time absl::strings
   PRIVATE opencv_imgcodecs opencv_imgproc)

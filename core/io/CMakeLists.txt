@@ -11,5 +11,5 @@ add_library(haustra_io
 add_library(haustra::io ALIAS haustra_io)
 haustra_target_defaults(haustra_io)
 haustra_core_precompiled_headers(haustra_io)
-target_link_libraries(haustra_io PUBLIC haustra::core opencv_imgcodecs
+target_link_libraries(haustra_io PUBLIC haustra::common opencv_imgcodecs
   PRIVATE nlohmann_json::nlohmann_json absl::str_format absl::strings)

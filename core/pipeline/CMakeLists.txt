@@ -21,4 +21,4 @@ add_library(haustra_pipeline
 add_library(haustra::pipeline ALIAS haustra_pipeline)
 haustra_target_defaults(haustra_pipeline)
 haustra_core_precompiled_headers(haustra_pipeline)
-target_link_libraries(haustra_pipeline PUBLIC haustra::core opencv_video opencv_optflow)
+target_link_libraries(haustra_pipeline PUBLIC haustra::common opencv_video opencv_optflow)

@@ -6,4 +6,4 @@ add_library(haustra_synth
 add_library(haustra::synth ALIAS haustra_synth)
 haustra_target_defaults(haustra_synth)
 haustra_core_precompiled_headers(haustra_synth)
-target_link_libraries(haustra_synth PUBLIC haustra::core haustra::io PRIVATE opencv_imgcodecs absl::str_format)
+target_link_libraries(haustra_synth PUBLIC haustra::common haustra::io PRIVATE opencv_imgcodecs absl::str_format)
