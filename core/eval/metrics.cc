@@ -9,6 +9,7 @@
 #include <Eigen/Geometry>
 
 #include "absl/strings/str_cat.h"
+#include "core/common/statistics.h"
 #include "core/io/folds_json.h"
 #include "core/io/sequence_reader.h"
 #include "core/io/tum.h"
@@ -20,16 +21,6 @@ constexpr double kRadToDeg = 180.0 / M_PI;
 
 double AngleBetweenDeg(const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
   return std::atan2(a.cross(b).norm(), a.dot(b)) * kRadToDeg;
-}
-
-double Median(std::vector<double> v) {
-  const size_t n = v.size();
-  const size_t mid = n / 2;
-  std::nth_element(v.begin(), v.begin() + mid, v.end());
-  const double upper = v[mid];
-  if (n % 2 == 1) return upper;
-  const double lower = *std::max_element(v.begin(), v.begin() + mid);
-  return 0.5 * (lower + upper);
 }
 
 // The rays of a ring at equal azimuths around a mean ray (gnomonic projection onto the plane

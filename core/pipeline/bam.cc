@@ -61,11 +61,10 @@ struct FoldMatches {
   int common_folds = 0;
 };
 
-// A reference contour point carried into the target by the flow: its unit rays in both cameras.
+// A reference contour point (reference camera) carried into the target by the flow: its unit
+// rays in both cameras.
 struct FlowRay {
-  int label = 0;
-  int point = 0;
-  Eigen::Vector3d ref_ray, target_ray;
+  Eigen::Vector3d ref_mm, ref_ray, target_ray;
 };
 
 // A frame's motion against the reference and why it is what it is.
@@ -132,6 +131,8 @@ class BamReconstructor : public Reconstructor {
   void AssignLabels(const cv::Mat& flow, FrameResult* result);
   FoldMatches MatchFolds(const FrameResult& result, const cv::Mat& flow) const;
   FrameMotion EstimateFrameMotion(const FoldMatches& matches, const cv::Mat& flow);
+  // Eq. 10-11 on the fold matches (draws from the session's generator).
+  absl::StatusOr<MotionEstimate> Registration3d(const FoldMatches& matches);
   absl::StatusOr<EpipolarMotion> EpipolarFromFlow(const cv::Mat& flow, const FoldMatches& matches,
                                                   std::optional<absl::StatusOr<MotionEstimate>>* registration);
   std::optional<double> TranslationScale(const EpipolarMotion& epipolar, const FoldMatches& matches,
@@ -254,7 +255,6 @@ FoldMatches BamReconstructor::MatchFolds(const FrameResult& result, const cv::Ma
   FoldMatches matches;
   CorrespondenceOptions correspondence;
   correspondence.max_distance_px = options_.correspondence_distance_fraction * min_side_px_;
-  Points3d target_rays;  // unused: the correspondences need a displaced pixel the camera sees
   for (const auto& c : result.contours) {
     const auto it = reference_folds_.find(c.label);
     if (it == reference_folds_.end()) continue;
@@ -264,9 +264,14 @@ FoldMatches BamReconstructor::MatchFolds(const FrameResult& result, const cv::Ma
     for (size_t i = 0; i < sampled.size(); i += options_.correspondence_stride) sampled[i] = true;
     FoldCorrespondences(ref.points_px, ref.points_cam_mm, sampled, c.points_px, c.points_cam_mm,
                         std::vector<bool>(c.points_px.size(), true), flow, correspondence, &matches.ref_mm,
-                        &matches.target_mm, &camera_, &target_rays);
+                        &matches.target_mm, &camera_);
   }
   return matches;
+}
+
+absl::StatusOr<MotionEstimate> BamReconstructor::Registration3d(const FoldMatches& matches) {
+  if (matches.common_folds == 0) return absl::FailedPreconditionError("no fold in common with the reference");
+  return EstimateMotion(matches.ref_mm, matches.target_mm, options_.motion, rng_);
 }
 
 FrameMotion BamReconstructor::EstimateFrameMotion(const FoldMatches& matches, const cv::Mat& flow) {
@@ -305,10 +310,7 @@ FrameMotion BamReconstructor::EstimateFrameMotion(const FoldMatches& matches, co
     out.epipolar_failure = MotionFailure::kTooFewScalePoints;
     out.epipolar_failure_text = "too few contour points for the translation's length";
   }
-  if (!registration) registration = matches.common_folds > 0
-                                        ? EstimateMotion(matches.ref_mm, matches.target_mm, options_.motion, rng_)
-                                        : absl::StatusOr<MotionEstimate>(absl::FailedPreconditionError(
-                                              "no fold in common with the reference"));
+  if (!registration) registration = Registration3d(matches);
   if (registration->ok()) {
     out.estimate = **registration;
     out.source = MotionSource::kRegistration3d;
@@ -339,10 +341,7 @@ absl::StatusOr<EpipolarMotion> BamReconstructor::EpipolarFromFlow(
   if (last_epipolar_unit_) {
     starts.push_back(*last_epipolar_unit_);
   } else {
-    *registration = matches.common_folds > 0
-                        ? EstimateMotion(matches.ref_mm, matches.target_mm, options_.motion, rng_)
-                        : absl::StatusOr<MotionEstimate>(
-                              absl::FailedPreconditionError("no fold in common with the reference"));
+    *registration = Registration3d(matches);
     if ((*registration)->ok()) starts.push_back((**registration)->ref_from_target);
     Eigen::Isometry3d towards_lumen = Eigen::Isometry3d::Identity();
     towards_lumen.translation() = reference_lumen_ray_.normalized();
@@ -389,7 +388,7 @@ std::optional<double> BamReconstructor::TranslationScale(const EpipolarMotion& e
       for (size_t i = 0; i < ref.points_px.size(); i += options_.epipolar_contour_stride) {
         const auto target_ray = camera_.Unproject(ref.points_px[i] + FlowAt(flow, ref.points_px[i]));
         if (!target_ray) continue;
-        flow_rays.push_back({label, static_cast<int>(i), ref.points_cam_mm[i].normalized(), *target_ray});
+        flow_rays.push_back({ref.points_cam_mm[i], ref.points_cam_mm[i].normalized(), *target_ray});
         flow_ref.push_back(flow_rays.back().ref_ray);
         flow_target.push_back(*target_ray);
       }
@@ -397,8 +396,7 @@ std::optional<double> BamReconstructor::TranslationScale(const EpipolarMotion& e
     const std::vector<bool> flow_inliers = EpipolarInliers(flow_ref, flow_target, unit, options_.epipolar);
     for (size_t k = 0; k < flow_rays.size(); ++k) {
       if (!flow_inliers[k]) continue;
-      const FlowRay& c = flow_rays[k];
-      add_ratio(reference_folds_.at(c.label).points_cam_mm[c.point], c.ref_ray, c.target_ray, &ratios);
+      add_ratio(flow_rays[k].ref_mm, flow_rays[k].ref_ray, flow_rays[k].target_ray, &ratios);
     }
   }
   if (static_cast<int>(ratios.size()) < options_.epipolar.min_points) return std::nullopt;

@@ -110,10 +110,10 @@ void FoldCorrespondences(const std::vector<Eigen::Vector2d>& ref_px, const Point
     int j = -1;
     const double d = DistanceToPolyline(warped, target_px, &j);
     if (j < 0 || d > options.max_distance_px || !target_valid[j]) continue;
-    if (camera && target_rays) {
+    if (camera) {
       const auto ray = camera->Unproject(warped);
       if (!ray) continue;
-      target_rays->push_back(*ray);
+      if (target_rays) target_rays->push_back(*ray);
     }
     if (ref_indices) ref_indices->push_back(i);
     q_ref->push_back(ref_3d[i]);

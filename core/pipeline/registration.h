@@ -48,9 +48,9 @@ absl::StatusOr<MotionEstimate> EstimateMotion(const Points3d& q_ref, const Point
 
 // Correspondences of one fold: each reference point (2D + 3D) displaced by the flow lands near
 // the target contour; its nearest target point (within max_distance_px) is its partner.
-// Appends to q_ref / p_target, and, when camera and target_rays are given, the unit ray of the
-// flow-displaced reference pixel to target_rays (a displaced pixel the camera cannot unproject
-// gives no correspondence), and its reference index to ref_indices.
+// Appends to q_ref / p_target. With a camera, a displaced pixel the camera cannot unproject
+// gives no correspondence, and target_rays (optional) gets the unit ray of each kept displaced
+// pixel; ref_indices (optional) gets each kept reference index.
 struct CorrespondenceOptions {
   // Largest distance of a flow-displaced reference point from its target partner, px.
   double max_distance_px = 4.0;
