@@ -152,6 +152,7 @@ class BamReconstructor : public Reconstructor {
   LabelRegistry registry_;
   std::mt19937 rng_;
   std::optional<int64_t> last_index_;
+  Lumen last_lumen_;  // the previous frame's, the lumen stage's prior
   // The epipolar grid's pixels and rays (the reference camera is the target camera).
   std::vector<Eigen::Vector2d> grid_px_;
   Points3d grid_rays_;
@@ -184,9 +185,11 @@ absl::StatusOr<FrameResult> BamReconstructor::ProcessFrame(const FrameInput& fra
   if (last_index_ && frame.index <= *last_index_)
     return absl::InvalidArgumentError(absl::StrCat("frame index ", frame.index, " out of order"));
   const StageTimer total;
-  auto folds = ReconstructFrameFolds(frame.image, camera_, valid_mask_, light_, options_.frame);
+  auto folds = ReconstructFrameFolds(frame.image, camera_, valid_mask_, light_, options_.frame,
+                                     &last_lumen_);
   if (!folds.ok()) return folds.status();
   last_index_ = frame.index;
+  last_lumen_ = folds->lumen;
 
   FrameResult r = FrameResultHeader(frame, *folds, light_);
   r.reference_index = reference_index_;

@@ -55,7 +55,8 @@ FrameResult FrameResultHeader(const FrameInput& frame, const FrameFolds& folds,
 absl::StatusOr<FrameFolds> ReconstructFrameFolds(const cv::Mat& image, const Camera& camera,
                                                  const cv::Mat& valid_mask,
                                                  const LightCalibration& light,
-                                                 const FrameStageOptions& options) {
+                                                 const FrameStageOptions& options,
+                                                 const Lumen* lumen_prior) {
   if (auto s = CheckFrameImage(image, camera); !s.ok()) return s;
   FrameFolds out;
   if (image.channels() == 3) {
@@ -72,7 +73,7 @@ absl::StatusOr<FrameFolds> ReconstructFrameFolds(const cv::Mat& image, const Cam
   }
 
   const StageTimer lumen_timer;
-  auto lumen = DetectLumen(out.gray, valid_mask, options.lumen);
+  auto lumen = DetectLumen(out.gray, valid_mask, options.lumen, lumen_prior);
   out.timings.push_back({"lumen", lumen_timer.ms()});
   if (!lumen.ok()) return lumen.status();
   out.lumen = *lumen;

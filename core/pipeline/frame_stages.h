@@ -52,11 +52,13 @@ struct FrameFolds {
 absl::Status CheckFrameImage(const cv::Mat& image, const Camera& camera);
 
 // Runs lumen -> contours -> back-projection -> depth on one frame. valid_mask:
-// camera.ValidMask(), computed once per session.
+// camera.ValidMask(), computed once per session. lumen_prior: the previous frame's lumen (null
+// = none), a tie-break for the lumen stage.
 absl::StatusOr<FrameFolds> ReconstructFrameFolds(const cv::Mat& image, const Camera& camera,
                                                  const cv::Mat& valid_mask,
                                                  const LightCalibration& light,
-                                                 const FrameStageOptions& options);
+                                                 const FrameStageOptions& options,
+                                                 const Lumen* lumen_prior = nullptr);
 
 // The part of a frame's result that every pipeline fills the same way: index, timestamp,
 // status, message, lumen, timings and the scale (metric when the light is calibrated).

@@ -21,9 +21,11 @@ class SingleFrameReconstructor : public Reconstructor {
     if (last_index_ && frame.index <= *last_index_)
       return absl::InvalidArgumentError(absl::StrCat("frame index ", frame.index, " out of order"));
     const StageTimer total;
-    auto folds = ReconstructFrameFolds(frame.image, camera_, valid_mask_, light_, options_);
+    auto folds =
+        ReconstructFrameFolds(frame.image, camera_, valid_mask_, light_, options_, &last_lumen_);
     if (!folds.ok()) return folds.status();
     last_index_ = frame.index;
+    last_lumen_ = folds->lumen;
     FrameResult r = FrameResultHeader(frame, *folds, light_);
     if (folds->status == FrameStatus::kOk) {
       r.contours = std::move(folds->contours);
@@ -79,6 +81,7 @@ class SingleFrameReconstructor : public Reconstructor {
   cv::Mat valid_mask_;
   std::optional<int64_t> reference_;
   std::optional<int64_t> last_index_;
+  Lumen last_lumen_;  // the previous frame's, the lumen stage's prior
   ReconstructionModel model_;
 };
 

@@ -71,6 +71,9 @@ struct Lumen {
   double area_px = 0.0;
   double mean_gray = 0.0;                   // in the smoothed image, 0..255
   std::vector<Eigen::Vector2d> outline_px;  // region boundary
+  // How plainly the lumen stands out, 0..1 (lumen.h: contrast with its surround x the closed
+  // part of its outline x its solidity); 0 when not found.
+  double confidence = 0.0;
 };
 
 struct FoldContour {

@@ -260,6 +260,7 @@ v1::FrameUpdate ToProto(const FrameResult& r) {
   *lumen->mutable_centre_px() = ToVec2(r.lumen.centre_px);
   lumen->set_area_px(r.lumen.area_px);
   lumen->set_mean_gray(r.lumen.mean_gray);
+  lumen->set_confidence(r.lumen.confidence);
   lumen->mutable_outline_px()->Reserve(static_cast<int>(r.lumen.outline_px.size()));
   for (const Eigen::Vector2d& p : r.lumen.outline_px) *lumen->add_outline_px() = ToVec2(p);
 
@@ -340,6 +341,7 @@ absl::StatusOr<FrameResult> FromProto(const v1::FrameUpdate& u) {
   r.lumen.centre_px = FromVec2(u.lumen().centre_px());
   r.lumen.area_px = u.lumen().area_px();
   r.lumen.mean_gray = u.lumen().mean_gray();
+  r.lumen.confidence = u.lumen().confidence();
   for (const v1::Vec2& p : u.lumen().outline_px()) r.lumen.outline_px.push_back(FromVec2(p));
   r.contours.reserve(u.contours_size());
   for (const v1::FoldContour& pc : u.contours()) {

@@ -15,3 +15,8 @@ target_link_libraries(pipeline_bench PRIVATE haustra::pipeline haustra::synth be
 add_executable(flow_probe flow_probe.cc)
 haustra_target_defaults(flow_probe)
 target_link_libraries(flow_probe PRIVATE haustra::pipeline haustra::io absl::strings)
+
+# lumen_probe: the lumen stage's choice and its score's terms on every frame (see its header).
+add_executable(lumen_probe lumen_probe.cc)
+haustra_target_defaults(lumen_probe)
+target_link_libraries(lumen_probe PRIVATE haustra::pipeline haustra::io)

@@ -29,16 +29,18 @@ TEST(LumenOptions, ValidateRejectsBadValues) {
     mutate(o);
     return !o.Validate().ok();
   };
-  EXPECT_TRUE(bad([](LumenOptions& o) { o.cell_px = -1; }));
-  EXPECT_TRUE(bad([](LumenOptions& o) { o.cell_px = 1; }));
-  EXPECT_TRUE(bad([](LumenOptions& o) { o.eps_gray = -1; }));
-  EXPECT_TRUE(bad([](LumenOptions& o) { o.f_th = 0; }));
-  EXPECT_TRUE(bad([](LumenOptions& o) { o.f_th = std::nan(""); }));
+  EXPECT_TRUE(bad([](LumenOptions& o) { o.working_side_px = 8; }));
+  EXPECT_TRUE(bad([](LumenOptions& o) { o.specular_size_fraction = -0.1; }));
+  EXPECT_TRUE(bad([](LumenOptions& o) { o.smoothing_fraction = 0; }));
+  EXPECT_TRUE(bad([](LumenOptions& o) { o.levels = 1; }));
+  EXPECT_TRUE(bad([](LumenOptions& o) { o.max_level_quantile = o.min_level_quantile; }));
   EXPECT_TRUE(bad([](LumenOptions& o) { o.min_area_fraction = 0.5; }));
   EXPECT_TRUE(bad([](LumenOptions& o) { o.max_area_fraction = 1.5; }));
-  EXPECT_TRUE(bad([](LumenOptions& o) { o.max_open_outline_fraction = 2; }));
-  EXPECT_TRUE(bad([](LumenOptions& o) { o.gaussian_sigma_px = -2; }));
-  EXPECT_TRUE(bad([](LumenOptions& o) { o.max_lumen_gray = 0; }));
+  EXPECT_TRUE(bad([](LumenOptions& o) { o.band_fraction = 0; }));
+  EXPECT_TRUE(bad([](LumenOptions& o) { o.min_solidity = 2; }));
+  EXPECT_TRUE(bad([](LumenOptions& o) { o.min_score = std::nan(""); }));
+  EXPECT_TRUE(bad([](LumenOptions& o) { o.prior_weight = -1; }));
+  EXPECT_TRUE(bad([](LumenOptions& o) { o.prior_sigma_fraction = 0; }));
 }
 
 TEST(DetectLumen, RejectsUnusableInput) {
@@ -49,7 +51,7 @@ TEST(DetectLumen, RejectsUnusableInput) {
                            cv::Mat(32, 32, CV_8UC1, cv::Scalar(255)), LumenOptions())
                    .ok());
   LumenOptions bad;
-  bad.f_th = -1;
+  bad.levels = 0;
   EXPECT_FALSE(DetectLumen(cv::Mat(64, 64, CV_8UC1, cv::Scalar(0)), cv::Mat(), bad).ok());
 }
 
@@ -82,7 +84,7 @@ TEST_P(LumenOnDrawnScene, LumenCentreFound) {
   cv::Mat mask;
   const cv::Mat img = DrawScene(s, &mask);
   LumenSummary summary;
-  auto lumen = DetectLumen(img, mask, LumenOptions(), &summary);
+  auto lumen = DetectLumen(img, mask, LumenOptions(), nullptr, &summary);
   ASSERT_TRUE(lumen.ok()) << lumen.status();
   ASSERT_TRUE(lumen->found);
   const double unit = std::min(s.width, s.height) / 320.0;

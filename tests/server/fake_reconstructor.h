@@ -43,6 +43,7 @@ class FakeReconstructor final : public Reconstructor {
     r.lumen.centre_px = {mean / 10.0, s};
     r.lumen.area_px = 100.0 + s;
     r.lumen.mean_gray = mean;
+    r.lumen.confidence = 0.5 + s / 1000.0;
     r.lumen.outline_px = {{1, 2}, {3, 4}, {5, s}};
     for (int c = 0; c < 2; ++c) {
       FoldContour contour;
