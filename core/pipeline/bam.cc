@@ -37,6 +37,9 @@ absl::Status BamOptions::Validate() const {
   if (!(min_common_label_fraction >= 0.0 && min_common_label_fraction <= 1.0))
     return absl::InvalidArgumentError("min_common_label_fraction must be in [0, 1]");
   if (pose_smoothing_frames < 1) return absl::InvalidArgumentError("pose_smoothing_frames must be >= 1");
+  if (min_reference_folds < 1) return absl::InvalidArgumentError("min_reference_folds must be >= 1");
+  if (relocalise_after_lost_frames < 1)
+    return absl::InvalidArgumentError("relocalise_after_lost_frames must be >= 1");
   return absl::OkStatus();
 }
 
@@ -139,6 +142,8 @@ class BamReconstructor : public Reconstructor {
                                          const cv::Mat& flow) const;
   void ApplyMotion(const FrameInput& frame, const FrameMotion& motion, const FoldMatches& matches,
                    FrameResult* result);
+  // A frame without a lumen or contours: its pose from the flow's epipolar motion, if any.
+  absl::Status PoseFromFlowAlone(const FrameInput& frame, const FrameFolds& folds, FrameResult* result);
   void SwitchReferenceIfNeeded(const FrameFolds& folds, const FoldMatches& matches, const FrameMotion& motion,
                                const cv::Mat& flow, FrameResult* result);
   void MakeReference(const FrameFolds& folds, FrameResult* result);
@@ -153,6 +158,7 @@ class BamReconstructor : public Reconstructor {
   std::mt19937 rng_;
   std::optional<int64_t> last_index_;
   Lumen last_lumen_;  // the previous frame's, the lumen stage's prior
+  int lost_frames_ = 0;  // frames in a row without a pose since the last posed one
   // The epipolar grid's pixels and rays (the reference camera is the target camera).
   std::vector<Eigen::Vector2d> grid_px_;
   Points3d grid_rays_;
@@ -200,8 +206,28 @@ absl::StatusOr<FrameResult> BamReconstructor::ProcessFrame(const FrameInput& fra
     r.timings.push_back({"total", total.ms()});
     return r;
   };
-  if (folds->status != FrameStatus::kOk) return finish();
+  if (folds->status != FrameStatus::kOk) {
+    if (has_reference_ && (folds->status == FrameStatus::kNoLumen ||
+                           folds->status == FrameStatus::kNoContours)) {
+      if (auto posed = PoseFromFlowAlone(frame, *folds, &r); !posed.ok()) return posed;
+    }
+    return finish();
+  }
   r.contours = std::move(folds->contours);
+
+  if (has_reference_ && lost_frames_ >= options_.relocalise_after_lost_frames) {
+    // Tracking was lost for several frames: start again here, where the last pose was.
+    r.has_pose = true;
+    r.world_from_frame = trajectory_.empty() ? world_from_ref_ : trajectory_.back().world_from_frame;
+    MakeReference(*folds, &r);
+    r.reference_reason = ReferenceReason::kRelocalised;
+    r.message = absl::StrCat("new reference after ", lost_frames_,
+                             " frames without a pose, posed at the last known pose");
+    lost_frames_ = 0;
+    for (auto& c : r.contours) c.points_world_mm = Transform(r.world_from_frame, c.points_cam_mm);
+    Record(r, folds->lumen_ray);
+    return finish();
+  }
 
   if (!has_reference_) {
     // The session's first reference: the world frame.
@@ -227,8 +253,10 @@ absl::StatusOr<FrameResult> BamReconstructor::ProcessFrame(const FrameInput& fra
   if (!motion.estimate) {
     r.status = FrameStatus::kTrackingLost;
     r.message = motion.registration_failure_text;
+    ++lost_frames_;
     return finish();
   }
+  lost_frames_ = 0;
   ApplyMotion(frame, motion, matches, &r);
   // Recorded before a possible switch (the observations are in the world frame either way).
   Record(r, folds->lumen_ray);
@@ -429,6 +457,29 @@ void BamReconstructor::ApplyMotion(const FrameInput& frame, const FrameMotion& m
   r->message = absl::StrCat(matches.common_folds, " of ", reference_folds_.size(), " reference folds in common", source);
 }
 
+absl::Status BamReconstructor::PoseFromFlowAlone(const FrameInput& frame, const FrameFolds& folds,
+                                                 FrameResult* r) {
+  auto flow = FlowFromReference(folds.gray, r);
+  if (!flow.ok()) return flow.status();
+  const StageTimer motion_timer;
+  const FoldMatches no_matches;
+  const FrameMotion motion = EstimateFrameMotion(no_matches, *flow);
+  r->timings.push_back({"motion", motion_timer.ms()});
+  r->motion_source = motion.source;
+  r->epipolar_failure = motion.epipolar_failure;
+  if (!motion.estimate || motion.source != MotionSource::kEpipolar) {
+    ++lost_frames_;
+    return absl::OkStatus();
+  }
+  lost_frames_ = 0;
+  const FrameStatus status = r->status;
+  ApplyMotion(frame, motion, no_matches, r);
+  r->status = status;
+  r->message = absl::StrCat(folds.message, "; pose from the optical flow alone");
+  trajectory_.push_back({r->index, r->timestamp_s, r->world_from_frame});
+  return absl::OkStatus();
+}
+
 // A registered frame becomes the next reference when too few of the reference's folds are left,
 // or when the epipolar motion was lost: the flow from a reference left far behind fails, and the
 // next frames are registered against this one.
@@ -437,7 +488,9 @@ void BamReconstructor::SwitchReferenceIfNeeded(const FrameFolds& folds, const Fo
   const double common_fraction =
       reference_folds_.empty() ? 0.0 : static_cast<double>(matches.common_folds) / reference_folds_.size();
   ReferenceReason reason = ReferenceReason::kNone;
-  if (common_fraction < options_.min_common_label_fraction) {
+  const int frame_folds = static_cast<int>(r->contours.size());
+  if (common_fraction < options_.min_common_label_fraction &&
+      frame_folds >= options_.min_reference_folds && frame_folds > matches.common_folds) {
     reason = ReferenceReason::kFewCommonFolds;
   } else if (motion.epipolar_lost) {
     reason = ReferenceReason::kEpipolarLost;

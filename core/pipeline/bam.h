@@ -14,10 +14,14 @@
 // (pose_smoother.h).
 //
 // Long sessions: when fewer than min_common_label_fraction of the reference's labels are found
-// in a registered frame, or when the epipolar motion that had registered frames is lost, that
-// frame becomes the next reference; poses chain into the world frame (the first reference
-// camera) and labels persist across the switch. A frame that shares no label with the
-// reference is kTrackingLost (no pose); the reference stays.
+// in a registered frame (and it holds more folds than it shares, at least min_reference_folds),
+// or when the epipolar motion that had registered frames is lost, that frame becomes the next
+// reference; poses chain into the world frame (the first reference camera) and labels persist
+// across the switch. A frame whose motion fails is kTrackingLost (no pose); the reference
+// stays, until relocalise_after_lost_frames such frames in a row make the next frame with folds
+// a new reference at the last known pose. A frame without a lumen or without contours is posed
+// from the flow alone (the epipolar motion, its length from the reference contours carried by
+// the flow) and adds nothing to the model.
 #pragma once
 
 #include <cstdint>
@@ -73,8 +77,16 @@ struct BamOptions {
   // Every this many reference contour points gets a 3D-3D correspondence (>= 1).
   int correspondence_stride = 2;
   // A registered frame with fewer than this fraction of the reference's labels becomes the next
-  // reference, [0, 1].
+  // reference, [0, 1], if it holds more folds than it shares with the reference and at least
+  // min_reference_folds.
   double min_common_label_fraction = 0.2;
+  // Fewest fold contours a frame needs to become a new reference (>= 1): a reference of one
+  // fold gives the next frames' translation length too few points. The first reference and a
+  // relocalisation need only one.
+  int min_reference_folds = 2;
+  // After this many frames in a row without a pose (tracking lost, >= 1), the next frame with
+  // folds becomes a new reference, posed where the last posed frame was (kRelocalised).
+  int relocalise_after_lost_frames = 2;
   // The pose prior's window (PoseSmoother), frames, >= 1 (1 = each frame's own Omega); it
   // restarts at each new reference.
   int pose_smoothing_frames = 12;

@@ -44,6 +44,7 @@ std::string_view ReferenceReasonName(ReferenceReason reason) {
     case ReferenceReason::kFirst: return "first";
     case ReferenceReason::kFewCommonFolds: return "few_common_folds";
     case ReferenceReason::kEpipolarLost: return "epipolar_lost";
+    case ReferenceReason::kRelocalised: return "relocalised";
   }
   return "unknown";
 }

@@ -62,6 +62,9 @@ enum class ReferenceReason {
   kFirst = 1,           // the session's first frame with folds: the world frame
   kFewCommonFolds = 2,  // fewer than min_common_label_fraction of the reference's folds left
   kEpipolarLost = 3,    // the epipolar motion, which had registered frames, was lost
+  // Tracking was lost for BamOptions::relocalise_after_lost_frames frames: the session starts
+  // again from this frame, posed where the last posed frame was (a guess; the path has a gap).
+  kRelocalised = 4,
 };
 std::string_view ReferenceReasonName(ReferenceReason reason);
 

@@ -215,6 +215,7 @@ v1::ReferenceReason ToProto(ReferenceReason reason) {
     case ReferenceReason::kFirst: return v1::REFERENCE_REASON_FIRST;
     case ReferenceReason::kFewCommonFolds: return v1::REFERENCE_REASON_FEW_COMMON_FOLDS;
     case ReferenceReason::kEpipolarLost: return v1::REFERENCE_REASON_EPIPOLAR_LOST;
+    case ReferenceReason::kRelocalised: return v1::REFERENCE_REASON_RELOCALISED;
   }
   return v1::REFERENCE_REASON_UNSPECIFIED;
 }
@@ -244,6 +245,7 @@ ReferenceReason ReferenceReasonFromProto(v1::ReferenceReason reason) {
     case v1::REFERENCE_REASON_FIRST: return ReferenceReason::kFirst;
     case v1::REFERENCE_REASON_FEW_COMMON_FOLDS: return ReferenceReason::kFewCommonFolds;
     case v1::REFERENCE_REASON_EPIPOLAR_LOST: return ReferenceReason::kEpipolarLost;
+    case v1::REFERENCE_REASON_RELOCALISED: return ReferenceReason::kRelocalised;
     default: return ReferenceReason::kNone;
   }
 }

@@ -984,7 +984,7 @@ TEST(ConvertTest, MotionDiagnosisRoundTrips) {
     const auto source = static_cast<MotionSource>(s);
     EXPECT_EQ(convert::MotionSourceFromProto(convert::ToProto(source)), source) << MotionSourceName(source);
   }
-  for (int k = 0; k <= static_cast<int>(ReferenceReason::kEpipolarLost); ++k) {
+  for (int k = 0; k <= static_cast<int>(ReferenceReason::kRelocalised); ++k) {
     const auto reason = static_cast<ReferenceReason>(k);
     EXPECT_EQ(convert::ReferenceReasonFromProto(convert::ToProto(reason)), reason) << ReferenceReasonName(reason);
   }
