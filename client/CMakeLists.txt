@@ -14,7 +14,7 @@ add_library(haustra_results_writer results_writer.cc results_writer.h)
 add_library(haustra::results_writer ALIAS haustra_results_writer)
 haustra_target_defaults(haustra_results_writer)
 target_link_libraries(haustra_results_writer PUBLIC haustra::pipeline haustra::io
-                      PRIVATE nlohmann_json::nlohmann_json haustra::proto_convert)
+                      PRIVATE haustra::eval nlohmann_json::nlohmann_json haustra::proto_convert)
 # --- end haustra_results_writer -------------------------------------------------------------
 
 # --- haustra_net_client (issue 4: replay, bench, health over haustra.v1) ----------------------

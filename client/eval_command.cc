@@ -2,11 +2,10 @@
 //                  [--light auto|ignore] [--quiet]
 // Runs the core over a sequence folder offline and writes trajectory.tum, folds.json and
 // frames.jsonl (client/results_writer.h) into DIR (default ./haustra-out/<sequence folder name>).
-// When the sequence has gt/, scores the written files with core/eval: report.json in DIR and
-// the paper-style tables on stdout.
+// Then scores the written files with core/eval: report.json in DIR and the paper-style tables
+// on stdout. Without gt/ only the front end (lumen found, posed, frame time) is scored.
 #include <cstdio>
 #include <filesystem>
-#include <fstream>
 #include <iostream>
 #include <map>
 #include <memory>
@@ -16,8 +15,6 @@
 
 #include "client/commands.h"
 #include "client/results_writer.h"
-#include "core/eval/metrics.h"
-#include "core/eval/report.h"
 #include "core/io/sequence_reader.h"
 #include "core/pipeline/pipelines.h"
 
@@ -102,30 +99,13 @@ int RunEval(const EvalArgs& args) {
     for (const auto& [k, v] : stage_ms) std::printf(" %s %.2f", k.c_str(), n > 0 ? v / n : 0.0);
     std::printf("\n");
   }
-  const bool has_gt = seq->gt_poses.has_value() || seq->gt_folds.has_value();
-  if (!has_gt) return 0;
-  if (model.trajectory.empty()) {
-    std::printf("no frame was reconstructed: nothing to score\n");
-    return 0;
-  }
   // Score the files as written (what an outside checker would read).
-  auto rec = eval::ReadReconstruction((*writer)->trajectory_path(), (*writer)->folds_path());
-  if (!rec.ok()) {
-    std::cerr << "haustra eval: " << rec.status() << "\n";
+  absl::StatusOr<std::string> tables = client::ScoreResults(*seq, **writer);
+  if (!tables.ok()) {
+    std::cerr << "haustra eval: " << tables.status() << "\n";
     return 1;
   }
-  auto report = eval::Evaluate(*seq, *rec);
-  if (!report.ok()) {
-    std::cerr << "haustra eval: scoring: " << report.status() << "\n";
-    return 1;
-  }
-  std::ofstream json(out + "/report.json");
-  json << eval::ReportToJson(*report) << "\n";
-  if (!json) {
-    std::cerr << "haustra eval: cannot write " << out << "/report.json\n";
-    return 1;
-  }
-  std::printf("%s", eval::FormatPaperTables(*report).c_str());
+  std::printf("%s", tables->c_str());
   return 0;
 }
 

@@ -26,8 +26,6 @@
 #include "client/net_client.h"
 #include "client/net_commands.h"
 #include "client/results_writer.h"
-#include "core/eval/metrics.h"
-#include "core/eval/report.h"
 #include "core/io/camera_yaml.h"
 #include "core/io/sequence_reader.h"
 #include "proto/convert/convert.h"
@@ -285,24 +283,13 @@ int RunReplay(const ReplayArgs& args) {
     std::printf("wrote %s/{trajectory.tum,folds.json,frames.jsonl,contours.ply,folds.ply}\n",
                 args.out.c_str());
     const io::Sequence* seq = source->sequence.get();
-    if (seq && (seq->gt_poses || seq->gt_folds)) {
-      if (model->trajectory.empty()) {
-        std::printf("no frame was reconstructed: nothing to score\n");
-      } else {
-        auto rec = eval::ReadReconstruction((*writer)->trajectory_path(), (*writer)->folds_path());
-        if (!rec.ok()) {
-          std::cerr << "haustra replay: " << rec.status().message() << "\n";
-          return 1;
-        }
-        auto report = eval::Evaluate(*seq, *rec);
-        if (!report.ok()) {
-          std::cerr << "haustra replay: scoring: " << report.status().message() << "\n";
-          return 1;
-        }
-        std::ofstream json(args.out + "/report.json");
-        json << eval::ReportToJson(*report) << "\n";
-        std::printf("%s", eval::FormatPaperTables(*report).c_str());
+    if (seq) {  // as `haustra eval`: without gt/ the front end alone is scored
+      absl::StatusOr<std::string> tables = client::ScoreResults(*seq, **writer);
+      if (!tables.ok()) {
+        std::cerr << "haustra replay: " << tables.status().message() << "\n";
+        return 1;
       }
+      std::printf("%s", tables->c_str());
     }
   }
   if (absl::Status s = CloseSession(stub->get(), result.session_id); !s.ok()) {

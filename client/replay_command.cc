@@ -17,7 +17,7 @@ void AddReplayCommand(CLI::App& app) {
   cmd->add_option("--server", args->server, "HOST:PORT of haustra-server")->capture_default_str();
   cmd->add_option("--out", args->out,
                   "write trajectory.tum, folds.json, frames.jsonl, contours.ply, folds.ply "
-                  "(and report.json with ground truth) here");
+                  "and report.json (scored against gt/ when present) here");
   cmd->add_option("--fps", args->fps, "send frames at this rate, as a capsule would (default: as "
                                       "fast as the server takes them)");
   cmd->add_option("--camera", args->camera, "camera.yaml (required for videos and globs)");

@@ -4,6 +4,8 @@
 #include <system_error>
 
 #include "absl/strings/str_cat.h"
+#include "core/eval/metrics.h"
+#include "core/eval/report.h"
 #include "core/io/folds_json.h"
 #include "core/io/tum.h"
 #include "proto/convert/convert.h"
@@ -50,6 +52,22 @@ absl::Status ResultsWriter::Finish(const ReconstructionModel& model) {
   const std::string scale = model.metric_scale ? "scale: metric" : "scale: relative";
   if (auto s = io::WriteTum(trajectory_path(), TrajectoryOf(model), {scale}); !s.ok()) return s;
   return io::WriteFoldsJson(folds_path(), FoldSetOf(model));
+}
+
+absl::StatusOr<std::string> ScoreResults(const io::Sequence& seq, const ResultsWriter& writer) {
+  absl::StatusOr<eval::Reconstruction> rec = eval::ReadReconstruction(
+      writer.trajectory_path(), writer.folds_path(), writer.frames_path());
+  if (!rec.ok()) return rec.status();
+  absl::StatusOr<eval::EvalReport> report = eval::Evaluate(seq, *rec);
+  if (!report.ok()) {
+    return absl::Status(report.status().code(),
+                        absl::StrCat("scoring: ", report.status().message()));
+  }
+  const std::string path = writer.dir() + "/report.json";
+  std::ofstream json(path);
+  json << eval::ReportToJson(*report) << "\n";
+  if (!json) return absl::InternalError(absl::StrCat("cannot write ", path));
+  return eval::FormatPaperTables(*report);
 }
 
 }  // namespace haustra::client

@@ -6,6 +6,7 @@
 //   folds.json      the gt/folds.json layout (../shared/docs/sequence-format.md) plus "scale"
 //                   ("metric" / "relative") and per fold "closed", "first_frame", "last_frame".
 //   frames.jsonl    one JSON object per processed frame (the FrameUpdate JSON described below).
+//   report.json     (ScoreResults) those three files scored against the sequence with core/eval.
 //
 // frames.jsonl: one line per processed frame, the proto3 JSON form (snake_case field names,
 // default values printed) of haustra.v1.FrameUpdate as proto/haustra/v1/haustra.proto documents
@@ -50,5 +51,11 @@ class ResultsWriter {
   std::string dir_;
   std::ofstream frames_;
 };
+
+// Scores the files the writer wrote (what an outside checker would read: trajectory.tum,
+// folds.json, frames.jsonl) against the sequence with core/eval, writes dir/report.json and
+// returns the report's tables (eval::FormatPaperTables). Call after Finish. Without gt/ only
+// the front end is scored.
+absl::StatusOr<std::string> ScoreResults(const io::Sequence& seq, const ResultsWriter& writer);
 
 }  // namespace haustra::client

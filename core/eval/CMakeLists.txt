@@ -1,4 +1,4 @@
-add_library(haustra_eval metrics.cc report.cc)
+add_library(haustra_eval frame_records.cc metrics.cc report.cc)
 add_library(haustra::eval ALIAS haustra_eval)
 haustra_target_defaults(haustra_eval)
 haustra_core_precompiled_headers(haustra_eval)

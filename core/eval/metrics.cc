@@ -156,13 +156,18 @@ absl::Status EvalOptions::Validate() const {
     return absl::InvalidArgumentError("EvalOptions.rpe_gap_frames must be >= 1");
   if (!std::isfinite(depth_cap_mm))
     return absl::InvalidArgumentError("EvalOptions.depth_cap_mm must be finite");
+  if (!(lumen_right_fraction > 0.0 && lumen_right_fraction <= 1.0))
+    return absl::InvalidArgumentError("EvalOptions.lumen_right_fraction must be in (0, 1]");
+  if (!(recall_max_depth_mm > 0.0))
+    return absl::InvalidArgumentError("EvalOptions.recall_max_depth_mm must be > 0");
   return absl::OkStatus();
 }
 
 // ---- reading -----------------------------------------------------------------------------
 
 absl::StatusOr<Reconstruction> ReadReconstruction(const std::string& trajectory_tum,
-                                                  const std::string& folds_json) {
+                                                  const std::string& folds_json,
+                                                  const std::string& frames_jsonl) {
   Reconstruction rec;
   absl::StatusOr<std::vector<io::PoseStamped>> traj = io::ReadTum(trajectory_tum);
   if (!traj.ok()) return traj.status();
@@ -174,6 +179,11 @@ absl::StatusOr<Reconstruction> ReadReconstruction(const std::string& trajectory_
     rec.metric_scale = rec.folds.scale == "metric";
   } else {
     rec.folds.scale = "relative";
+  }
+  if (!frames_jsonl.empty()) {
+    absl::StatusOr<std::vector<FrameRecord>> frames = ReadFramesJsonl(frames_jsonl);
+    if (!frames.ok()) return frames.status();
+    rec.frames = *std::move(frames);
   }
   return rec;
 }
@@ -372,6 +382,7 @@ GroundTruth GroundTruthOf(const io::Sequence& seq) {
       truth.world_from_cam->push_back(p.world_from_cam);
   }
   truth.folds = seq.gt_folds;
+  truth.lumen = seq.gt_lumen;
   if (seq.has_gt_depth) {
     truth.depth_mm = [seq](int frame) { return io::ReadGtDepth(seq, frame); };
   }
@@ -425,8 +436,9 @@ absl::Status CheckInputs(const GroundTruth& truth, const Reconstruction& rec,
   if (truth.frame_timestamps_s.empty()) {
     return absl::InvalidArgumentError(absl::StrCat("sequence ", truth.source, " has no frames"));
   }
-  if (rec.trajectory.empty()) {
-    return absl::InvalidArgumentError("the reconstruction's trajectory is empty");
+  if (rec.trajectory.empty() && rec.frames.empty()) {
+    return absl::InvalidArgumentError(
+        "the reconstruction's trajectory is empty and it has no per-frame records");
   }
   if (truth.world_from_cam && truth.world_from_cam->size() != truth.frame_timestamps_s.size()) {
     return absl::InvalidArgumentError(absl::StrCat("sequence ", truth.source, " has ",
@@ -698,6 +710,11 @@ void ScoreTravel(const AlignedFrames& frames, const MotionScale& scale, Trajecto
   tm->travel_error_mm = std::abs(tm->travel_est_mm - tm->travel_gt_mm);
   tm->travel_error_pct =
       tm->travel_gt_mm > 0 ? 100.0 * tm->travel_error_mm / tm->travel_gt_mm : 0.0;
+  const Eigen::Vector3d t_est = scale.scale * frames.EstRefFrom(frames.last).translation();
+  tm->end_point_error_mm = (t_est - frames.GtRefFrom(frames.last).translation()).norm();
+  if (tm->travel_gt_mm > 0) {
+    tm->end_point_error_pct = 100.0 * *tm->end_point_error_mm / tm->travel_gt_mm;
+  }
 }
 
 // ---- dense depth ----
@@ -745,6 +762,92 @@ absl::StatusOr<DepthMetrics> ScoreDenseDepth(const GroundTruth& truth, const Rec
   return de;
 }
 
+// ---- front end and coverage ----
+
+std::optional<double> Pct(int count, int of) {
+  if (of <= 0) return std::nullopt;
+  return 100.0 * count / of;
+}
+
+// Lumen found and right, posed, frame times: from the records matched to frames by timestamp.
+void ScoreFrameRecords(const GroundTruth& truth, const Reconstruction& rec,
+                       const EvalOptions& options, FrontEndMetrics* fe) {
+  std::vector<double> stamps;
+  for (const FrameRecord& r : rec.frames) stamps.push_back(r.timestamp_s);
+  const FrameMatch fm =
+      MatchTimestamps(truth.frame_timestamps_s, stamps, options.timestamp_tolerance_s);
+  const auto record_of = [&](int frame) -> const FrameRecord* {
+    const int line = fm.line_of_frame[frame];
+    return line >= 0 ? &rec.frames[line] : nullptr;
+  };
+  std::vector<double> total_ms;
+  for (int i = 0; i < fe->frames; ++i) {
+    const FrameRecord* r = record_of(i);
+    if (r == nullptr) continue;
+    ++fe->frames_recorded;
+    if (r->lumen_found) ++fe->lumen_found;
+    if (r->has_pose) ++fe->posed;
+    if (r->total_ms) total_ms.push_back(*r->total_ms);
+  }
+  fe->lumen_found_pct = Pct(fe->lumen_found, fe->frames);
+  fe->posed_pct = Pct(fe->posed, fe->frames);
+  fe->frames_timed = static_cast<int>(total_ms.size());
+  if (!total_ms.empty()) {
+    fe->frame_time_median_ms = Median(total_ms);
+    fe->frame_time_max_ms = *std::max_element(total_ms.begin(), total_ms.end());
+  }
+  if (!truth.lumen) return;
+  fe->lumen_truth_available = true;
+  fe->lumen_right_radius_px =
+      options.lumen_right_fraction * std::min(truth.camera.width_px(), truth.camera.height_px());
+  std::vector<double> error_px;
+  for (const io::LumenTruth& t : *truth.lumen) {
+    if (!t.in_view || t.index >= fe->frames) continue;
+    ++fe->lumen_truth_frames;
+    const FrameRecord* r = record_of(t.index);
+    if (r == nullptr || !r->lumen_found) continue;
+    const double e = (r->lumen_centre_px - t.centre_px).norm();
+    error_px.push_back(e);
+    if (e <= fe->lumen_right_radius_px) ++fe->lumen_right;
+  }
+  fe->lumen_right_pct = Pct(fe->lumen_right, fe->lumen_truth_frames);
+  fe->lumen_centre_scored = static_cast<int>(error_px.size());
+  if (!error_px.empty()) {
+    fe->lumen_centre_error_median_px = Median(error_px);
+    fe->lumen_centre_error_p90_px = Quantile(error_px, 0.9);
+  }
+}
+
+// Fold recall and precision from the fold rows (matching as for Tables I and III).
+void ScoreFoldCoverage(const FoldMetrics& fo, const std::vector<FoldRing>& rec_rings,
+                       const EvalOptions& options, FrontEndMetrics* fe) {
+  fe->recall_max_depth_mm = options.recall_max_depth_mm;
+  if (!fo.available) return;
+  for (const FoldRow& row : fo.rows) {
+    if (!row.visible || row.depth_gt_mm > options.recall_max_depth_mm) continue;
+    ++fe->fold_recall_gt;
+    if (row.rec_id) ++fe->fold_recall_matched;
+  }
+  fe->fold_recall_pct = Pct(fe->fold_recall_matched, fe->fold_recall_gt);
+  for (const FoldRing& ring : rec_rings) {
+    if (static_cast<int>(ring.points_world_mm.size()) >= options.min_ring_points) {
+      ++fe->fold_precision_rings;
+    }
+  }
+  fe->fold_precision_matched = fo.matched;  // each matched GT fold holds one reconstructed ring
+  fe->fold_precision_pct = Pct(fe->fold_precision_matched, fe->fold_precision_rings);
+}
+
+FrontEndMetrics ScoreFrontEnd(const GroundTruth& truth, const Reconstruction& rec,
+                              const FoldMetrics& fo, const EvalOptions& options) {
+  FrontEndMetrics fe;
+  fe.frames = static_cast<int>(truth.frame_timestamps_s.size());
+  fe.available = !rec.frames.empty();
+  if (fe.available) ScoreFrameRecords(truth, rec, options, &fe);
+  ScoreFoldCoverage(fo, rec.folds.folds, options, &fe);
+  return fe;
+}
+
 }  // namespace
 
 // ---- Evaluate ----------------------------------------------------------------------------
@@ -755,6 +858,12 @@ absl::StatusOr<EvalReport> Evaluate(const GroundTruth& truth, const Reconstructi
   EvalReport report;
   report.sequence = truth.name;
   report.options = options;
+  if (rec.trajectory.empty()) {  // no frame posed: the front end alone
+    report.trajectory.frames = static_cast<int>(truth.frame_timestamps_s.size());
+    report.trajectory.has_gt = truth.world_from_cam.has_value();
+    report.front_end = ScoreFrontEnd(truth, rec, report.folds, options);
+    return report;
+  }
   absl::StatusOr<AlignedFrames> frames = AlignFrames(truth, rec, options, &report.trajectory);
   if (!frames.ok()) return frames.status();
   report.folds = ScoreFolds(*frames, options);
@@ -766,6 +875,7 @@ absl::StatusOr<EvalReport> Evaluate(const GroundTruth& truth, const Reconstructi
   absl::StatusOr<DepthMetrics> depth = ScoreDenseDepth(truth, rec, options);
   if (!depth.ok()) return depth.status();
   report.depth = *depth;
+  report.front_end = ScoreFrontEnd(truth, rec, report.folds, options);
   return report;
 }
 

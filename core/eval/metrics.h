@@ -6,7 +6,9 @@
 //   - motion (Table II): ref_from_last translation and rotation, absolute and %;
 //   - trajectory: ATE after Sim(3) (and SE(3)) Umeyama alignment, RPE over a frame gap,
 //     travel distance;
-//   - dense depth: AbsRel, RMSE and delta < 1.25 after per-frame median scaling.
+//   - dense depth: AbsRel, RMSE and delta < 1.25 after per-frame median scaling;
+//   - front end and coverage (any set): lumen found (and right, against gt/lumen.csv), posed,
+//     fold recall and precision, end point error in % of the path, frame times.
 // Every report says which alignment and which scale source it used.
 //
 // Conventions: all lengths are mm, angles in the report are degrees. A reconstruction's
@@ -32,6 +34,7 @@
 #include "core/common/camera.h"
 #include "core/common/fold_ring.h"
 #include "core/common/geometry.h"
+#include "core/eval/frame_records.h"
 #include "core/io/sequence.h"
 
 namespace haustra::eval {
@@ -48,13 +51,16 @@ struct GroundTruth {
   // world_from_cam of every frame (mm), one per frame; the folds are in the same world.
   std::optional<std::vector<Eigen::Isometry3d>> world_from_cam;
   std::optional<io::FoldSet> folds;
+  // Where the lumen lies (gt/lumen.csv), rows with frame indices; frames without a row have
+  // no lumen truth.
+  std::optional<std::vector<io::LumenTruth>> lumen;
   // The ray-distance map of a frame (CV_32F mm, 0 = unknown); NotFound when that frame has
   // none. Empty function = no dense depth truth.
   std::function<absl::StatusOr<cv::Mat>(int frame)> depth_mm;
 };
 
 // The ground truth of a sequence folder: its frames' timestamps, gt/poses.txt, gt/folds.json,
-// and gt/depth read on demand (io::ReadGtDepth on a copy of seq's metadata).
+// gt/lumen.csv and gt/depth read on demand (io::ReadGtDepth on a copy of seq's metadata).
 GroundTruth GroundTruthOf(const io::Sequence& seq);
 
 // One estimated dense depth map: ray distance from the camera centre (as gt/depth stores it),
@@ -71,13 +77,18 @@ struct Reconstruction {
   // then scored with s = 1. False: the scale comes from fold 0# (or Sim(3), see MotionMetrics).
   bool metric_scale = false;
   std::vector<DepthEstimate> depth;  // optional dense depth maps
+  // What the session reported per frame (frames.jsonl); empty = unknown, which leaves the
+  // lumen, posed and frame-time figures unavailable.
+  std::vector<FrameRecord> frames;
 };
 
 // Reads a reconstruction from its files: trajectory.tum (TUM, world_from_frame) and, when
-// folds_json is not empty, folds.json. metric_scale is taken from folds.json's "scale" key
-// ("metric" = true); without folds.json it is false.
+// folds_json is not empty, folds.json; when frames_jsonl is not empty, frames.jsonl
+// (ReadFramesJsonl). metric_scale is taken from folds.json's "scale" key ("metric" = true);
+// without folds.json it is false.
 absl::StatusOr<Reconstruction> ReadReconstruction(const std::string& trajectory_tum,
-                                                  const std::string& folds_json = "");
+                                                  const std::string& folds_json = "",
+                                                  const std::string& frames_jsonl = "");
 
 // ---- Options -----------------------------------------------------------------------------
 
@@ -113,6 +124,12 @@ struct EvalOptions {
   // Dense depth: pixels with gt above this are not scored, and scaled estimates are clipped
   // to it. <= 0 = no cap.
   double depth_cap_mm = 100.0;
+  // Front end: a found lumen is right when its centre lies within this fraction of the image's
+  // shorter side of the gt/lumen.csv point, in (0, 1].
+  double lumen_right_fraction = 0.10;
+  // Fold recall counts the visible GT folds whose depth (ring centroid z in the reference
+  // camera) is at most this (mm).
+  double recall_max_depth_mm = 150.0;
 
   absl::Status Validate() const;
 };
@@ -271,6 +288,11 @@ struct TrajectoryMetrics {
   double travel_est_mm = 0.0;  // after scaling
   double travel_error_mm = 0.0;
   double travel_error_pct = 0.0;
+  // End point: the last lined frame's position error, ||s t_est - t_gt|| of ref_from_last (the
+  // travel scale s), in mm and in % of travel_gt_mm; set with the travel distance (the % also
+  // needs travel_gt_mm > 0).
+  std::optional<double> end_point_error_mm;
+  std::optional<double> end_point_error_pct;
 };
 
 struct DepthMetrics {
@@ -285,6 +307,44 @@ struct DepthMetrics {
   double delta_1_25 = 0.0;
 };
 
+// Front end and coverage (evaluation.md, "for sets from any source"). Lumen and pose fractions
+// are over the sequence's frames; a frame without a record (FrameRecord matched by timestamp)
+// counts as not found and not posed. A % is nullopt when its count of cases is 0.
+struct FrontEndMetrics {
+  bool available = false;   // the reconstruction has per-frame records
+  int frames = 0;           // frames of the sequence
+  int frames_recorded = 0;  // frames with a record
+  int lumen_found = 0;
+  std::optional<double> lumen_found_pct;
+  // Against gt/lumen.csv, over the frames whose row has in_view = 1: right = found within
+  // lumen_right_radius_px of the truth; the centre error over those where it was found.
+  bool lumen_truth_available = false;
+  double lumen_right_radius_px = 0.0;  // lumen_right_fraction * the image's shorter side
+  int lumen_truth_frames = 0;          // frames with in_view = 1
+  int lumen_right = 0;
+  std::optional<double> lumen_right_pct;
+  int lumen_centre_scored = 0;  // frames with in_view = 1 and a found lumen
+  std::optional<double> lumen_centre_error_median_px;
+  std::optional<double> lumen_centre_error_p90_px;  // Quantile 0.9 (core/common/statistics.h)
+  int posed = 0;  // frames with has_pose
+  std::optional<double> posed_pct;
+  // Folds, on sets with GT folds and poses (else nullopt): recall = matched / the visible GT
+  // folds at depth <= recall_max_depth_mm; precision = matched reconstructed rings / the
+  // reconstructed rings of at least min_ring_points points.
+  double recall_max_depth_mm = 150.0;
+  int fold_recall_gt = 0;
+  int fold_recall_matched = 0;
+  std::optional<double> fold_recall_pct;
+  int fold_precision_rings = 0;
+  int fold_precision_matched = 0;
+  std::optional<double> fold_precision_pct;
+  // The pipeline's per-frame total (stage "total": decode excluded) over the frames that have
+  // it.
+  int frames_timed = 0;
+  std::optional<double> frame_time_median_ms;
+  std::optional<double> frame_time_max_ms;
+};
+
 struct EvalReport {
   std::string sequence;
   EvalOptions options;
@@ -292,13 +352,15 @@ struct EvalReport {
   FoldMetrics folds;
   MotionMetrics motion;
   DepthMetrics depth;
+  FrontEndMetrics front_end;
 };
 
 // Scores a reconstruction against the truth: the named steps of evaluation.md in order (frame
-// matching, folds, ATE, motion, RPE, travel, dense depth). Errors (InvalidArgument /
-// FailedPrecondition) for bad options, an empty trajectory, a pose count other than the frame
-// count, or a trajectory that matches none of the frames. Missing ground truth leaves the
-// corresponding section with available = false.
+// matching, folds, ATE, motion, RPE, travel, dense depth, front end). Errors (InvalidArgument /
+// FailedPrecondition) for bad options, an empty trajectory without per-frame records, a pose
+// count other than the frame count, or a trajectory that matches none of the frames. An empty
+// trajectory with per-frame records scores the front end alone (no frame was posed). Missing
+// ground truth leaves the corresponding section with available = false.
 absl::StatusOr<EvalReport> Evaluate(const GroundTruth& truth, const Reconstruction& rec,
                                     const EvalOptions& options = EvalOptions());
 // The same against a sequence folder's ground truth (GroundTruthOf(seq)).

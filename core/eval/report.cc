@@ -183,6 +183,12 @@ std::string TrajectorySection(const EvalReport& r) {
                     t.travel_scale, t.travel_scale_source, t.travel_gt_mm, t.travel_est_mm,
                     t.travel_error_mm, t.travel_error_pct));
     }
+    if (t.end_point_error_mm) {
+      absl::StrAppend(&out, absl::StrFormat("  End point (frame %d): error %.2f mm (%s of the true "
+                                            "path)\n",
+                                            t.last_index, *t.end_point_error_mm,
+                                            Pct(t.end_point_error_pct)));
+    }
     absl::StrAppend(&out, "\n");
   }
 
@@ -209,6 +215,65 @@ std::string DenseDepthSection(const EvalReport& r) {
   return out;
 }
 
+// "found / of   pct" for one line of the front-end table.
+std::string CountLine(const std::string& what, int count, int of, const std::optional<double>& pct,
+                      const std::string& note) {
+  return absl::StrFormat("  %-15s %5d / %-5d %9s  %s\n", what, count, of, Pct(pct), note);
+}
+
+std::string OptMs(const std::optional<double>& v, const char* format) {
+  return v ? absl::StrFormat(format, *v) : std::string("n/a");
+}
+
+// Front end and coverage.
+std::string FrontEndSection(const EvalReport& r) {
+  const FrontEndMetrics& f = r.front_end;
+  std::string out = "\nFront end and coverage\n";
+  if (!f.available) {
+    absl::StrAppend(&out, "  lumen, posed, frame time: not available (no per-frame records)\n");
+  } else {
+    absl::StrAppend(&out, CountLine("lumen found", f.lumen_found, f.frames, f.lumen_found_pct,
+                                    "of the frames"));
+    if (f.lumen_truth_available) {
+      absl::StrAppend(
+          &out, CountLine("lumen right", f.lumen_right, f.lumen_truth_frames, f.lumen_right_pct,
+                          absl::StrFormat("within %.1f px of gt/lumen.csv (frames in view); "
+                                          "centre error median %s, p90 %s over %d found",
+                                          f.lumen_right_radius_px,
+                                          OptMs(f.lumen_centre_error_median_px, "%.1f px"),
+                                          OptMs(f.lumen_centre_error_p90_px, "%.1f px"),
+                                          f.lumen_centre_scored)));
+    } else {
+      absl::StrAppend(&out, "  lumen right     n/a (no gt/lumen.csv)\n");
+    }
+    absl::StrAppend(&out, CountLine("posed", f.posed, f.frames, f.posed_pct, "has_pose"));
+  }
+  if (r.folds.available) {
+    absl::StrAppend(&out, CountLine("fold recall", f.fold_recall_matched, f.fold_recall_gt,
+                                    f.fold_recall_pct,
+                                    absl::StrFormat("visible GT folds at depth <= %.0f mm",
+                                                    f.recall_max_depth_mm)));
+    absl::StrAppend(&out, CountLine("fold precision", f.fold_precision_matched,
+                                    f.fold_precision_rings, f.fold_precision_pct,
+                                    absl::StrFormat("reconstructed rings of >= %d points",
+                                                    r.options.min_ring_points)));
+  } else {
+    absl::StrAppend(&out, "  fold recall, precision: n/a (no gt/folds.json or gt/poses.txt)\n");
+  }
+  if (r.trajectory.end_point_error_mm) {
+    absl::StrAppend(&out, absl::StrFormat("  %-15s %s of the true path (%.2f mm; ATE above)\n",
+                                          "end point", Pct(r.trajectory.end_point_error_pct),
+                                          *r.trajectory.end_point_error_mm));
+  }
+  if (f.available) {
+    absl::StrAppend(&out, absl::StrFormat("  %-15s median %s, slowest %s over %d frames (the "
+                                          "pipeline's total, decode excluded)\n",
+                                          "frame time", OptMs(f.frame_time_median_ms, "%.2f ms"),
+                                          OptMs(f.frame_time_max_ms, "%.2f ms"), f.frames_timed));
+  }
+  return out;
+}
+
 nlohmann::json OptionsJson(const EvalOptions& o) {
   return {{"timestamp_tolerance_s", o.timestamp_tolerance_s},
           {"visible_min_fraction", o.visible_min_fraction},
@@ -220,7 +285,9 @@ nlohmann::json OptionsJson(const EvalOptions& o) {
           {"min_translation_for_pct_mm", o.min_translation_for_pct_mm},
           {"min_rotation_for_pct_deg", o.min_rotation_for_pct_deg},
           {"rpe_gap_frames", o.rpe_gap_frames},
-          {"depth_cap_mm", o.depth_cap_mm}};
+          {"depth_cap_mm", o.depth_cap_mm},
+          {"lumen_right_fraction", o.lumen_right_fraction},
+          {"recall_max_depth_mm", o.recall_max_depth_mm}};
 }
 
 nlohmann::json TrajectoryJson(const TrajectoryMetrics& t) {
@@ -245,7 +312,9 @@ nlohmann::json TrajectoryJson(const TrajectoryMetrics& t) {
           {"travel_gt_mm", t.travel_gt_mm},
           {"travel_est_mm", t.travel_est_mm},
           {"travel_error_mm", t.travel_error_mm},
-          {"travel_error_pct", t.travel_error_pct}};
+          {"travel_error_pct", t.travel_error_pct},
+          {"end_point_error_mm", OptJson(t.end_point_error_mm)},
+          {"end_point_error_pct", OptJson(t.end_point_error_pct)}};
 }
 
 nlohmann::json FoldsJson(const FoldMetrics& f) {
@@ -317,11 +386,42 @@ nlohmann::json DepthJson(const DepthMetrics& d) {
           {"delta_1_25", d.delta_1_25}};
 }
 
+// The frame times sit under "timings", the key that comparisons of runs leave out
+// (tests/bench/compare_snapshots.py, tests/client/cli_test.py): they vary from run to run.
+nlohmann::json FrontEndJson(const FrontEndMetrics& f) {
+  return {{"available", f.available},
+          {"frames", f.frames},
+          {"frames_recorded", f.frames_recorded},
+          {"lumen_found", f.lumen_found},
+          {"lumen_found_pct", OptJson(f.lumen_found_pct)},
+          {"lumen_truth_available", f.lumen_truth_available},
+          {"lumen_right_radius_px", f.lumen_right_radius_px},
+          {"lumen_truth_frames", f.lumen_truth_frames},
+          {"lumen_right", f.lumen_right},
+          {"lumen_right_pct", OptJson(f.lumen_right_pct)},
+          {"lumen_centre_scored", f.lumen_centre_scored},
+          {"lumen_centre_error_median_px", OptJson(f.lumen_centre_error_median_px)},
+          {"lumen_centre_error_p90_px", OptJson(f.lumen_centre_error_p90_px)},
+          {"posed", f.posed},
+          {"posed_pct", OptJson(f.posed_pct)},
+          {"recall_max_depth_mm", f.recall_max_depth_mm},
+          {"fold_recall_gt", f.fold_recall_gt},
+          {"fold_recall_matched", f.fold_recall_matched},
+          {"fold_recall_pct", OptJson(f.fold_recall_pct)},
+          {"fold_precision_rings", f.fold_precision_rings},
+          {"fold_precision_matched", f.fold_precision_matched},
+          {"fold_precision_pct", OptJson(f.fold_precision_pct)},
+          {"timings",
+           {{"frames_timed", f.frames_timed},
+            {"frame_time_median_ms", OptJson(f.frame_time_median_ms)},
+            {"frame_time_max_ms", OptJson(f.frame_time_max_ms)}}}};
+}
+
 }  // namespace
 
 std::string FormatPaperTables(const EvalReport& r) {
   return absl::StrCat(HeaderLines(r), FoldTable(r), MotionTable(r), TrajectorySection(r),
-                      DenseDepthSection(r));
+                      DenseDepthSection(r), FrontEndSection(r));
 }
 
 std::string ReportToJson(const EvalReport& r) {
@@ -332,6 +432,7 @@ std::string ReportToJson(const EvalReport& r) {
   j["folds"] = FoldsJson(r.folds);
   j["motion"] = MotionJson(r.motion);
   j["depth"] = DepthJson(r.depth);
+  j["front_end"] = FrontEndJson(r.front_end);
   return j.dump(2);
 }
 

@@ -5,6 +5,7 @@ add_library(haustra_io
   light_yaml.cc
   tum.cc
   folds_json.cc
+  lumen_csv.cc
   sequence_reader.cc
   sequence_writer.cc
 )

@@ -5,6 +5,7 @@
 #include <fstream>
 #include <sstream>
 #include <system_error>
+#include <utility>
 
 #include <opencv2/imgcodecs.hpp>
 
@@ -12,6 +13,7 @@
 #include "absl/strings/match.h"
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
+#include "absl/strings/str_split.h"
 #include "absl/strings/strip.h"
 
 namespace haustra::io::internal {
@@ -74,6 +76,22 @@ absl::Status WithFile(const std::string& path, const absl::Status& status) {
 
 bool ParseDouble(absl::string_view text, double* out) {
   return absl::SimpleAtod(absl::StripAsciiWhitespace(text), out) && std::isfinite(*out);
+}
+
+absl::StatusOr<std::vector<CsvLine>> ReadCsvLines(const std::string& path) {
+  absl::StatusOr<std::string> text = ReadText(path);
+  if (!text.ok()) return text.status();
+  std::vector<CsvLine> lines;
+  int line_number = 0;
+  for (absl::string_view line : absl::StrSplit(*text, '\n')) {
+    ++line_number;
+    line = absl::StripAsciiWhitespace(line);
+    if (line.empty() || line.front() == '#') continue;
+    CsvLine csv{line_number, absl::StrSplit(line, ',')};
+    for (std::string& s : csv.fields) s = std::string(absl::StripAsciiWhitespace(s));
+    lines.push_back(std::move(csv));
+  }
+  return lines;
 }
 
 absl::Status WriteImage(const std::string& path, const cv::Mat& image,

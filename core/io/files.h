@@ -29,6 +29,14 @@ absl::Status WithFile(const std::string& path, const absl::Status& status);
 // A finite number, surrounding white space allowed.
 bool ParseDouble(absl::string_view text, double* out);
 
+// A comma-separated text file (frames.csv, gt/lumen.csv): its lines without the blank ones and
+// those starting with '#', each field stripped of surrounding white space.
+struct CsvLine {
+  int line_number = 0;  // 1-based, for messages
+  std::vector<std::string> fields;
+};
+absl::StatusOr<std::vector<CsvLine>> ReadCsvLines(const std::string& path);
+
 // ---- images --------------------------------------------------------------------------------
 
 absl::Status WriteImage(const std::string& path, const cv::Mat& image,

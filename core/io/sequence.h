@@ -1,6 +1,7 @@
 // The value types of a sequence folder (../shared/docs/sequence-format.md): its frames, poses,
 // fold rings and metadata. Each file format has its own reader and writer beside this header:
-// camera_yaml.h, light_yaml.h, tum.h, folds_json.h, sequence_reader.h, sequence_writer.h.
+// camera_yaml.h, light_yaml.h, tum.h, folds_json.h, lumen_csv.h, sequence_reader.h,
+// sequence_writer.h.
 #pragma once
 
 #include <optional>
@@ -14,6 +15,7 @@
 #include "core/common/fold_ring.h"
 #include "core/common/geometry.h"
 #include "core/common/light.h"
+#include "core/io/lumen_csv.h"
 
 namespace haustra::io {
 
@@ -52,6 +54,7 @@ struct Sequence {
   // Ground truth (gt/), when present.
   std::optional<std::vector<PoseStamped>> gt_poses;  // one per frame, frame order
   std::optional<FoldSet> gt_folds;
+  std::optional<std::vector<LumenTruth>> gt_lumen;  // gt/lumen.csv, rows in file order
   bool has_gt_depth = false;
 };
 

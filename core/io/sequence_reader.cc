@@ -13,12 +13,11 @@
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
-#include "absl/strings/str_split.h"
-#include "absl/strings/strip.h"
 #include "core/io/camera_yaml.h"
 #include "core/io/files.h"
 #include "core/io/folds_json.h"
 #include "core/io/light_yaml.h"
+#include "core/io/lumen_csv.h"
 #include "core/io/tum.h"
 
 namespace haustra::io {
@@ -122,18 +121,12 @@ absl::StatusOr<CsvRow> ParseCsvRow(const std::vector<std::string>& f, const CsvC
 // frames.csv: "index,timestamp_s,file" with a header line (columns found by name; a file
 // without a header is read in that order).
 absl::StatusOr<std::vector<CsvRow>> ReadFramesCsv(const std::string& path) {
-  absl::StatusOr<std::string> text = internal::ReadText(path);
-  if (!text.ok()) return text.status();
+  absl::StatusOr<std::vector<internal::CsvLine>> lines = internal::ReadCsvLines(path);
+  if (!lines.ok()) return lines.status();
   std::vector<CsvRow> rows;
   CsvColumns cols;
-  int line_number = 0;
   bool first = true;
-  for (absl::string_view line : absl::StrSplit(*text, '\n')) {
-    ++line_number;
-    line = absl::StripAsciiWhitespace(line);
-    if (line.empty() || line.front() == '#') continue;
-    std::vector<std::string> f = absl::StrSplit(line, ',');
-    for (std::string& s : f) s = std::string(absl::StripAsciiWhitespace(s));
+  for (const auto& [line_number, f] : *lines) {
     if (first) {
       first = false;
       double number;
@@ -240,7 +233,8 @@ absl::StatusOr<std::vector<FrameEntry>> ListFrames(const std::string& dir, doubl
   return frames;
 }
 
-// light.yaml and gt/: poses (one per frame), folds, whether gt/depth holds a PNG.
+// light.yaml and gt/: poses (one per frame), folds, lumen centres (frame indices within the
+// sequence), whether gt/depth holds a PNG.
 absl::Status ReadLightAndGroundTruth(const std::string& dir, Sequence* seq) {
   const std::string light_path = Join(dir, "light.yaml");
   if (IsFile(light_path)) {
@@ -264,6 +258,19 @@ absl::Status ReadLightAndGroundTruth(const std::string& dir, Sequence* seq) {
     absl::StatusOr<FoldSet> folds = ReadFoldsJson(folds_path);
     if (!folds.ok()) return folds.status();
     seq->gt_folds = *std::move(folds);
+  }
+  const std::string lumen_path = Join(dir, "gt/lumen.csv");
+  if (IsFile(lumen_path)) {
+    absl::StatusOr<std::vector<LumenTruth>> lumen = ReadLumenCsv(lumen_path);
+    if (!lumen.ok()) return lumen.status();
+    for (const LumenTruth& row : *lumen) {
+      if (row.index >= static_cast<int>(seq->frames.size())) {
+        return absl::InvalidArgumentError(absl::StrCat(lumen_path, ": frame index ", row.index,
+                                                       " but the sequence has ",
+                                                       seq->frames.size(), " frames"));
+      }
+    }
+    seq->gt_lumen = *std::move(lumen);
   }
   const std::string depth_dir = Join(dir, "gt/depth");
   if (IsDir(depth_dir)) {

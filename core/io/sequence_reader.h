@@ -11,7 +11,8 @@
 
 namespace haustra::io {
 
-// Reads camera.yaml, sequence.yaml, frames/ (or frames.csv), light.yaml and gt/.
+// Reads camera.yaml, sequence.yaml, frames/ (or frames.csv), light.yaml and gt/ (poses.txt,
+// folds.json, lumen.csv; depth/ is read on demand with ReadGtDepth).
 // frames.csv, when present, must list every file of frames/ once (index 0..n-1, the file
 // column may be "frames/000000.png" or "000000.png") with increasing timestamps.
 absl::StatusOr<Sequence> ReadSequence(const std::string& dir);

@@ -14,6 +14,7 @@
 #include "core/io/files.h"
 #include "core/io/folds_json.h"
 #include "core/io/light_yaml.h"
+#include "core/io/lumen_csv.h"
 #include "core/io/tum.h"
 
 namespace haustra::io {
@@ -148,6 +149,11 @@ absl::Status SequenceWriter::SetLight(const LightCalibration& light) {
 absl::Status SequenceWriter::SetGtFolds(const FoldSet& folds) {
   if (absl::Status st = EnsureDir(Join(dir_, "gt")); !st.ok()) return st;
   return WriteFoldsJson(Join(dir_, "gt/folds.json"), folds);
+}
+
+absl::Status SequenceWriter::SetGtLumen(const std::vector<LumenTruth>& rows) {
+  if (absl::Status st = EnsureDir(Join(dir_, "gt")); !st.ok()) return st;
+  return WriteLumenCsv(Join(dir_, "gt/lumen.csv"), rows);
 }
 
 absl::Status SequenceWriter::Finish() {

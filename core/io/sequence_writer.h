@@ -37,6 +37,7 @@ class SequenceWriter {
                         const cv::Mat& depth_mm = cv::Mat());
   absl::Status SetLight(const LightCalibration& light);  // writes light.yaml
   absl::Status SetGtFolds(const FoldSet& folds);         // writes gt/folds.json
+  absl::Status SetGtLumen(const std::vector<LumenTruth>& rows);  // writes gt/lumen.csv
   absl::Status Finish();  // writes frames.csv, sequence.yaml, gt/poses.txt
 
  private:

@@ -1,6 +1,10 @@
 #include "core/synth/render_sequence.h"
 
+#include <algorithm>
 #include <chrono>
+#include <cmath>
+#include <optional>
+#include <vector>
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
@@ -36,10 +40,39 @@ absl::Status SynthOptions::Validate() const {
   if (ring_points < 8 || ring_points > 100000) {
     return absl::InvalidArgumentError("ring_points must be in [8, 100000]");
   }
+  if (!(lumen_ahead_mm > 0.0)) return absl::InvalidArgumentError("lumen_ahead_mm must be > 0");
   return writer.Validate();
 }
 
+io::LumenTruth LumenTruthOf(const Centreline& centreline, double s_max_mm, const Camera& camera,
+                            const Eigen::Isometry3d& world_from_cam, int index,
+                            double lumen_ahead_mm) {
+  const double s_cam_mm = centreline.ToTube(world_from_cam.translation()).s_mm;
+  const double s_ahead_mm = std::min(s_cam_mm + lumen_ahead_mm, s_max_mm);
+  const Eigen::Vector3d point_in_cam = world_from_cam.inverse() * centreline.PointAt(s_ahead_mm);
+  io::LumenTruth truth;
+  truth.index = index;
+  truth.ahead_mm = s_ahead_mm - s_cam_mm;
+  const std::optional<Eigen::Vector2d> pixel = camera.Project(point_in_cam);
+  truth.centre_px = pixel ? *pixel : Eigen::Vector2d::Constant(std::nan(""));
+  truth.in_view = pixel.has_value() && point_in_cam.z() > 0.0 &&
+                  Camera::RayAngle(point_in_cam) < camera.fov_deg() / 2.0 * M_PI / 180.0;
+  return truth;
+}
+
 namespace {
+
+std::vector<io::LumenTruth> LumenTruthOfTrajectory(const SynthOptions& options,
+                                                   const Phantom& phantom, const Camera& camera,
+                                                   const Trajectory& traj) {
+  std::vector<io::LumenTruth> rows;
+  for (size_t i = 0; i < traj.world_from_cam.size(); ++i) {
+    rows.push_back(LumenTruthOf(phantom.centreline(), options.phantom.tube.s_max_mm, camera,
+                                traj.world_from_cam[i], static_cast<int>(i),
+                                options.lumen_ahead_mm));
+  }
+  return rows;
+}
 
 absl::StatusOr<Camera> CameraOf(const SynthOptions& options) {
   if (options.camera.has_value()) return *options.camera;
@@ -115,6 +148,9 @@ absl::StatusOr<SynthSummary> RenderSequence(const SynthOptions& options, const s
   if (absl::Status s = writer->SetLight(phantom->Light()); !s.ok()) return s;
   const io::FoldSet folds = phantom->FoldRings(options.ring_points);
   if (absl::Status s = writer->SetGtFolds(folds); !s.ok()) return s;
+  const std::vector<io::LumenTruth> lumen =
+      LumenTruthOfTrajectory(options, *phantom, *camera, *traj);
+  if (absl::Status s = writer->SetGtLumen(lumen); !s.ok()) return s;
 
   SynthSummary summary;
   summary.width_px = camera->width_px();

@@ -165,14 +165,18 @@ def case_replay(args, tmp):
         with open(os.path.join(replay_out, name)) as f:
             if not f.readline().startswith("ply"):
                 fail(name + " is not a PLY file")
-    # With ground truth, both print the same report tables.
+    # Both write the same report (the phantom has ground truth).
     def tables(text):
         i = text.find("\n", text.find("frame status:"))
         return text[i:] if i >= 0 else ""
     if os.path.exists(os.path.join(eval_out, "report.json")):
         with open(os.path.join(eval_out, "report.json")) as a, \
                 open(os.path.join(replay_out, "report.json")) as b:
-            if json.load(a) != json.load(b):
+            # The frame times (front_end.timings) are measured, not computed: left out.
+            ra, rb = json.load(a), json.load(b)
+            for r in (ra, rb):
+                r.get("front_end", {}).pop("timings", None)
+            if ra != rb:
                 fail("report.json differs between eval and replay")
 
 

@@ -4,6 +4,8 @@
 
 #include <cmath>
 #include <filesystem>
+#include <fstream>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -11,6 +13,7 @@
 
 #include "core/common/camera.h"
 #include "core/common/geometry.h"
+#include "core/common/statistics.h"
 #include "core/eval/metrics.h"
 #include "core/eval/report.h"
 #include "core/io/folds_json.h"
@@ -806,6 +809,220 @@ TEST(SharedData, SimCol3dGroundTruthAsReconstruction) {
   EXPECT_EQ(report->depth.frames_scored, 10);
   EXPECT_NEAR(report->depth.abs_rel, 0.0, 1e-6);
   EXPECT_DOUBLE_EQ(report->depth.delta_1_25, 1.0);
+}
+
+// ---- front end and coverage ---------------------------------------------------------------
+
+// A pinhole camera of 320 x 240 px: the lumen is right within 10 % of 240 = 24 px.
+Camera Pinhole320x240() {
+  absl::StatusOr<Camera> cam =
+      Camera::Create(CameraModel::kPinhole, 320, 240, 200.0, 200.0, 159.5, 119.5, {});
+  EXPECT_TRUE(cam.ok()) << cam.status();
+  return *cam;
+}
+
+FrameRecord Record(double timestamp_s, bool found, const Eigen::Vector2d& centre_px, bool posed,
+                   std::optional<double> total_ms) {
+  FrameRecord r;
+  r.timestamp_s = timestamp_s;
+  r.lumen_found = found;
+  r.lumen_centre_px = centre_px;
+  r.has_pose = posed;
+  r.total_ms = total_ms;
+  return r;
+}
+
+TEST(Quantile, InterpolatesBetweenOrderStatistics) {
+  EXPECT_DOUBLE_EQ(Quantile({4.0, 1.0, 3.0, 2.0}, 0.5), 2.5);
+  EXPECT_DOUBLE_EQ(Quantile({4.0, 1.0, 3.0, 2.0}, 0.9), 3.7);  // h = 2.7: 3 + 0.7 (4 - 3)
+  EXPECT_DOUBLE_EQ(Quantile({5.0}, 0.9), 5.0);
+  EXPECT_DOUBLE_EQ(Quantile({1.0, 2.0}, 1.0), 2.0);
+}
+
+// Frames: 0 found 23.9 px from the truth (right), 1 found 24.1 px away (wrong), 2 out of view
+// (not scored), 3 not found (wrong), 4 without lumen truth. Without poses in the truth: the
+// trajectory and folds are unavailable, the front end is scored all the same.
+TEST(FrontEnd, LumenRightWithinTenPercentOfTheShorterSide) {
+  GroundTruth truth;
+  truth.source = "memory";
+  truth.camera = Pinhole320x240();
+  truth.frame_timestamps_s = {0.0, 0.2, 0.4, 0.6, 0.8};
+  const Eigen::Vector2d at(100.0, 80.0);
+  truth.lumen = std::vector<io::LumenTruth>{{0, at, true, 150.0},
+                                            {1, at, true, 150.0},
+                                            {2, at, false, 150.0},
+                                            {3, at, true, 150.0}};
+  Reconstruction rec;
+  rec.trajectory = {io::PoseStamped{0.0, Eigen::Isometry3d::Identity()}};
+  rec.frames = {Record(0.0, true, at + Eigen::Vector2d(23.9, 0.0), true, 10.0),
+                Record(0.2, true, at + Eigen::Vector2d(0.0, -24.1), true, 30.0),
+                Record(0.4, true, at, false, 20.0), Record(0.6, false, at, false, 40.0),
+                Record(0.8, true, at, false, std::nullopt)};
+  absl::StatusOr<EvalReport> report = Evaluate(truth, rec);
+  ASSERT_TRUE(report.ok()) << report.status();
+  const FrontEndMetrics& f = report->front_end;
+  EXPECT_TRUE(f.available);
+  EXPECT_EQ(f.frames, 5);
+  EXPECT_EQ(f.frames_recorded, 5);
+  EXPECT_EQ(f.lumen_found, 4);
+  EXPECT_NEAR(*f.lumen_found_pct, 80.0, 1e-12);
+  EXPECT_TRUE(f.lumen_truth_available);
+  EXPECT_DOUBLE_EQ(f.lumen_right_radius_px, 24.0);
+  EXPECT_EQ(f.lumen_truth_frames, 3);
+  EXPECT_EQ(f.lumen_right, 1);
+  EXPECT_NEAR(*f.lumen_right_pct, 100.0 / 3.0, 1e-12);
+  EXPECT_EQ(f.lumen_centre_scored, 2);
+  EXPECT_NEAR(*f.lumen_centre_error_median_px, 24.0, 1e-9);
+  EXPECT_NEAR(*f.lumen_centre_error_p90_px, 23.9 + 0.9 * 0.2, 1e-9);
+  EXPECT_EQ(f.posed, 2);
+  EXPECT_NEAR(*f.posed_pct, 40.0, 1e-12);
+  // Frame time: median of 10, 30, 20, 40 (frame 4 has no "total") and the slowest.
+  EXPECT_EQ(f.frames_timed, 4);
+  EXPECT_DOUBLE_EQ(*f.frame_time_median_ms, 25.0);
+  EXPECT_DOUBLE_EQ(*f.frame_time_max_ms, 40.0);
+  // No GT folds: recall and precision are unavailable, not 0.
+  EXPECT_FALSE(f.fold_recall_pct.has_value());
+  EXPECT_FALSE(f.fold_precision_pct.has_value());
+  const nlohmann::json j = nlohmann::json::parse(ReportToJson(*report));
+  EXPECT_NEAR(j["front_end"]["lumen_right_pct"].get<double>(), 100.0 / 3.0, 1e-9);
+  EXPECT_TRUE(j["front_end"]["fold_recall_pct"].is_null());
+  EXPECT_TRUE(j["front_end"]["fold_precision_pct"].is_null());
+  EXPECT_DOUBLE_EQ(j["front_end"]["timings"]["frame_time_median_ms"].get<double>(), 25.0);
+  EXPECT_DOUBLE_EQ(j["front_end"]["timings"]["frame_time_max_ms"].get<double>(), 40.0);
+  const std::string tables = FormatPaperTables(*report);
+  EXPECT_THAT(tables, HasSubstr("Front end and coverage"));
+  EXPECT_THAT(tables, HasSubstr("within 24.0 px of gt/lumen.csv"));
+
+  // The same frames on a wider image (shorter side 320 -> 32 px): frame 1 is right too.
+  absl::StatusOr<Camera> wide =
+      Camera::Create(CameraModel::kPinhole, 400, 320, 200.0, 200.0, 199.5, 159.5, {});
+  ASSERT_TRUE(wide.ok());
+  truth.camera = *wide;
+  absl::StatusOr<EvalReport> wider = Evaluate(truth, rec);
+  ASSERT_TRUE(wider.ok()) << wider.status();
+  EXPECT_EQ(wider->front_end.lumen_right, 2);
+}
+
+// Without any pose the front end is still scored (a set where nothing was registered); without
+// records it is not available.
+TEST(FrontEnd, EmptyTrajectoryScoresTheFrontEndAlone) {
+  GroundTruth truth;
+  truth.source = "memory";
+  truth.camera = Pinhole320x240();
+  truth.frame_timestamps_s = {0.0, 0.2};
+  Reconstruction rec;
+  rec.frames = {Record(0.0, true, {1, 2}, false, 5.0), Record(0.2, false, {0, 0}, false, 7.0)};
+  absl::StatusOr<EvalReport> report = Evaluate(truth, rec);
+  ASSERT_TRUE(report.ok()) << report.status();
+  EXPECT_EQ(report->trajectory.frames, 2);
+  EXPECT_EQ(report->trajectory.frames_reconstructed, 0);
+  EXPECT_NEAR(*report->front_end.lumen_found_pct, 50.0, 1e-12);
+  EXPECT_NEAR(*report->front_end.posed_pct, 0.0, 1e-12);
+  EXPECT_FALSE(report->front_end.lumen_truth_available);
+  EXPECT_FALSE(report->front_end.lumen_right_pct.has_value());
+  rec.frames.clear();
+  EXPECT_EQ(Evaluate(truth, rec).status().code(), absl::StatusCode::kInvalidArgument);
+  rec.trajectory = {io::PoseStamped{0.0, Eigen::Isometry3d::Identity()}};
+  absl::StatusOr<EvalReport> no_records = Evaluate(truth, rec);
+  ASSERT_TRUE(no_records.ok()) << no_records.status();
+  EXPECT_FALSE(no_records->front_end.available);
+  EXPECT_FALSE(no_records->front_end.lumen_found_pct.has_value());
+  EXPECT_FALSE(no_records->front_end.frame_time_median_ms.has_value());
+}
+
+// GT folds at depths 30, 50 and 160 mm, all visible; the reconstruction finds the 30 and the
+// 160 mm ones. Recall counts only the folds up to 150 mm: 1 of 2. Precision: 2 matched of the
+// 3 rings of >= 8 points (a 7-point ring is not counted; a ring far from every GT ring is).
+TEST(FrontEnd, FoldRecallWithinTheDepthLimitAndPrecisionOverLongRings) {
+  const std::vector<Points3d> gt = {Circle(20, 30), Circle(22, 50), Circle(30, 160)};
+  const auto motion = Forward(3, 1.0);
+  const GroundTruth truth = MakeTruth(motion, gt);
+  Reconstruction rec;
+  rec.trajectory = Trajectory(motion, 1.0);
+  rec.metric_scale = true;
+  rec.folds = RecFolds({gt[0], gt[2], Circle(10, 40, 7), Circle(5, 100)});
+  absl::StatusOr<EvalReport> report = Evaluate(truth, rec);
+  ASSERT_TRUE(report.ok()) << report.status();
+  ASSERT_TRUE(report->folds.rows[2].visible);
+  EXPECT_EQ(report->folds.visible, 3);
+  EXPECT_EQ(report->folds.matched, 2);
+  EXPECT_EQ(report->folds.rec_rings, 4);
+  const FrontEndMetrics& f = report->front_end;
+  EXPECT_DOUBLE_EQ(f.recall_max_depth_mm, 150.0);
+  EXPECT_EQ(f.fold_recall_gt, 2);
+  EXPECT_EQ(f.fold_recall_matched, 1);
+  EXPECT_NEAR(*f.fold_recall_pct, 50.0, 1e-12);
+  EXPECT_EQ(f.fold_precision_rings, 3);
+  EXPECT_EQ(f.fold_precision_matched, 2);
+  EXPECT_NEAR(*f.fold_precision_pct, 200.0 / 3.0, 1e-12);
+  // With the limit beyond 160 mm the far fold counts: 2 of 3.
+  EvalOptions deeper;
+  deeper.recall_max_depth_mm = 200.0;
+  absl::StatusOr<EvalReport> deep = Evaluate(truth, rec, deeper);
+  ASSERT_TRUE(deep.ok()) << deep.status();
+  EXPECT_NEAR(*deep->front_end.fold_recall_pct, 200.0 / 3.0, 1e-12);
+}
+
+// 20 mm forward and 20 mm back (a 40 mm path), the estimate ending 2 mm short of the start:
+// end point error 2 mm = 5 % of the path; the true ref_from_last translation is 0, so the
+// motion table has no %.
+TEST(FrontEnd, EndPointOnAForwardAndBackPath) {
+  std::vector<Eigen::Isometry3d> gt_motion, est_motion;
+  for (double z : {0.0, 10.0, 20.0, 10.0, 0.0}) {
+    gt_motion.push_back(MakeIsometry(Eigen::Vector3d::Zero(), Eigen::Vector3d(0, 0, z)));
+  }
+  for (double z : {0.0, 10.0, 20.0, 10.0, 2.0}) {
+    est_motion.push_back(MakeIsometry(Eigen::Vector3d::Zero(), Eigen::Vector3d(0, 0, z)));
+  }
+  const GroundTruth truth = MakeTruth(gt_motion, kGtRings);
+  Reconstruction rec;
+  rec.trajectory = Trajectory(est_motion, 1.0);
+  rec.metric_scale = true;
+  absl::StatusOr<EvalReport> report = Evaluate(truth, rec);
+  ASSERT_TRUE(report.ok()) << report.status();
+  const TrajectoryMetrics& t = report->trajectory;
+  EXPECT_NEAR(t.travel_gt_mm, 40.0, 1e-9);
+  ASSERT_TRUE(t.end_point_error_mm.has_value());
+  EXPECT_NEAR(*t.end_point_error_mm, 2.0, 1e-9);
+  ASSERT_TRUE(t.end_point_error_pct.has_value());
+  EXPECT_NEAR(*t.end_point_error_pct, 5.0, 1e-9);
+  EXPECT_FALSE(report->motion.translation_error_pct.has_value());
+  const nlohmann::json j = nlohmann::json::parse(ReportToJson(*report));
+  EXPECT_NEAR(j["trajectory"]["end_point_error_pct"].get<double>(), 5.0, 1e-9);
+  EXPECT_THAT(FormatPaperTables(*report), HasSubstr("End point (frame 4): error 2.00 mm (5.0 %"));
+}
+
+TEST(FrameRecords, ReadFromFramesJsonl) {
+  const std::filesystem::path dir =
+      std::filesystem::path(::testing::TempDir()) / "haustra_eval_test_frames";
+  std::filesystem::remove_all(dir);
+  std::filesystem::create_directories(dir);
+  const std::string path = (dir / "frames.jsonl").string();
+  {
+    std::ofstream out(path);
+    out << R"({"index":"0","timestamp_s":0,"lumen":{"found":true,"centre_px":{"x":12.5,"y":7}},)"
+        << R"("has_pose":true,"timings":[{"stage":"lumen","ms":1.5},{"stage":"total","ms":9.25}]})"
+        << "\n\n"
+        << R"({"index":"1","timestamp_s":0.2,"lumen":{"found":false},"has_pose":false})" << "\n";
+  }
+  absl::StatusOr<std::vector<FrameRecord>> records = ReadFramesJsonl(path);
+  ASSERT_TRUE(records.ok()) << records.status();
+  ASSERT_EQ(records->size(), 2u);
+  EXPECT_TRUE((*records)[0].lumen_found);
+  EXPECT_EQ((*records)[0].lumen_centre_px, Eigen::Vector2d(12.5, 7.0));
+  EXPECT_TRUE((*records)[0].has_pose);
+  EXPECT_EQ((*records)[0].total_ms, std::optional<double>(9.25));
+  EXPECT_DOUBLE_EQ((*records)[1].timestamp_s, 0.2);
+  EXPECT_FALSE((*records)[1].lumen_found);
+  EXPECT_FALSE((*records)[1].total_ms.has_value());
+  {
+    std::ofstream out(path, std::ios::app);
+    out << R"({"index":"2","lumen":{"found":true}})" << "\n";
+  }
+  absl::StatusOr<std::vector<FrameRecord>> bad = ReadFramesJsonl(path);
+  ASSERT_FALSE(bad.ok());
+  EXPECT_THAT(std::string(bad.status().message()), HasSubstr("line 4: not a frame record"));
+  EXPECT_FALSE(ReadFramesJsonl((dir / "missing.jsonl").string()).ok());
 }
 
 TEST(Options, ValidateRejectsImpossibleValues) {

@@ -7,6 +7,7 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "core/common/geometry.h"
+#include "core/io/lumen_csv.h"
 #include "core/io/sequence_reader.h"
 #include "core/io/sequence_writer.h"
 #include "tests/io/io_test_util.h"
@@ -209,6 +210,29 @@ TEST(BrokenSequence, BadFoldsJson) {
   const std::string dir = WriteSmallSequence("s");
   WriteFile(dir + "/gt/folds.json", "{ \"folds\": [ ");
   ExpectError(ReadSequence(dir).status(), "folds.json", "bad JSON");
+}
+
+TEST(Sequence, LumenTruthIsRead) {
+  const std::string dir = WriteSmallSequence("s");
+  EXPECT_FALSE(ReadSequence(dir)->gt_lumen.has_value());
+  ASSERT_TRUE(WriteLumenCsv(dir + "/gt/lumen.csv",
+                            {LumenTruth{0, Eigen::Vector2d(30.5, 22.0), true, 150.0},
+                             LumenTruth{2, Eigen::Vector2d(31.0, 23.0), false, 150.0}})
+                  .ok());
+  absl::StatusOr<Sequence> seq = ReadSequence(dir);
+  ASSERT_TRUE(seq.ok()) << seq.status();
+  ASSERT_TRUE(seq->gt_lumen.has_value());
+  ASSERT_EQ(seq->gt_lumen->size(), 2u);
+  EXPECT_EQ((*seq->gt_lumen)[1].index, 2);
+  EXPECT_DOUBLE_EQ((*seq->gt_lumen)[0].centre_px.x(), 30.5);
+}
+
+TEST(BrokenSequence, BadLumenCsv) {
+  const std::string dir = WriteSmallSequence("s");
+  WriteFile(dir + "/gt/lumen.csv", "index,u_px,v_px,in_view,ahead_mm\n0,1,2,1,150\n1,2,3\n");
+  ExpectError(ReadSequence(dir).status(), "lumen.csv", "line 3");
+  WriteFile(dir + "/gt/lumen.csv", "index,u_px,v_px,in_view,ahead_mm\n3,1,2,1,150\n");
+  ExpectError(ReadSequence(dir).status(), "lumen.csv", "frame index 3 but the sequence has 3");
 }
 
 TEST(BrokenSequence, MaskOfWrongSize) {

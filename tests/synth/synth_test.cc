@@ -674,6 +674,64 @@ TEST(SequenceTest, WrittenSequenceRoundTrips) {
   std::filesystem::remove_all(dir);
 }
 
+// gt/lumen.csv of a straight forward motion: every frame has the lumen in view, inside the
+// image; on a straight tube with the camera on its axis it is the principal point.
+TEST(SequenceTest, ForwardMotionGetsALumenTruthInsideTheImage) {
+  for (double bend_radius_mm : {500.0, 0.0}) {
+    const std::string dir = (std::filesystem::path(::testing::TempDir()) /
+                             ("synth_lumen_" + std::to_string(static_cast<int>(bend_radius_mm))))
+                                .string();
+    std::filesystem::remove_all(dir);
+    SynthOptions o;
+    o.width_px = 96;
+    o.height_px = 80;
+    o.trajectory.motion = "custom";
+    o.trajectory.translation_mm = Eigen::Vector3d(0, 0, 12);
+    o.trajectory.num_frames = 4;
+    o.phantom.tube.bend_radius_mm = bend_radius_mm;
+    o.write_depth = false;
+    ASSERT_TRUE(RenderSequence(o, dir).ok());
+    absl::StatusOr<io::Sequence> seq = io::ReadSequence(dir);
+    ASSERT_TRUE(seq.ok()) << seq.status();
+    ASSERT_TRUE(seq->gt_lumen.has_value());
+    ASSERT_EQ(seq->gt_lumen->size(), 4u);
+    for (int i = 0; i < 4; ++i) {
+      const io::LumenTruth& t = (*seq->gt_lumen)[i];
+      SCOPED_TRACE(testing::Message() << "bend " << bend_radius_mm << " frame " << i);
+      EXPECT_EQ(t.index, i);
+      EXPECT_TRUE(t.in_view);
+      EXPECT_NEAR(t.ahead_mm, 150.0, 0.05);
+      EXPECT_GE(t.centre_px.x(), 0.0);
+      EXPECT_LE(t.centre_px.x(), o.width_px - 1.0);
+      EXPECT_GE(t.centre_px.y(), 0.0);
+      EXPECT_LE(t.centre_px.y(), o.height_px - 1.0);
+      if (bend_radius_mm == 0.0) {  // 2 decimals in the file
+        EXPECT_NEAR(t.centre_px.x(), seq->camera.cx_px(), 0.005);
+        EXPECT_NEAR(t.centre_px.y(), seq->camera.cy_px(), 0.005);
+      }
+    }
+    std::filesystem::remove_all(dir);
+  }
+}
+
+// The lumen truth's two limits: the tube's end clips ahead_mm, and a camera looking back down
+// the tube does not see the point ahead.
+TEST(SequenceTest, LumenTruthClipsAtTheTubeEndAndIsOutOfViewBehind) {
+  const Centreline straight(0.0, 0.0);
+  const Camera camera = MakeCamera(96, 80);
+  const Eigen::Isometry3d near_end =
+      MakeIsometry(Eigen::Vector3d::Zero(), Eigen::Vector3d(0, 0, 400));
+  const io::LumenTruth clipped = LumenTruthOf(straight, 500.0, camera, near_end, 3);
+  EXPECT_EQ(clipped.index, 3);
+  EXPECT_NEAR(clipped.ahead_mm, 100.0, 1e-9);
+  EXPECT_TRUE(clipped.in_view);
+  const Eigen::Isometry3d backwards =
+      MakeIsometry(Eigen::Vector3d(0, kPi, 0), Eigen::Vector3d(0, 0, 100));
+  const io::LumenTruth behind = LumenTruthOf(straight, 500.0, camera, backwards, 0);
+  EXPECT_FALSE(behind.in_view);
+  EXPECT_NEAR(behind.ahead_mm, 150.0, 1e-9);
+}
+
 TEST(SequenceTest, JpegFramesAreWrittenAsJpeg) {
   const std::string dir = (std::filesystem::path(::testing::TempDir()) / "synth_jpeg").string();
   std::filesystem::remove_all(dir);

@@ -1,0 +1,70 @@
+#include "core/eval/frame_records.h"
+
+#include <fstream>
+
+#include <nlohmann/json.hpp>
+
+#include "absl/strings/str_cat.h"
+
+namespace haustra::eval {
+namespace {
+
+// A proto3 JSON double: a number, or a string for the values JSON has no number for.
+double JsonDouble(const nlohmann::json& v) {
+  if (v.is_string()) return std::stod(v.get<std::string>());
+  return v.get<double>();
+}
+
+// One line's object; nlohmann's type errors become the caller's InvalidArgument.
+FrameRecord RecordOf(const nlohmann::json& j) {
+  FrameRecord r;
+  r.timestamp_s = JsonDouble(j.at("timestamp_s"));
+  r.has_pose = j.value("has_pose", false);
+  if (j.contains("lumen")) {
+    const nlohmann::json& lumen = j.at("lumen");
+    r.lumen_found = lumen.value("found", false);
+    if (lumen.contains("centre_px")) {
+      const nlohmann::json& c = lumen.at("centre_px");
+      r.lumen_centre_px = Eigen::Vector2d(c.contains("x") ? JsonDouble(c.at("x")) : 0.0,
+                                          c.contains("y") ? JsonDouble(c.at("y")) : 0.0);
+    }
+  }
+  if (j.contains("timings")) {
+    for (const nlohmann::json& t : j.at("timings")) {
+      if (t.value("stage", std::string()) == kTotalStage) {
+        r.total_ms = t.contains("ms") ? JsonDouble(t.at("ms")) : 0.0;
+      }
+    }
+  }
+  return r;
+}
+
+}  // namespace
+
+absl::StatusOr<std::vector<FrameRecord>> ReadFramesJsonl(const std::string& path) {
+  std::ifstream in(path);
+  if (!in) return absl::NotFoundError(absl::StrCat(path, ": cannot open"));
+  std::vector<FrameRecord> records;
+  std::string line;
+  int line_number = 0;
+  while (std::getline(in, line)) {
+    ++line_number;
+    if (line.find_first_not_of(" \t\r") == std::string::npos) continue;
+    std::string error;
+    try {
+      const nlohmann::json j = nlohmann::json::parse(line);
+      if (j.is_object()) {
+        records.push_back(RecordOf(j));
+        continue;
+      }
+      error = "not a JSON object";
+    } catch (const std::exception& e) {  // a parse error, a missing key, a value of another type
+      error = e.what();
+    }
+    return absl::InvalidArgumentError(
+        absl::StrCat(path, " line ", line_number, ": not a frame record: ", error));
+  }
+  return records;
+}
+
+}  // namespace haustra::eval
