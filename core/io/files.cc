@@ -78,20 +78,30 @@ bool ParseDouble(absl::string_view text, double* out) {
   return absl::SimpleAtod(absl::StripAsciiWhitespace(text), out) && std::isfinite(*out);
 }
 
-absl::StatusOr<std::vector<CsvLine>> ReadCsvLines(const std::string& path) {
+absl::StatusOr<std::vector<DataLine>> ReadDataLines(const std::string& path) {
   absl::StatusOr<std::string> text = ReadText(path);
   if (!text.ok()) return text.status();
-  std::vector<CsvLine> lines;
+  std::vector<DataLine> lines;
   int line_number = 0;
   for (absl::string_view line : absl::StrSplit(*text, '\n')) {
     ++line_number;
     line = absl::StripAsciiWhitespace(line);
     if (line.empty() || line.front() == '#') continue;
-    CsvLine csv{line_number, absl::StrSplit(line, ',')};
-    for (std::string& s : csv.fields) s = std::string(absl::StripAsciiWhitespace(s));
-    lines.push_back(std::move(csv));
+    lines.push_back(DataLine{line_number, std::string(line)});
   }
   return lines;
+}
+
+absl::StatusOr<std::vector<CsvLine>> ReadCsvLines(const std::string& path) {
+  absl::StatusOr<std::vector<DataLine>> lines = ReadDataLines(path);
+  if (!lines.ok()) return lines.status();
+  std::vector<CsvLine> csv;
+  for (const DataLine& line : *lines) {
+    CsvLine row{line.line_number, absl::StrSplit(line.text, ',')};
+    for (std::string& s : row.fields) s = std::string(absl::StripAsciiWhitespace(s));
+    csv.push_back(std::move(row));
+  }
+  return csv;
 }
 
 absl::Status WriteImage(const std::string& path, const cv::Mat& image,

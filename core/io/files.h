@@ -29,8 +29,14 @@ absl::Status WithFile(const std::string& path, const absl::Status& status);
 // A finite number, surrounding white space allowed.
 bool ParseDouble(absl::string_view text, double* out);
 
-// A comma-separated text file (frames.csv, gt/lumen.csv): its lines without the blank ones and
-// those starting with '#', each field stripped of surrounding white space.
+// A line-oriented text file (TUM, frames.csv, gt/lumen.csv): its lines stripped of surrounding
+// white space, without the blank ones and those starting with '#'.
+struct DataLine {
+  int line_number = 0;  // 1-based, for messages
+  std::string text;
+};
+absl::StatusOr<std::vector<DataLine>> ReadDataLines(const std::string& path);
+// The same for a comma-separated file, each field stripped of surrounding white space.
 struct CsvLine {
   int line_number = 0;  // 1-based, for messages
   std::vector<std::string> fields;

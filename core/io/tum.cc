@@ -5,7 +5,6 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_split.h"
-#include "absl/strings/strip.h"
 #include "core/io/files.h"
 
 namespace haustra::io {
@@ -45,14 +44,10 @@ absl::StatusOr<PoseStamped> ParseTumLine(absl::string_view line, const std::stri
 }  // namespace
 
 absl::StatusOr<std::vector<PoseStamped>> ReadTum(const std::string& path) {
-  absl::StatusOr<std::string> text = internal::ReadText(path);
-  if (!text.ok()) return text.status();
+  absl::StatusOr<std::vector<internal::DataLine>> lines = internal::ReadDataLines(path);
+  if (!lines.ok()) return lines.status();
   std::vector<PoseStamped> poses;
-  int line_number = 0;
-  for (absl::string_view line : absl::StrSplit(*text, '\n')) {
-    ++line_number;
-    line = absl::StripAsciiWhitespace(line);
-    if (line.empty() || line.front() == '#') continue;
+  for (const auto& [line_number, line] : *lines) {
     absl::StatusOr<PoseStamped> pose = ParseTumLine(line, path, line_number);
     if (!pose.ok()) return pose.status();
     poses.push_back(*pose);
