@@ -5,6 +5,7 @@
 #include <fstream>
 #include <sstream>
 #include <system_error>
+#include <utility>
 
 #include <opencv2/imgcodecs.hpp>
 
@@ -12,6 +13,7 @@
 #include "absl/strings/match.h"
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
+#include "absl/strings/str_split.h"
 #include "absl/strings/strip.h"
 
 namespace haustra::io::internal {
@@ -74,6 +76,32 @@ absl::Status WithFile(const std::string& path, const absl::Status& status) {
 
 bool ParseDouble(absl::string_view text, double* out) {
   return absl::SimpleAtod(absl::StripAsciiWhitespace(text), out) && std::isfinite(*out);
+}
+
+absl::StatusOr<std::vector<DataLine>> ReadDataLines(const std::string& path) {
+  absl::StatusOr<std::string> text = ReadText(path);
+  if (!text.ok()) return text.status();
+  std::vector<DataLine> lines;
+  int line_number = 0;
+  for (absl::string_view line : absl::StrSplit(*text, '\n')) {
+    ++line_number;
+    line = absl::StripAsciiWhitespace(line);
+    if (line.empty() || line.front() == '#') continue;
+    lines.push_back(DataLine{line_number, std::string(line)});
+  }
+  return lines;
+}
+
+absl::StatusOr<std::vector<CsvLine>> ReadCsvLines(const std::string& path) {
+  absl::StatusOr<std::vector<DataLine>> lines = ReadDataLines(path);
+  if (!lines.ok()) return lines.status();
+  std::vector<CsvLine> csv;
+  for (const DataLine& line : *lines) {
+    CsvLine row{line.line_number, absl::StrSplit(line.text, ',')};
+    for (std::string& s : row.fields) s = std::string(absl::StripAsciiWhitespace(s));
+    csv.push_back(std::move(row));
+  }
+  return csv;
 }
 
 absl::Status WriteImage(const std::string& path, const cv::Mat& image,
