@@ -133,8 +133,10 @@ class BamReconstructor : public Reconstructor {
   FrameMotion EstimateFrameMotion(const FoldMatches& matches, const cv::Mat& flow);
   // Eq. 10-11 on the fold matches (draws from the session's generator).
   absl::StatusOr<MotionEstimate> Registration3d(const FoldMatches& matches);
+  // *failure: why there is no epipolar motion (kNone when there is one).
   absl::StatusOr<EpipolarMotion> EpipolarFromFlow(const cv::Mat& flow, const FoldMatches& matches,
-                                                  std::optional<absl::StatusOr<MotionEstimate>>* registration);
+                                                  std::optional<absl::StatusOr<MotionEstimate>>* registration,
+                                                  MotionFailure* failure);
   std::optional<double> TranslationScale(const EpipolarMotion& epipolar, const FoldMatches& matches,
                                          const cv::Mat& flow) const;
   void ApplyMotion(const FrameInput& frame, const FrameMotion& motion, const FoldMatches& matches,
@@ -279,14 +281,13 @@ FrameMotion BamReconstructor::EstimateFrameMotion(const FoldMatches& matches, co
   // The 3D-3D Omega (Eq. 10-11), computed when first needed (a start of the epipolar motion, or
   // the fallback), so that the RANSAC draws from the session's generator only then.
   std::optional<absl::StatusOr<MotionEstimate>> registration;
-  auto epipolar = EpipolarFromFlow(flow, matches, &registration);
+  MotionFailure epipolar_failure = MotionFailure::kNone;
+  auto epipolar = EpipolarFromFlow(flow, matches, &registration, &epipolar_failure);
   // Lost unless it works (cleared below) or there was too little parallax.
   out.epipolar_lost = epipolar_registered_ &&
                       (epipolar.ok() || epipolar.status().code() != absl::StatusCode::kOutOfRange);
   if (!epipolar.ok()) {
-    out.epipolar_failure = epipolar.status().code() == absl::StatusCode::kOutOfRange
-                               ? MotionFailure::kParallaxTooSmall
-                               : MotionFailure::kTooFewEpipolarInliers;
+    out.epipolar_failure = epipolar_failure;
     out.epipolar_failure_text = std::string(epipolar.status().message());
   } else {
     last_epipolar_unit_ = epipolar->ref_from_target_unit;
@@ -327,9 +328,10 @@ FrameMotion BamReconstructor::EstimateFrameMotion(const FoldMatches& matches, co
 // the reference's lumen (the capsule travels along the lumen; the first target's start decides
 // the valley of the cost that the later frames' starts stay in). The RANSAC only when the starts
 // fail for another reason than too little parallax (the rays' property, which the RANSAC would
-// meet too, after 70-200 ms).
+// meet too); its work is capped at options_.epipolar.ransac_max_iterations minimal sets.
 absl::StatusOr<EpipolarMotion> BamReconstructor::EpipolarFromFlow(
-    const cv::Mat& flow, const FoldMatches& matches, std::optional<absl::StatusOr<MotionEstimate>>* registration) {
+    const cv::Mat& flow, const FoldMatches& matches, std::optional<absl::StatusOr<MotionEstimate>>* registration,
+    MotionFailure* failure) {
   Points3d ref_rays, target_rays;
   for (size_t g = 0; g < grid_px_.size(); ++g) {
     const auto target_ray = camera_.Unproject(grid_px_[g] + FlowAt(flow, grid_px_[g]));
@@ -348,8 +350,15 @@ absl::StatusOr<EpipolarMotion> BamReconstructor::EpipolarFromFlow(
     starts.push_back(towards_lumen);
   }
   auto epipolar = RefineEpipolarFromStarts(ref_rays, target_rays, starts, options_.epipolar);
-  if (!epipolar.ok() && epipolar.status().code() != absl::StatusCode::kOutOfRange)
-    epipolar = EstimateEpipolarMotion(ref_rays, target_rays, options_.epipolar);
+  if (epipolar.ok()) return epipolar;
+  if (epipolar.status().code() == absl::StatusCode::kOutOfRange) {
+    *failure = MotionFailure::kParallaxTooSmall;
+    return epipolar;
+  }
+  EpipolarRansacSummary summary;
+  epipolar = EstimateEpipolarMotion(ref_rays, target_rays, options_.epipolar, &summary);
+  *failure = summary.failure;
+  if (!epipolar.ok() && *failure == MotionFailure::kNone) *failure = MotionFailure::kTooFewEpipolarInliers;
   return epipolar;
 }
 

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <random>
 
 #include <opencv2/calib3d.hpp>
 #include <opencv2/core/eigen.hpp>
@@ -206,11 +207,40 @@ double TriangulateAlongReferenceRay(const Eigen::Vector3d& a, const Eigen::Vecto
   return l;
 }
 
+namespace {
+
+// RANSAC iterations that draw at least one all-inlier minimal set of sample_size with
+// probability confidence when a fraction inlier_fraction of the candidates are inliers, capped
+// at max_iterations.
+int RequiredIterations(double confidence, double inlier_fraction, int sample_size, int max_iterations) {
+  const double all_inlier = std::pow(std::clamp(inlier_fraction, 0.0, 1.0), sample_size);
+  if (all_inlier <= 0.0) return max_iterations;
+  if (all_inlier >= 1.0) return 1;
+  const double n = std::ceil(std::log(1.0 - confidence) / std::log(1.0 - all_inlier));
+  return static_cast<int>(std::clamp(n, 1.0, static_cast<double>(max_iterations)));
+}
+
+// Angular distance (radians) of the target ray b from the epipolar plane of the reference ray a
+// under the essential matrix e (b^T E a = 0, normalised coordinates).
+double EssentialAngleError(const Eigen::Matrix3d& e, const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
+  const Eigen::Vector3d n = e * a;
+  const double len = n.norm() * b.norm();
+  if (len < 1e-12) return 0.0;
+  return std::abs(std::asin(std::clamp(b.dot(n) / len, -1.0, 1.0)));
+}
+
+}  // namespace
+
 absl::StatusOr<EpipolarMotion> EstimateEpipolarMotion(const Points3d& ref_rays,
                                                       const Points3d& target_rays,
-                                                      const EpipolarOptions& options) {
+                                                      const EpipolarOptions& options,
+                                                      EpipolarRansacSummary* summary) {
+  EpipolarRansacSummary local;
+  EpipolarRansacSummary& sum = summary ? *summary : local;
+  sum = EpipolarRansacSummary{};
   if (auto s = options.Validate(); !s.ok()) return s;
   if (ref_rays.size() != target_rays.size()) return absl::InvalidArgumentError("ray lists differ in size");
+  constexpr int kSampleSize = 5;
   std::vector<cv::Point2d> p1, p2;
   std::vector<int> index;
   for (size_t i = 0; i < ref_rays.size(); ++i) {
@@ -221,17 +251,84 @@ absl::StatusOr<EpipolarMotion> EstimateEpipolarMotion(const Points3d& ref_rays,
     p2.emplace_back(b.x() / b.z(), b.y() / b.z());
     index.push_back(static_cast<int>(i));
   }
-  if (static_cast<int>(p1.size()) < options.min_points)
+  const int n = static_cast<int>(p1.size());
+  sum.candidates = n;
+  sum.min_inlier_fraction =
+      std::pow(1.0 - std::pow(1.0 - options.confidence, 1.0 / options.ransac_max_iterations), 1.0 / kSampleSize);
+  if (n < options.min_points) {
+    sum.failure = MotionFailure::kTooFewEpipolarInliers;
     return absl::FailedPreconditionError("too few rays for the epipolar motion");
-  cv::Mat mask;
-  // OpenCV's RANSAC here seeds its own local generator (not cv::theRNG): deterministic.
-  const cv::Mat e = cv::findEssentialMat(p1, p2, cv::Mat::eye(3, 3, CV_64F), cv::RANSAC,
-                                         options.confidence, options.ransac_threshold,
-                                         options.ransac_max_iterations, mask);
-  if (e.rows != 3 || e.cols != 3) return absl::FailedPreconditionError("no essential matrix");
+  }
+  // The candidates' rays, unit length, for the angular score.
+  std::vector<Eigen::Vector3d> a(n), b(n);
+  for (int k = 0; k < n; ++k) {
+    a[k] = ref_rays[index[k]].normalized();
+    b[k] = target_rays[index[k]].normalized();
+  }
+  std::mt19937 rng(static_cast<std::mt19937::result_type>(options.ransac_seed));
+  std::uniform_int_distribution<int> pick(0, n - 1);
+  const double thr2 = options.ransac_threshold * options.ransac_threshold;
+  const cv::Mat identity = cv::Mat::eye(3, 3, CV_64F);
+  std::vector<cv::Point2d> s1(kSampleSize), s2(kSampleSize);
+  std::vector<uint8_t> mask(n, 0), trial_mask(n, 0);
+  double best_cost = std::numeric_limits<double>::infinity();
+  cv::Mat best_e;
+  int required = options.ransac_max_iterations;
+  while (sum.iterations < required) {
+    ++sum.iterations;
+    int sample[kSampleSize];
+    for (int k = 0; k < kSampleSize; ++k) {
+      bool fresh;
+      do {
+        sample[k] = pick(rng);
+        fresh = std::find(sample, sample + k, sample[k]) == sample + k;
+      } while (!fresh);
+      s1[k] = p1[sample[k]];
+      s2[k] = p2[sample[k]];
+    }
+    // On exactly 5 points findEssentialMat runs only the 5-point solver: its up to 10 solutions,
+    // stacked as 3 x 3 blocks.
+    const cv::Mat solutions = cv::findEssentialMat(s1, s2, identity, cv::RANSAC, options.confidence,
+                                                   options.ransac_threshold, 1);
+    for (int m = 0; m + 3 <= solutions.rows; m += 3) {
+      Eigen::Matrix3d e;
+      cv::cv2eigen(solutions.rowRange(m, m + 3), e);
+      // MSAC cost (errors capped at the threshold).
+      double cost = 0.0;
+      int inliers = 0;
+      for (int k = 0; k < n && cost < best_cost; ++k) {
+        const double err = EssentialAngleError(e, a[k], b[k]);
+        const bool in = err * err < thr2;
+        trial_mask[k] = in ? 1 : 0;
+        inliers += in ? 1 : 0;
+        cost += in ? err * err : thr2;
+      }
+      if (cost >= best_cost) continue;
+      best_cost = cost;
+      solutions.rowRange(m, m + 3).copyTo(best_e);
+      mask.swap(trial_mask);
+      sum.inliers = inliers;
+      sum.inlier_fraction = static_cast<double>(inliers) / n;
+      required = RequiredIterations(options.confidence, sum.inlier_fraction, kSampleSize,
+                                    options.ransac_max_iterations);
+    }
+  }
+  sum.required_iterations = required;
+  if (best_e.empty() || sum.inliers < options.min_points) {
+    sum.failure = MotionFailure::kTooFewEpipolarInliers;
+    return absl::FailedPreconditionError("too few RANSAC inliers for the epipolar motion");
+  }
+  if (sum.inlier_fraction < sum.min_inlier_fraction) {
+    sum.failure = MotionFailure::kInlierFractionTooLow;
+    return absl::FailedPreconditionError("RANSAC inlier fraction too low for its iteration cap");
+  }
   cv::Mat r, t;
-  const int good = cv::recoverPose(e, p1, p2, cv::Mat::eye(3, 3, CV_64F), r, t, mask);
-  if (good < options.min_points) return absl::FailedPreconditionError("too few points in front");
+  cv::Mat cv_mask(n, 1, CV_8U, mask.data());
+  const int good = cv::recoverPose(best_e, p1, p2, identity, r, t, cv_mask);
+  if (good < options.min_points) {
+    sum.failure = MotionFailure::kTooFewEpipolarInliers;
+    return absl::FailedPreconditionError("too few points in front");
+  }
   Eigen::Matrix3d rot;
   cv::cv2eigen(r, rot);
   Eigen::Vector3d trans(t.at<double>(0), t.at<double>(1), t.at<double>(2));
@@ -244,9 +341,13 @@ absl::StatusOr<EpipolarMotion> EstimateEpipolarMotion(const Points3d& ref_rays,
     pose = RefineEpipolar(ref_rays, target_rays, pose, options);
     inlier = EpipolarInliers(ref_rays, target_rays, pose, options);
   } else {
-    for (size_t k = 0; k < index.size(); ++k) inlier[index[k]] = mask.at<uint8_t>(static_cast<int>(k)) != 0;
+    for (int k = 0; k < n; ++k) inlier[index[k]] = cv_mask.at<uint8_t>(k) != 0;
   }
-  return FinishEpipolar(ref_rays, target_rays, pose, std::move(inlier), options);
+  auto out = FinishEpipolar(ref_rays, target_rays, pose, std::move(inlier), options);
+  if (!out.ok())
+    sum.failure = out.status().code() == absl::StatusCode::kOutOfRange ? MotionFailure::kParallaxTooSmall
+                                                                       : MotionFailure::kTooFewEpipolarInliers;
+  return out;
 }
 
 absl::StatusOr<EpipolarMotion> RefineEpipolarFromStarts(const Points3d& ref_rays, const Points3d& target_rays,

@@ -5,6 +5,7 @@
 // the rotation; the length of the translation comes from the brightness depth (bam.cc).
 #pragma once
 
+#include <cstdint>
 #include <vector>
 
 #include <Eigen/Core>
@@ -13,16 +14,25 @@
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
 #include "core/common/geometry.h"
+#include "core/pipeline/types.h"
 
 namespace haustra {
 
 struct EpipolarOptions {
-  // RANSAC threshold on the normalised image plane (tan units; 0.003 ~ 0.35 px at f = 117 px).
+  // RANSAC inlier threshold: the angular epipolar error of the target ray from the epipolar
+  // plane of the reference ray, rad, > 0 (0.003 ~ 0.35 px at f = 117 px).
   double ransac_threshold = 0.003;
+  // Probability that the RANSAC draws at least one all-inlier minimal set, (0, 1).
   double confidence = 0.999;
-  // Cap on the RANSAC iterations (cv::findEssentialMat's maxIters; it stops earlier once the
-  // confidence is reached).
-  int ransac_max_iterations = 1000;
+  // Hard maximum of RANSAC iterations (minimal sets of 5 rays drawn and solved), >= 1. The
+  // RANSAC stops earlier once log(1 - confidence) / log(1 - w^5) iterations are done, w the best
+  // inlier fraction so far; the minimal solver costs ~0.25 ms per set on one core, so the cap
+  // bounds the RANSAC at ~15 ms. With this cap the confidence holds only for inlier fractions
+  // of at least (1 - (1 - confidence)^(1 / ransac_max_iterations))^(1/5) (0.64 at 60 and
+  // 0.999): a best model below that fraction is a failure (kInlierFractionTooLow), not a motion.
+  int ransac_max_iterations = 60;
+  // Seed of the RANSAC's generator (each call starts from it: the same rays give the same motion).
+  uint64_t ransac_seed = 1;
   // Below this median parallax (radians, after removing the rotation) the translation direction
   // is undefined: no epipolar motion.
   double min_median_parallax_rad = 0.004;
@@ -45,6 +55,22 @@ struct EpipolarOptions {
   absl::Status Validate() const;
 };
 
+// What EstimateEpipolarMotion's RANSAC did.
+struct EpipolarRansacSummary {
+  int candidates = 0;  // rays usable by the RANSAC (both at z >= min_ray_z)
+  int iterations = 0;  // minimal sets drawn, <= ransac_max_iterations
+  // The adaptive iteration count at the end (from the best inlier fraction, capped).
+  int required_iterations = 0;
+  int inliers = 0;  // of the best RANSAC model, before the refinement
+  double inlier_fraction = 0.0;  // inliers / candidates
+  // The least inlier fraction the iteration cap can trust at the confidence (see
+  // EpipolarOptions::ransac_max_iterations).
+  double min_inlier_fraction = 0.0;
+  // kNone on success; kTooFewEpipolarInliers (too few rays, inliers or points in front),
+  // kInlierFractionTooLow, kParallaxTooSmall.
+  MotionFailure failure = MotionFailure::kNone;
+};
+
 struct EpipolarMotion {
   Eigen::Isometry3d ref_from_target_unit = Eigen::Isometry3d::Identity();  // |t| = 1
   int inliers = 0;
@@ -64,15 +90,21 @@ double EpipolarAngleError(const Eigen::Vector3d& a_ref, const Eigen::Vector3d& b
 std::vector<bool> EpipolarInliers(const Points3d& ref_rays, const Points3d& target_rays,
                                   const Eigen::Isometry3d& ref_from_target, const EpipolarOptions& options);
 
-// ref_rays[i] <-> target_rays[i] (unit rays, the same world point seen from both cameras).
+// ref_rays[i] <-> target_rays[i] (unit rays, the same world point seen from both cameras), by
+// RANSAC over minimal sets of 5 rays (OpenCV's 5-point solver, cv::findEssentialMat on the 5
+// rays' normalised coordinates), scored by the angular epipolar error, then the LM refinement.
+// The RANSAC does at most options.ransac_max_iterations iterations (adaptive count below it).
 // OutOfRange when the inliers' median parallax is below min_median_parallax_rad (no translation
 // direction: a property of the rays, whatever the estimator); FailedPrecondition for too few
-// rays or inliers. The translation's sign (the epipolar error is the same for t and -t) is the
-// one that puts more inliers in front of both cameras, here and in RefineEpipolarFromStarts (a
-// refinement started forwards would otherwise stay forwards when the capsule backs away).
+// rays or inliers, or an inlier fraction below what the iteration cap can trust; *summary
+// (optional) says which, and what the RANSAC did. The translation's sign (the epipolar error is
+// the same for t and -t) is the one that puts more inliers in front of both cameras, here and
+// in RefineEpipolarFromStarts (a refinement started forwards would otherwise stay forwards when
+// the capsule backs away).
 absl::StatusOr<EpipolarMotion> EstimateEpipolarMotion(const Points3d& ref_rays,
                                                       const Points3d& target_rays,
-                                                      const EpipolarOptions& options);
+                                                      const EpipolarOptions& options,
+                                                      EpipolarRansacSummary* summary = nullptr);
 
 // The refinement of EstimateEpipolarMotion alone (no RANSAC): Levenberg-Marquardt on the angular
 // epipolar error of the rays within options.refine_inlier_rad of the start pose (|t| irrelevant;
@@ -84,8 +116,8 @@ Eigen::Isometry3d RefineEpipolarMotion(const Points3d& ref_rays, const Points3d&
 // against the same reference, the 3D-3D Omega) is refined as RefineEpipolarMotion, first on the
 // inliers within start_inlier_factor x refine_inlier_rad, then within refine_inlier_rad; the one
 // with the least MSAC cost (errors capped at refine_inlier_rad) wins. A few LM runs instead of
-// findEssentialMat's hundreds of 5-point hypotheses on noisy rays (at 320 x 320, ~900 rays:
-// RANSAC took 70-200 ms per frame). Inliers and parallax as EstimateEpipolarMotion.
+// the RANSAC's 5-point hypotheses (~0.25 ms each) on noisy rays. Inliers and parallax as
+// EstimateEpipolarMotion.
 absl::StatusOr<EpipolarMotion> RefineEpipolarFromStarts(const Points3d& ref_rays, const Points3d& target_rays,
                                                         const std::vector<Eigen::Isometry3d>& starts,
                                                         const EpipolarOptions& options);

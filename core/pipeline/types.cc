@@ -34,6 +34,7 @@ std::string_view MotionFailureName(MotionFailure failure) {
     case MotionFailure::kParallaxTooSmall: return "parallax_too_small";
     case MotionFailure::kTooFewEpipolarInliers: return "too_few_epipolar_inliers";
     case MotionFailure::kTooFewScalePoints: return "too_few_scale_points";
+    case MotionFailure::kInlierFractionTooLow: return "inlier_fraction_too_low";
   }
   return "unknown";
 }

@@ -53,6 +53,8 @@ enum class MotionFailure {
   kParallaxTooSmall = 4,         // epipolar: the rays' parallax leaves no translation direction
   kTooFewEpipolarInliers = 5,    // epipolar: too few rays or inliers for the epipolar geometry
   kTooFewScalePoints = 6,        // epipolar: too few contour points for the translation's length
+  kInlierFractionTooLow = 7,     // epipolar: the RANSAC's best inlier fraction is below what its
+                                 // iteration cap can trust (EpipolarOptions::ransac_max_iterations)
 };
 std::string_view MotionFailureName(MotionFailure failure);
 

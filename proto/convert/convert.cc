@@ -205,6 +205,7 @@ v1::MotionFailure ToProto(MotionFailure failure) {
     case MotionFailure::kParallaxTooSmall: return v1::MOTION_FAILURE_PARALLAX_TOO_SMALL;
     case MotionFailure::kTooFewEpipolarInliers: return v1::MOTION_FAILURE_TOO_FEW_EPIPOLAR_INLIERS;
     case MotionFailure::kTooFewScalePoints: return v1::MOTION_FAILURE_TOO_FEW_SCALE_POINTS;
+    case MotionFailure::kInlierFractionTooLow: return v1::MOTION_FAILURE_INLIER_FRACTION_TOO_LOW;
   }
   return v1::MOTION_FAILURE_UNSPECIFIED;
 }
@@ -235,6 +236,7 @@ MotionFailure MotionFailureFromProto(v1::MotionFailure failure) {
     case v1::MOTION_FAILURE_PARALLAX_TOO_SMALL: return MotionFailure::kParallaxTooSmall;
     case v1::MOTION_FAILURE_TOO_FEW_EPIPOLAR_INLIERS: return MotionFailure::kTooFewEpipolarInliers;
     case v1::MOTION_FAILURE_TOO_FEW_SCALE_POINTS: return MotionFailure::kTooFewScalePoints;
+    case v1::MOTION_FAILURE_INLIER_FRACTION_TOO_LOW: return MotionFailure::kInlierFractionTooLow;
     default: return MotionFailure::kNone;
   }
 }

@@ -84,7 +84,7 @@ TEST(EpipolarMotionTest, EpipolarErrorIsZeroOnTheTruthAndTooLittleParallaxIsAnEr
            0.0002, 0.0, &c, &d);
   EXPECT_FALSE(EstimateEpipolarMotion(c, d, EpipolarOptions{}).ok());
   // Refined from a start, the rays fit the rotation but give no direction: OutOfRange, so that
-  // the pipeline does not retry with a RANSAC that would fail too, after 70-200 ms.
+  // the pipeline does not retry with a RANSAC that would fail too.
   const Eigen::Isometry3d start =
       MakeIsometry(Eigen::Vector3d(0.0, 1.0, 0.0) * kPi / 180.0, Eigen::Vector3d(0.0, 0.0, 1.0));
   const auto warm = RefineEpipolarFromStarts(c, d, {start}, EpipolarOptions{});
@@ -92,6 +92,87 @@ TEST(EpipolarMotionTest, EpipolarErrorIsZeroOnTheTruthAndTooLittleParallaxIsAnEr
   EXPECT_EQ(warm.status().code(), absl::StatusCode::kOutOfRange) << warm.status();
 }
 
+
+// Pure-noise correspondences (each target ray unrelated to its reference ray): the RANSAC stops
+// at its iteration cap and says why there is no motion; no motion is made up.
+TEST(EpipolarMotionTest, PureNoiseFailsWithAReasonWithinTheIterationCap) {
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<double> u(-0.8, 0.8);
+  Points3d a, b;
+  for (int i = 0; i < 400; ++i) {
+    a.push_back(Eigen::Vector3d(u(rng), u(rng), 1.0).normalized());
+    b.push_back(Eigen::Vector3d(u(rng), u(rng), 1.0).normalized());
+  }
+  for (const int cap : {1, 25, 60}) {
+    EpipolarOptions options;
+    options.ransac_max_iterations = cap;
+    EpipolarRansacSummary summary;
+    const auto est = EstimateEpipolarMotion(a, b, options, &summary);
+    EXPECT_FALSE(est.ok()) << "cap " << cap;
+    EXPECT_EQ(est.status().code(), absl::StatusCode::kFailedPrecondition) << est.status();
+    EXPECT_EQ(summary.iterations, cap);  // no model gets the confidence to stop earlier
+    EXPECT_LE(summary.iterations, options.ransac_max_iterations);
+    EXPECT_EQ(summary.candidates, 400);
+    EXPECT_LT(summary.inlier_fraction, 0.2);
+    EXPECT_TRUE(summary.failure == MotionFailure::kTooFewEpipolarInliers ||
+                summary.failure == MotionFailure::kInlierFractionTooLow)
+        << MotionFailureName(summary.failure);
+  }
+  // The least trusted inlier fraction follows from the cap and the confidence.
+  EpipolarOptions options;
+  EpipolarRansacSummary summary;
+  (void)EstimateEpipolarMotion(a, b, options, &summary);
+  EXPECT_NEAR(summary.min_inlier_fraction,
+              std::pow(1.0 - std::pow(1.0 - options.confidence, 1.0 / options.ransac_max_iterations), 0.2), 1e-12);
+  // Too few rays: the same typed failure before any iteration.
+  const Points3d few_a(a.begin(), a.begin() + 10), few_b(b.begin(), b.begin() + 10);
+  EXPECT_FALSE(EstimateEpipolarMotion(few_a, few_b, options, &summary).ok());
+  EXPECT_EQ(summary.iterations, 0);
+  EXPECT_EQ(summary.failure, MotionFailure::kTooFewEpipolarInliers);
+}
+
+// Rays with a moderate inlier fraction that the cap cannot trust: kInlierFractionTooLow, even
+// though the true motion may be among the hypotheses; with a cap that can, the motion.
+TEST(EpipolarMotionTest, AnInlierFractionBelowWhatTheCapCanTrustIsATypedFailure) {
+  const Eigen::Isometry3d truth =
+      MakeIsometry(Eigen::Vector3d(1.0, 2.0, 0.0) * kPi / 180.0, Eigen::Vector3d(0.0, 0.0, 5.0));
+  Points3d a, b;
+  TubeRays(truth, 0.0003, 0.5, &a, &b, /*random_outliers=*/true);  // 50 % gross outliers
+  EpipolarOptions tight;
+  tight.ransac_max_iterations = 10;  // trusts inlier fractions >= 0.77 only
+  EpipolarRansacSummary summary;
+  const auto capped = EstimateEpipolarMotion(a, b, tight, &summary);
+  ASSERT_FALSE(capped.ok());
+  EXPECT_EQ(summary.failure, MotionFailure::kInlierFractionTooLow) << MotionFailureName(summary.failure);
+  EXPECT_EQ(summary.iterations, 10);
+  EXPECT_GT(summary.min_inlier_fraction, 0.7);
+  EpipolarOptions enough;
+  enough.ransac_max_iterations = 300;  // trusts >= 0.47
+  const auto est = EstimateEpipolarMotion(a, b, enough, &summary);
+  ASSERT_TRUE(est.ok()) << est.status() << " " << MotionFailureName(summary.failure);
+  EXPECT_EQ(summary.failure, MotionFailure::kNone);
+  EXPECT_LT(summary.iterations, 300);  // the adaptive count stopped it below the cap
+  EXPECT_LT(RotationAngleDeg(truth.linear().transpose() * est->ref_from_target_unit.linear()), 0.1);  // of 2.2 deg
+}
+
+// A clean case needs few iterations: the adaptive count from the inlier fraction stops the
+// RANSAC long before the cap, and the motion is the truth.
+TEST(EpipolarMotionTest, CleanRaysStopTheRansacEarlyWithTheTruth) {
+  const Eigen::Isometry3d truth =
+      MakeIsometry(Eigen::Vector3d(0.4, 0.8, 0.0) * kPi / 180.0, Eigen::Vector3d(0.2, 0.0, 2.0));
+  Points3d a, b;
+  TubeRays(truth, 0.0002, 0.0, &a, &b);
+  EpipolarOptions options;
+  EpipolarRansacSummary summary;
+  const auto est = EstimateEpipolarMotion(a, b, options, &summary);
+  ASSERT_TRUE(est.ok()) << est.status();
+  EXPECT_EQ(summary.failure, MotionFailure::kNone);
+  EXPECT_GT(summary.inlier_fraction, 0.9);
+  EXPECT_LE(summary.iterations, 10);
+  EXPECT_LT(RotationAngleDeg(truth.linear().transpose() * est->ref_from_target_unit.linear()), 0.03);
+  EXPECT_GT(est->ref_from_target_unit.translation().dot(truth.translation().normalized()),
+            std::cos(3.0 * kPi / 180.0));
+}
 
 // A ring of radius r (mm) around the z axis at depth z, n points; open rings cover 3/4 of it.
 TEST(EpipolarMotionTest, RefinementFromAPerturbedStartRecoversTheTruth) {
