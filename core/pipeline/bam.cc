@@ -144,6 +144,8 @@ class BamReconstructor : public Reconstructor {
                                          const cv::Mat& flow) const;
   void ApplyMotion(const FrameInput& frame, const FrameMotion& motion, const FoldMatches& matches,
                    FrameResult* result);
+  // The last frame posed by the epipolar motion becomes the reference (its pose and labels kept).
+  void RetreatReference();
   // A frame without a lumen or contours: its pose from the flow's epipolar motion, if any.
   absl::Status PoseFromFlowAlone(const FrameInput& frame, const FrameFolds& folds, FrameResult* result);
   void SwitchReferenceIfNeeded(const FrameFolds& folds, const FoldMatches& matches, const FrameMotion& motion,
@@ -161,6 +163,16 @@ class BamReconstructor : public Reconstructor {
   std::optional<int64_t> last_index_;
   Lumen last_lumen_;  // the previous frame's, the lumen stage's prior
   int lost_frames_ = 0;  // frames in a row without a pose since the last posed one
+  // The last frame posed by the epipolar motion against the reference, for RetreatReference.
+  struct PosedFrame {
+    int64_t index = 0;
+    double timestamp_s = 0.0;
+    cv::Mat gray;
+    Eigen::Vector3d lumen_ray;
+    std::vector<FoldContour> contours;
+    Eigen::Isometry3d world_from_frame;
+  };
+  std::optional<PosedFrame> last_good_;
   // The epipolar grid's pixels and rays (the reference camera is the target camera).
   std::vector<Eigen::Vector2d> grid_px_;
   Points3d grid_rays_;
@@ -245,10 +257,24 @@ absl::StatusOr<FrameResult> BamReconstructor::ProcessFrame(const FrameInput& fra
   auto flow = FlowFromReference(folds->gray, &r);
   if (!flow.ok()) return flow.status();
   AssignLabels(*flow, &r);
-  const StageTimer motion_timer;
-  const FoldMatches matches = MatchFolds(r, *flow);
-  const FrameMotion motion = EstimateFrameMotion(matches, *flow);
+  StageTimer motion_timer;
+  FoldMatches matches = MatchFolds(r, *flow);
+  FrameMotion motion = EstimateFrameMotion(matches, *flow);
   r.timings.push_back({"motion", motion_timer.ms()});
+  if (motion.epipolar_lost && last_good_ && last_good_->index != reference_index_) {
+    // The flow from the reference, left behind, no longer gives the epipolar motion: the last
+    // frame that it did pose becomes the reference, and this frame is registered against it
+    // (a short flow) instead of falling back on the 3D-3D Omega.
+    RetreatReference();
+    r.reference_index = reference_index_;
+    flow = FlowFromReference(folds->gray, &r);
+    if (!flow.ok()) return flow.status();
+    AssignLabels(*flow, &r);
+    motion_timer = StageTimer();
+    matches = MatchFolds(r, *flow);
+    motion = EstimateFrameMotion(matches, *flow);
+    r.timings.push_back({"motion", motion_timer.ms()});
+  }
   r.motion_source = motion.source;
   r.epipolar_failure = motion.epipolar_failure;
   r.registration_failure = motion.registration_failure;
@@ -263,7 +289,23 @@ absl::StatusOr<FrameResult> BamReconstructor::ProcessFrame(const FrameInput& fra
   // Recorded before a possible switch (the observations are in the world frame either way).
   Record(r, folds->lumen_ray);
   SwitchReferenceIfNeeded(*folds, matches, motion, *flow, &r);
+  if (r.status == FrameStatus::kOk && motion.source == MotionSource::kEpipolar) {
+    last_good_ = PosedFrame{r.index, r.timestamp_s, folds->gray.clone(), folds->lumen_ray, r.contours,
+                            r.world_from_frame};
+  }
   return finish();
+}
+
+void BamReconstructor::RetreatReference() {
+  FrameFolds folds;
+  folds.gray = last_good_->gray;
+  folds.lumen_ray = last_good_->lumen_ray;
+  FrameResult r;
+  r.index = last_good_->index;
+  r.timestamp_s = last_good_->timestamp_s;
+  r.contours = last_good_->contours;
+  r.world_from_frame = last_good_->world_from_frame;
+  MakeReference(folds, &r);
 }
 
 // Eq. 8-9: the flow from the reference, started from the previous frame's flow from it.
@@ -536,6 +578,7 @@ void BamReconstructor::MakeReference(const FrameFolds& folds, FrameResult* r) {
   world_from_ref_ = r->world_from_frame;
   has_reference_ = true;
   best_.Reset();
+  last_good_.reset();
   last_epipolar_unit_.reset();
   epipolar_registered_ = false;
   last_flow_.release();

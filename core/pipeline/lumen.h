@@ -55,7 +55,7 @@ namespace haustra {
 struct LumenOptions {
   // Shorter side of the working image, px; the input is area-downsampled by an integer factor
   // to about this (never upsampled). Range [32, 1024].
-  double working_side_px = 96.0;
+  double working_side_px = 160.0;
   // Specular highlights narrower than this fraction of the shorter side are removed (gray
   // opening) before the levels. Range [0, 0.2]; 0 = keep them.
   double specular_size_fraction = 0.04;
@@ -80,7 +80,7 @@ struct LumenOptions {
   double min_aspect = 0.35;
   // The centre is the centroid of the lumen's darkest part: its pixels below min + this
   // fraction of (level - min), min its darkest gray. Range (0, 1]; 1 = the whole region.
-  double core_fraction = 0.3;
+  double core_fraction = 0.6;
   // Least score of a lumen (see above). Range [0, 1].
   double min_score = 0.25;
   // Weight and reach of the previous frame's lumen in the choice (see above). prior_weight

@@ -2,7 +2,7 @@
 // score (lumen.h), to see why a frame's lumen is found, missed or misplaced.
 //   lumen_probe SEQUENCE_DIR [key=value...]
 // LumenOptions keys: working_side, specular, smoothing, levels, max_quantile, min_area,
-// max_area, band, min_solidity, min_aspect, min_score, prior_weight, prior_sigma; prior=0 runs
+// max_area, band, min_solidity, min_aspect, min_score, core, prior_weight, prior_sigma; prior=0 runs
 // every frame without the previous frame's lumen. Prints, per frame: found, centre (px), the
 // distance to gt/lumen.csv's point where the sequence has one, area (% of the image),
 // confidence and the terms.
@@ -43,6 +43,7 @@ int main(int argc, char** argv) {
   o.min_solidity = num("min_solidity", o.min_solidity);
   o.min_aspect = num("min_aspect", o.min_aspect);
   o.min_score = num("min_score", o.min_score);
+  o.core_fraction = num("core", o.core_fraction);
   o.prior_weight = num("prior_weight", o.prior_weight);
   o.prior_sigma_fraction = num("prior_sigma", o.prior_sigma_fraction);
   const bool use_prior = Arg(argc, argv, "prior", "1") != "0";

@@ -128,23 +128,31 @@ class FastPhantomTest : public ::testing::Test {
   static inline pipeline_test::RenderedPhantom* phantom_ = nullptr;
 };
 
-// The frame where the epipolar motion is lost becomes the next reference (its own motion is the
-// 3D-3D Omega), so no other frame falls back to the 3D-3D Omega once the epipolar motion has
-// worked.
-TEST_F(FastPhantomTest, LostEpipolarMotionStartsANewReference) {
+// Where the epipolar motion against a reference left behind is lost, the last frame it posed
+// becomes the reference (an earlier frame: reference_index goes back) and the frame is registered
+// against that one, so no frame falls back to the 3D-3D Omega once the epipolar motion has
+// worked, and the reference does change on this pass.
+TEST_F(FastPhantomTest, LostEpipolarMotionRetreatsToTheLastPosedFrame) {
   bool tracked = false;
-  int fallbacks = 0, switches = 0;
+  int fallbacks = 0, switches = 0, retreats = 0;
+  int64_t reference = 0;
   for (const FrameResult& r : Run()) {
     EXPECT_TRUE(r.has_pose) << "frame " << r.index << ": " << r.message;
     if (r.motion_source == MotionSource::kEpipolar) tracked = true;
     if (r.index > 0 && r.reference_reason != ReferenceReason::kNone) {
       ++switches;
       EXPECT_EQ(r.status, FrameStatus::kReference);
+      EXPECT_EQ(r.reference_index, r.index);
+    } else if (r.reference_index != reference) {
+      ++retreats;
+      EXPECT_LT(r.reference_index, r.index);
+      EXPECT_GT(r.reference_index, reference);
     }
+    reference = r.reference_index;
     if (tracked && r.status == FrameStatus::kOk && r.motion_source == MotionSource::kRegistration3d) ++fallbacks;
   }
   EXPECT_EQ(fallbacks, 0);
-  EXPECT_GE(switches, 1);  // reaches 2 (frames 14 and 27)
+  EXPECT_GE(switches + retreats, 1);
 }
 
 // Poses chain across the reference switches: every frame's world_from_frame follows the truth,
@@ -153,8 +161,9 @@ TEST_F(FastPhantomTest, LostEpipolarMotionStartsANewReference) {
 TEST_F(FastPhantomTest, PosesChainAcrossReferenceSwitches) {
   std::unique_ptr<Reconstructor> rec;
   const std::vector<FrameResult> results = Run(&rec);
-  int switches = 0;
-  for (const FrameResult& r : results) switches += r.index > 0 && r.reference_reason != ReferenceReason::kNone;
+  int switches = 0;  // references after the first: new ones and retreats to a posed frame
+  for (size_t i = 1; i < results.size(); ++i)
+    switches += results[i].reference_index != results[i - 1].reference_index;
   ASSERT_GE(switches, 1);
   const ReconstructionModel model = rec->Model();
   ASSERT_EQ(model.trajectory.size(), phantom_->frames.size());
