@@ -3,6 +3,7 @@
 #include <Eigen/Dense>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <limits>
 #include <numeric>
@@ -232,6 +233,22 @@ std::vector<Eigen::Vector2d> Resample(const PolarChain& chain, bool closed, doub
 
 absl::Status ContourOptions::Validate() const {
   auto bad = [](const std::string& what) { return absl::InvalidArgumentError(what); };
+  if (!(level_delta_gray >= 1.0 && level_delta_gray <= 32.0)) {
+    return bad(absl::StrCat("level_delta_gray must be in [1, 32], got ", level_delta_gray));
+  }
+  if (!(level_max_variation > 0.0 && level_max_variation <= 4.0)) {
+    return bad(absl::StrCat("level_max_variation must be in (0, 4], got ", level_max_variation));
+  }
+  if (!(level_min_radius_fraction >= 0.0 && level_min_radius_fraction < 0.5)) {
+    return bad(absl::StrCat("level_min_radius_fraction must be in [0, 0.5), got ",
+                            level_min_radius_fraction));
+  }
+  if (!(level_min_support >= 0.0 && level_min_support <= 1.0)) {
+    return bad(absl::StrCat("level_min_support must be in [0, 1], got ", level_min_support));
+  }
+  if (!(level_duplicate_px >= 0.0 && std::isfinite(level_duplicate_px))) {
+    return bad(absl::StrCat("level_duplicate_px must be >= 0, got ", level_duplicate_px));
+  }
   if (!(log_offset_gray >= 0.0 && std::isfinite(log_offset_gray))) {
     return bad(absl::StrCat("log_offset_gray must be >= 0 (0 = off), got ", log_offset_gray));
   }
@@ -406,12 +423,12 @@ std::optional<double> AutomaticCannyHigh(const cv::Mat& dx, const cv::Mat& dy, c
 // Step 1: Canny edges (CV_8UC1) and the Sobel gradients they come from (CV_16S) of the
 // smoothed edge source. False when the area has no pixel for the automatic thresholds.
 bool FindEdges(const cv::Mat& gray, const EdgeArea& area, const ContourOptions& options,
-               double sigma_px, cv::Mat* edges, cv::Mat* dx, cv::Mat* dy, ContourSummary* sum) {
-  cv::Mat smooth;
-  cv::GaussianBlur(EdgeSource(gray, options.log_offset_gray), smooth, cv::Size(0, 0), sigma_px,
+               double sigma_px, cv::Mat* smooth, cv::Mat* edges, cv::Mat* dx, cv::Mat* dy,
+               ContourSummary* sum) {
+  cv::GaussianBlur(EdgeSource(gray, options.log_offset_gray), *smooth, cv::Size(0, 0), sigma_px,
                    sigma_px, cv::BORDER_REPLICATE);
-  cv::Sobel(smooth, *dx, CV_16S, 1, 0, 3, 1, 0, cv::BORDER_REPLICATE);
-  cv::Sobel(smooth, *dy, CV_16S, 0, 1, 3, 1, 0, cv::BORDER_REPLICATE);
+  cv::Sobel(*smooth, *dx, CV_16S, 1, 0, 3, 1, 0, cv::BORDER_REPLICATE);
+  cv::Sobel(*smooth, *dy, CV_16S, 0, 1, 3, 1, 0, cv::BORDER_REPLICATE);
   double high = options.canny_high, low = options.canny_low;
   if (high <= 0.0) {
     const std::optional<double> automatic_high =
@@ -424,6 +441,215 @@ bool FindEdges(const cv::Mat& gray, const EdgeArea& area, const ContourOptions& 
   sum->canny_high = high;
   cv::Canny(*dx, *dy, *edges, low, high, false);
   return true;
+}
+
+// Step 6: the rings of the nested dark regions around o. A priority flood from o gives every
+// pixel of the edge area the least level at which it joins o's dark region (the highest gray on
+// the best path from o); the region at level l is every pixel at or below it. Where a fold's
+// crest rings the region, the region stops growing while l climbs the crest's gray ramp: its
+// area is stable (the idea of maximally stable extremal regions, cv::MSER, which does not
+// restrict its regions to those holding o). Levels where the relative growth
+// (A(l + delta) - A(l - delta)) / A(l) is a local minimum below level_max_variation, before the
+// region reaches the edge area's rim or half the image, are rings, if their radius differs from a stabler ring's.
+// Each point of a ring moves along its ray to the steepest gradient within level_duplicate_px;
+// a ring is kept when at least level_min_support of its azimuth bins reach min_gradient there
+// (the frame's Canny low threshold).
+std::vector<FoldContour2d> LevelSetRings(const cv::Mat& smooth, const cv::Mat& dx,
+                                         const cv::Mat& dy, const EdgeArea& area,
+                                         const Eigen::Vector2d& o, const ContourOptions& options,
+                                         double min_gradient) {
+  // The flood runs on the image area-downsampled by an integer factor so that its shorter side
+  // is at most kFloodSidePx (its cost is linear in the pixels); the rings' points are then
+  // placed at full resolution on the gradient.
+  constexpr int kFloodSidePx = 720;
+  const int factor = std::max(1, std::min(smooth.cols, smooth.rows) / kFloodSidePx);
+  cv::Mat flood_gray = smooth;
+  if (factor > 1) {
+    cv::resize(smooth, flood_gray, cv::Size(smooth.cols / factor, smooth.rows / factor), 0, 0,
+               cv::INTER_AREA);
+  }
+  const int width = flood_gray.cols, height = flood_gray.rows;
+  auto to_full = [&](double v) { return (v + 0.5) * factor - 0.5; };
+  const Eigen::Vector2d o_flood((o.x() + 0.5) / factor - 0.5, (o.y() + 0.5) / factor - 0.5);
+  const int ox = static_cast<int>(std::lround(o_flood.x()));
+  const int oy = static_cast<int>(std::lround(o_flood.y()));
+  // inside: the edge area (every full-resolution pixel under a flood pixel in it), with a
+  // one-pixel frame of 0 so that no neighbour leaves the image.
+  cv::Mat inside(height, width, CV_8UC1, cv::Scalar(0));
+  for (int y = 1; y + 1 < height; ++y) {
+    uint8_t* row = inside.ptr<uint8_t>(y);
+    for (int x = 1; x + 1 < width; ++x) {
+      row[x] = area.Contains(x * factor, y * factor) &&
+               area.Contains(x * factor + factor - 1, y * factor + factor - 1);
+    }
+  }
+  if (ox < 0 || oy < 0 || ox >= width || oy >= height) return {};
+  const uint8_t* in = inside.data;
+  const uint8_t* gray = flood_gray.data;
+  cv::Mat level(height, width, CV_8UC1, cv::Scalar(255));  // 255 = not flooded
+  uint8_t* lv = level.data;
+  std::vector<uint8_t> queued(width * height, 0);
+  std::array<std::vector<int>, 256> buckets;
+  std::array<int, 256> count{};
+  const int seed = oy * width + ox;
+  if (!in[seed]) return {};
+  buckets[gray[seed]].push_back(seed);
+  queued[seed] = 1;
+  const int neighbours[4] = {-1, 1, -width, width};
+  int rim_level = 256;  // the least level at which the region touches the rim (or grows too big)
+  const int max_flooded = static_cast<int>(0.5 * width * height);
+  int flooded = 0;
+  for (int l = 0; l < 256 && l < rim_level; ++l) {
+    std::vector<int>& bucket = buckets[l];
+    while (!bucket.empty()) {
+      const int p = bucket.back();
+      bucket.pop_back();
+      lv[p] = static_cast<uint8_t>(l);
+      ++count[l];
+      if (++flooded > max_flooded) rim_level = std::min(rim_level, l);
+      for (const int d : neighbours) {
+        const int q = p + d;
+        if (!in[q]) {
+          rim_level = std::min(rim_level, l);
+          continue;
+        }
+        if (queued[q]) continue;
+        queued[q] = 1;
+        buckets[std::max<int>(l, gray[q])].push_back(q);
+      }
+    }
+  }
+  if (rim_level > 255) rim_level = 255;
+  std::array<double, 256> cumulative{};
+  double total = 0.0;
+  for (int l = 0; l < 256; ++l) {
+    total += count[l];
+    cumulative[l] = total;
+  }
+  const int delta = std::max(1, static_cast<int>(std::lround(options.level_delta_gray)));
+  const double min_side = std::min(width, height);
+  const double min_area = kPi * std::pow(options.level_min_radius_fraction * min_side, 2);
+  std::vector<double> variation(256, std::numeric_limits<double>::infinity());
+  for (int l = delta; l + delta < rim_level; ++l) {
+    if (cumulative[l] < min_area) continue;
+    variation[l] = (cumulative[l + delta] - cumulative[l - delta]) / cumulative[l];
+  }
+  std::vector<int> stable;
+  for (int l = delta; l + delta < rim_level; ++l) {
+    const double v = variation[l];
+    if (!(v < options.level_max_variation)) continue;
+    if (v > variation[l - 1] || v > variation[l + 1]) continue;
+    if (!stable.empty() && stable.back() == l - 1 && variation[l - 1] == v) continue;  // plateau
+    stable.push_back(l);
+  }
+  std::stable_sort(stable.begin(), stable.end(),
+                   [&](int a, int b) { return variation[a] < variation[b]; });
+
+  std::vector<FoldContour2d> rings;
+  std::vector<double> ring_radii;
+  cv::Mat region;
+  for (const int l : stable) {
+    const double radius = factor * std::sqrt(cumulative[l] / kPi);  // full resolution
+    bool duplicate = false;
+    for (const double r : ring_radii) {
+      duplicate |= std::abs(r - radius) < std::max(options.level_duplicate_px, 0.08 * radius);
+    }
+    if (duplicate) continue;
+    cv::compare(level, l, region, cv::CMP_LE);
+    std::vector<std::vector<cv::Point>> outlines;
+    cv::findContours(region, outlines, cv::RETR_EXTERNAL, cv::CHAIN_APPROX_NONE);
+    if (outlines.empty()) continue;
+    const auto& outline = *std::max_element(
+        outlines.begin(), outlines.end(), [](const auto& a, const auto& b) { return a.size() < b.size(); });
+    // Star-shaped around o: the outermost point per azimuth bin of about resample_step_px.
+    const int bins = std::max(24, static_cast<int>(std::lround(2.0 * kPi * radius / options.resample_step_px)));
+    std::vector<double> bin_r(bins, -1.0);
+    for (const cv::Point& p : outline) {
+      const double x = to_full(p.x) - o.x(), y = to_full(p.y) - o.y();
+      double theta = std::atan2(y, x);
+      if (theta < 0) theta += kTwoPi;
+      const int b = std::min(bins - 1, static_cast<int>(theta / kTwoPi * bins));
+      bin_r[b] = std::max(bin_r[b], std::hypot(x, y));
+    }
+    PolarChain samples;
+    for (int b = 0; b < bins; ++b) {
+      if (bin_r[b] > 0.0) samples.push_back({(b + 0.5) * kTwoPi / bins, bin_r[b]});
+    }
+    if (samples.size() < static_cast<size_t>(0.9 * bins)) continue;  // o is not inside it
+    // The iso-line lies on the crest's ramp; the edge is where the ramp is steepest: each sample
+    // moves along its ray to the gradient's maximum within level_duplicate_px.
+    int supported = 0;
+    for (Polar& s : samples) {
+      double best_r = s.r, best_g = -1.0;
+      const double reach = options.level_duplicate_px + factor - 1;
+      for (double r = s.r - reach; r <= s.r + reach; r += 0.5) {
+        const int x = static_cast<int>(std::lround(o.x() + r * std::cos(s.theta)));
+        const int y = static_cast<int>(std::lround(o.y() + r * std::sin(s.theta)));
+        if (r <= 0.0 || !area.Contains(x, y)) continue;
+        const double g = std::abs(dx.at<int16_t>(y, x)) + std::abs(dy.at<int16_t>(y, x));
+        if (g > best_g) {
+          best_g = g;
+          best_r = r;
+        }
+      }
+      s.r = best_r;
+      supported += best_g >= min_gradient;
+    }
+    // An edge all around: a fold with a gap is a partial (the chains'), not a ring closed by
+    // the iso-line across the gap.
+    if (supported < options.level_min_support * bins) continue;
+    FoldContour2d ring;
+    ring.closed = true;
+    ring.points_px = Resample(samples, true, options.resample_step_px, o);
+    rings.push_back(std::move(ring));
+    ring_radii.push_back(radius);
+  }
+  return rings;
+}
+
+// A closed contour's radius about o per degree of azimuth (a star-shaped ring; the bins its
+// points miss take the nearest covered bin's radius).
+std::array<double, 360> RadiusByAzimuth(const FoldContour2d& ring, const Eigen::Vector2d& o) {
+  std::array<double, 360> radius;
+  radius.fill(-1.0);
+  for (const Eigen::Vector2d& p : ring.points_px) {
+    double theta = std::atan2(p.y() - o.y(), p.x() - o.x());
+    if (theta < 0) theta += kTwoPi;
+    const int bin = std::min(359, static_cast<int>(theta / kTwoPi * 360.0));
+    radius[bin] = std::max(radius[bin], (p - o).norm());
+  }
+  for (int pass = 0; pass < 2; ++pass) {  // fill gaps from the neighbours, both directions
+    for (int k = 0; k < 720; ++k) {
+      const int bin = pass == 0 ? k % 360 : 359 - k % 360;
+      const int previous = pass == 0 ? (bin + 359) % 360 : (bin + 1) % 360;
+      if (radius[bin] < 0.0 && radius[previous] >= 0.0) radius[bin] = radius[previous];
+    }
+  }
+  return radius;
+}
+
+// The contours that do not follow one of the rings: those with less than half of their points
+// farther than max_distance_px (radially about o) from every ring.
+std::vector<FoldContour2d> WithoutDuplicatesOf(const std::vector<FoldContour2d>& rings,
+                                               std::vector<FoldContour2d> contours,
+                                               const Eigen::Vector2d& o, double max_distance_px) {
+  std::vector<std::array<double, 360>> tables;
+  for (const FoldContour2d& ring : rings) tables.push_back(RadiusByAzimuth(ring, o));
+  std::vector<FoldContour2d> kept;
+  for (FoldContour2d& c : contours) {
+    int near = 0;
+    for (const Eigen::Vector2d& p : c.points_px) {
+      double theta = std::atan2(p.y() - o.y(), p.x() - o.x());
+      if (theta < 0) theta += kTwoPi;
+      const int bin = std::min(359, static_cast<int>(theta / kTwoPi * 360.0));
+      const double r = (p - o).norm();
+      bool follows = false;
+      for (const auto& table : tables) follows |= std::abs(table[bin] - r) <= max_distance_px;
+      near += follows;
+    }
+    if (2 * near < static_cast<int>(c.points_px.size())) kept.push_back(std::move(c));
+  }
+  return kept;
 }
 
 // Step 2: the edge pixels in the area whose gradient points away from o (ridge polarity; either
@@ -726,14 +952,19 @@ absl::StatusOr<std::vector<FoldContour2d>> ExtractFoldContours(const cv::Mat& gr
   const EdgeArea area = MakeEdgeArea(valid_mask, scales.margin_px, gray.size());
 
   // 1. Edges, 2. ridge polarity and orientation.
-  cv::Mat edges, dx, dy;
-  if (!FindEdges(gray, area, options, scales.sigma_px, &edges, &dx, &dy, &sum)) {
+  cv::Mat smooth, edges, dx, dy;
+  if (!FindEdges(gray, area, options, scales.sigma_px, &smooth, &edges, &dx, &dy, &sum)) {
     return std::vector<FoldContour2d>();
+  }
+  std::vector<FoldContour2d> level_rings;
+  if (options.level_set_rings) {
+    level_rings = LevelSetRings(smooth, dx, dy, area, o, options, sum.canny_low);
+    sum.level_rings = static_cast<int>(level_rings.size());
   }
   cv::Mat kept;
   const std::vector<cv::Point> kept_px =
       KeepRidgeEdges(edges, dx, dy, area, o, options, &kept, &sum);
-  if (kept_px.empty()) return std::vector<FoldContour2d>();
+  if (kept_px.empty() && level_rings.empty()) return std::vector<FoldContour2d>();
 
   // 3. Segments in polar coordinates around o.
   std::vector<Segment> segments;
@@ -750,10 +981,26 @@ absl::StatusOr<std::vector<FoldContour2d>> ExtractFoldContours(const cv::Mat& gr
   std::vector<Chain> chains = GroupSegments(context, &segments, &sum);
   std::vector<FoldContour2d> contours;
   for (Chain& chain : chains) contours.push_back(ToContour(options, o, &chain));
+  // 6. The level-set rings where no closed chain follows the same edge; they replace the
+  // partial chains that follow them.
+  if (!level_rings.empty()) {
+    std::vector<FoldContour2d> closed_chains;
+    for (const FoldContour2d& c : contours)
+      if (c.closed) closed_chains.push_back(c);
+    level_rings =
+        WithoutDuplicatesOf(closed_chains, std::move(level_rings), o, options.level_duplicate_px);
+    contours = WithoutDuplicatesOf(level_rings, std::move(contours), o, options.level_duplicate_px);
+    for (FoldContour2d& ring : level_rings) contours.push_back(std::move(ring));
+  }
+  std::vector<double> mean_r(contours.size(), 0.0);
+  for (size_t i = 0; i < contours.size(); ++i) {
+    for (const Eigen::Vector2d& p : contours[i].points_px) mean_r[i] += (p - o).norm();
+    mean_r[i] /= std::max<size_t>(1, contours[i].points_px.size());
+  }
   std::vector<int> by_radius(contours.size());
   std::iota(by_radius.begin(), by_radius.end(), 0);
   std::stable_sort(by_radius.begin(), by_radius.end(),
-                   [&](int a, int b) { return chains[a].mean_r_px < chains[b].mean_r_px; });
+                   [&](int a, int b) { return mean_r[a] < mean_r[b]; });
   std::vector<FoldContour2d> sorted;
   sorted.reserve(contours.size());
   for (int i : by_radius) sorted.push_back(std::move(contours[i]));

@@ -115,6 +115,20 @@ struct ContourOptions {
   double mask_margin_px = 0.0;
   // Edge pixels closer than this to o are dropped, px.
   double min_radius_px = 3.0;
+  // Step 6, level-set rings (see above): on, or the Canny chains alone.
+  bool level_set_rings = true;
+  // The level step of the regions' stability, gray levels of the smoothed log image, [1, 32].
+  double level_delta_gray = 4.0;
+  // Largest relative growth (A(l + delta) - A(l - delta)) / A(l) of a ring's region, (0, 4].
+  double level_max_variation = 0.25;
+  // Smallest ring, equivalent radius as a fraction of the shorter image side, [0, 0.5).
+  double level_min_radius_fraction = 0.02;
+  // Least fraction of a ring's azimuth bins with an edge (the gradient at the Canny low
+  // threshold) at the ring, [0, 1].
+  double level_min_support = 0.9;
+  // Chains with half of their points within this of a level-set ring are that ring (dropped);
+  // rings closer than max(this, 8 % of the radius) to a stabler ring are dropped, px, >= 0.
+  double level_duplicate_px = 3.0;
 
   absl::Status Validate() const;
 };
@@ -128,6 +142,7 @@ struct ContourSummary {
   int segments = 0;     // components long enough
   int chains = 0;       // chains grown (kept or dropped)
   int joins = 0;        // Eq. 3 joins made (closing joins included)
+  int level_rings = 0;  // step 6's rings
 };
 
 // gray: CV_8UC1; valid_mask: CV_8UC1 of the same size, nonzero = valid (empty = all valid).

@@ -247,19 +247,33 @@ RingShape MeasureRing(const RegisteredFold& fold, const std::vector<FoldObservat
   axis = axis.norm() > 1e-12 ? axis.normalized() : Eigen::Vector3d::UnitZ();
   for (const auto& p : ring) centre += p;
   centre /= static_cast<double>(ring.size());
-  std::vector<double> radius;
-  radius.reserve(ring.size());
-  double mean = 0.0;
-  for (const auto& p : ring) {
-    const Eigen::Vector3d v = p - centre;
-    radius.push_back((v - v.dot(axis) * axis).norm());
-    mean += radius.back();
+  // The distance from the axis as a function of the azimuth about it, r(phi), and, for a closed
+  // ring, its fit by the harmonics up to kLobes: a haustral fold's three lobes are in the fit, a
+  // chain that hops between two folds is not (an open arc's spread is about its mean: a fit of
+  // 7 terms follows any arc).
+  constexpr int kLobes = 3;
+  const Eigen::Vector3d u = axis.unitOrthogonal(), w = axis.cross(u);
+  const int n = static_cast<int>(ring.size());
+  Eigen::MatrixXd basis(n, 1 + 2 * kLobes);
+  Eigen::VectorXd radius(n);
+  for (int i = 0; i < n; ++i) {
+    const Eigen::Vector3d v = ring[i] - centre;
+    const Eigen::Vector3d across = v - v.dot(axis) * axis;
+    radius(i) = across.norm();
+    const double phi = std::atan2(across.dot(w), across.dot(u));
+    basis(i, 0) = 1.0;
+    for (int k = 1; k <= kLobes; ++k) {
+      basis(i, 2 * k - 1) = std::cos(k * phi);
+      basis(i, 2 * k) = std::sin(k * phi);
+    }
   }
-  mean /= static_cast<double>(radius.size());
+  const double mean = radius.mean();
   if (!(mean > 1e-12)) return out;
-  double variance = 0.0;
-  for (double r : radius) variance += (r - mean) * (r - mean);
-  out.radial_spread = std::sqrt(variance / radius.size()) / mean;
+  Eigen::VectorXd misfit = radius.array() - mean;
+  if (fold.closed && n >= 3 * (1 + 2 * kLobes)) {
+    misfit = radius - basis * basis.colPivHouseholderQr().solve(radius);
+  }
+  out.radial_spread = std::sqrt(misfit.squaredNorm() / n) / mean;
   std::vector<double> distance;
   for (const auto& o : observations) {
     for (const auto& q : o.points_world_mm) {

@@ -56,9 +56,11 @@ struct FusionOptions {
   // mean radius about the lumen axis, > 0: a ridge is fixed in the world, an edge of shading
   // moves with the light (on the phantom: folds 0.02-0.08, spurious rings 0.2-0.34).
   double max_fusion_residual = 0.15;
-  // ... and when the standard deviation of the fused points' distances to the lumen axis is at
-  // most this fraction of their mean, > 0 (on the phantom: folds 0.06-0.09, a doubled edge
-  // 0.3-0.36; a rounded triangle stays below about 0.2).
+  // ... and when the standard deviation of the fused points' distances to the lumen axis (for
+  // a closed ring: about their fit by the azimuth's harmonics up to the third, the haustral
+  // lobes) is at most this fraction of their mean, > 0. Closed rings: phantom folds 0.005-0.07,
+  // three-lobed path-traced folds 0.03-0.14 (their plain spread 0.22-0.29); open arcs, plain
+  // spread: phantom folds 0.06-0.09, a doubled edge 0.3-0.36.
   double max_radial_spread = 0.25;
   // Two kept rings whose points lie, in the median, within this fraction of a ring's mean
   // radius of it are one fold seen twice; the weaker is dropped (folds stand over half a lumen

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <numeric>
 #include <opencv2/imgproc.hpp>
 #include <vector>
 
@@ -139,6 +140,10 @@ bool MakeWorkingImage(const cv::Mat& gray, const cv::Mat& valid_mask, const Lume
   return true;
 }
 
+// The levels fall on the edges of 1/8 gray level bins.
+constexpr int kLevelBinsPerGray = 8;
+constexpr int kLevelBins = 256 * kLevelBinsPerGray;
+
 // Threshold levels at quantiles of the valid smoothed gray, increasing, without repeats; and
 // that gray's median.
 struct Levels {
@@ -147,25 +152,35 @@ struct Levels {
 };
 
 Levels LevelGrays(const WorkingImage& work, const LumenOptions& options) {
-  std::vector<float> grays;
-  grays.reserve(work.valid_pixels);
+  // Quantiles from a histogram of the level bins (the smoothed image is float).
+  constexpr int kBinsPerGray = kLevelBinsPerGray;
+  constexpr int kBins = kLevelBins;
+  std::vector<int> histogram(kBins, 0);
   for (int y = 0; y < work.smooth.rows; ++y) {
     const float* s = work.smooth.ptr<float>(y);
     const uint8_t* v = work.valid.ptr<uint8_t>(y);
     for (int x = 0; x < work.smooth.cols; ++x) {
-      if (v[x]) grays.push_back(s[x]);
+      if (v[x]) ++histogram[std::clamp(static_cast<int>(s[x] * kBinsPerGray), 0, kBins - 1)];
     }
   }
-  std::sort(grays.begin(), grays.end());
+  // The gray below which a fraction q of the valid pixels lie.
+  std::vector<int> cumulative(kBins);
+  std::partial_sum(histogram.begin(), histogram.end(), cumulative.begin());
+  const double total = cumulative.back();
+  auto quantile = [&](double q) {
+    const int bin = static_cast<int>(
+        std::lower_bound(cumulative.begin(), cumulative.end(), std::max(1.0, q * total)) -
+        cumulative.begin());
+    return static_cast<float>((bin + 1.0) / kBinsPerGray);
+  };
   Levels out;
-  out.median_gray = grays[grays.size() / 2];
-  std::vector<float>& levels = out.grays;
+  out.median_gray = quantile(0.5);
   for (int k = 0; k < options.levels; ++k) {
     const double q = options.min_level_quantile +
                      (options.max_level_quantile - options.min_level_quantile) * k /
                          (options.levels - 1);
-    const size_t i = std::min(grays.size() - 1, static_cast<size_t>(q * (grays.size() - 1)));
-    if (levels.empty() || grays[i] > levels.back()) levels.push_back(grays[i]);
+    const float gray = quantile(q);
+    if (out.grays.empty() || gray > out.grays.back()) out.grays.push_back(gray);
   }
   return out;
 }
@@ -185,12 +200,97 @@ struct Candidate {
 };
 
 // Scores one component (its box-sized mask) at one level; false when it cannot be the lumen.
+// Union-find over the pixels of a width x height image, added one at a time; a pixel joins its
+// added 8-neighbours' components. Each component keeps its area, gray sum and box.
+class PixelComponents {
+ public:
+  struct Stats {
+    int area = 0;
+    double gray_sum = 0.0;
+    int min_x = 0, min_y = 0, max_x = 0, max_y = 0;
+  };
+  PixelComponents(int width, int height, const float* gray)
+      : width_(width), height_(height), gray_(gray), parent_(width * height, -1),
+        stats_(width * height) {}
+
+  // Adds pixel p; true when it starts a component of its own (no added neighbour).
+  bool Add(int p) {
+    parent_[p] = p;
+    Stats& s = stats_[p];
+    s.area = 1;
+    s.gray_sum = gray_[p];
+    s.min_x = s.max_x = p % width_;
+    s.min_y = s.max_y = p / width_;
+    const int x = p % width_, y = p / width_;
+    bool joined = false;
+    for (int dy = -1; dy <= 1; ++dy) {
+      for (int dx = -1; dx <= 1; ++dx) {
+        const int nx = x + dx, ny = y + dy;
+        if ((dx == 0 && dy == 0) || nx < 0 || ny < 0 || nx >= width_ || ny >= height_) continue;
+        const int q = ny * width_ + nx;
+        if (parent_[q] < 0) continue;
+        Unite(q, p);  // q's root wins a tie: p is in no list of roots
+        joined = true;
+      }
+    }
+    return !joined;
+  }
+  bool IsRoot(int p) const { return parent_[p] == p; }
+  const Stats& StatsOf(int root) const { return stats_[root]; }
+  // The box-sized CV_8UC1 mask (255 = in the component) of root's component.
+  cv::Mat MaskOf(int root, const cv::Rect& box) {
+    cv::Mat mask(box.size(), CV_8UC1, cv::Scalar(0));
+    for (int y = 0; y < box.height; ++y) {
+      for (int x = 0; x < box.width; ++x) {
+        const int p = (box.y + y) * width_ + box.x + x;
+        if (parent_[p] >= 0 && Find(p) == root) mask.at<uint8_t>(y, x) = 255;
+      }
+    }
+    return mask;
+  }
+
+ private:
+  int Find(int p) {
+    while (parent_[p] != p) {
+      parent_[p] = parent_[parent_[p]];
+      p = parent_[p];
+    }
+    return p;
+  }
+  void Unite(int a, int b) {
+    a = Find(a);
+    b = Find(b);
+    if (a == b) return;
+    if (stats_[a].area < stats_[b].area) std::swap(a, b);
+    parent_[b] = a;
+    Stats& s = stats_[a];
+    const Stats& t = stats_[b];
+    s.area += t.area;
+    s.gray_sum += t.gray_sum;
+    s.min_x = std::min(s.min_x, t.min_x);
+    s.min_y = std::min(s.min_y, t.min_y);
+    s.max_x = std::max(s.max_x, t.max_x);
+    s.max_y = std::max(s.max_y, t.max_y);
+  }
+
+  int width_, height_;
+  const float* gray_;
+  std::vector<int> parent_;  // -1 = not added
+  std::vector<Stats> stats_;
+};
+
+// The surround band's width, working px: band_fraction of a component's equivalent radius.
+int BandPx(int area, const LumenOptions& options) {
+  return std::max(2, static_cast<int>(std::lround(options.band_fraction * std::sqrt(area / M_PI))));
+}
+
+// Candidates whose contrast cannot beat min_score, or best_choice (the best choice score so
+// far) with the largest prior, are rejected before their outline and shape are measured.
 bool ScoreCandidate(const WorkingImage& work, const cv::Mat& component, const cv::Rect& box,
                     int area, float level_gray, const LumenOptions& options,
                     const Eigen::Vector2d* prior_working, double prior_sigma_px,
-                    Candidate* out) {
-  const double radius = std::sqrt(area / M_PI);
-  const int band = std::max(2, static_cast<int>(std::lround(options.band_fraction * radius)));
+                    double best_choice, Candidate* out) {
+  const int band = BandPx(area, options);
   const cv::Rect image_rect(0, 0, work.smooth.cols, work.smooth.rows);
   const cv::Rect outer =
       cv::Rect(box.x - band, box.y - band, box.width + 2 * band, box.height + 2 * band) &
@@ -199,7 +299,7 @@ bool ScoreCandidate(const WorkingImage& work, const cv::Mat& component, const cv
   component.copyTo(in_outer(box - outer.tl()));
   cv::Mat grown;
   cv::dilate(in_outer, grown,
-             cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(2 * band + 1, 2 * band + 1)));
+             cv::getStructuringElement(cv::MORPH_RECT, cv::Size(2 * band + 1, 2 * band + 1)));
   const cv::Mat valid_outer = work.valid(outer);
   const cv::Mat surround = grown & ~in_outer & valid_outer;
   if (cv::countNonZero(surround) == 0) return false;
@@ -208,6 +308,8 @@ bool ScoreCandidate(const WorkingImage& work, const cv::Mat& component, const cv
   const double around = cv::mean(smooth_outer, surround)[0];
   if (!(around > 0.0)) return false;
   const double contrast = std::max(0.0, (around - inside) / around);
+  const double max_prior = prior_working != nullptr ? 1.0 + options.prior_weight : 1.0;
+  if (contrast < options.min_score || contrast * max_prior <= best_choice) return false;
 
   // The outline's pixels (in the component, with a 4-neighbour outside it): open when that
   // neighbour is off the image or invalid.
@@ -344,27 +446,74 @@ absl::StatusOr<Lumen> DetectLumen(const cv::Mat& gray, const cv::Mat& valid_mask
 
   Candidate best;
   bool have_best = false;
-  cv::Mat below, labels, stats, centroids;
   const Levels levels = LevelGrays(work, options);
   sum.median_gray = levels.median_gray;
+  // A cheap estimate of each candidate's contrast first (integral images: its surround taken as
+  // the valid pixels of its box grown by the band, less its own), so that the exact score is
+  // computed only for candidates that could win: within kEstimateSlack of it.
+  constexpr double kEstimateSlack = 1.25;
+  cv::Mat valid_01, weighted, integral_gray, integral_valid;
+  work.valid.convertTo(valid_01, CV_32F, 1.0 / 255.0);
+  cv::multiply(work.smooth, valid_01, weighted);
+  cv::integral(weighted, integral_gray, CV_64F);
+  cv::integral(valid_01, integral_valid, CV_64F);
+  auto box_sum = [](const cv::Mat& integral, const cv::Rect& r) {
+    return integral.at<double>(r.y + r.height, r.x + r.width) - integral.at<double>(r.y, r.x + r.width) -
+           integral.at<double>(r.y + r.height, r.x) + integral.at<double>(r.y, r.x);
+  };
+  const cv::Rect image_rect(0, 0, work.smooth.cols, work.smooth.rows);
+  const double max_prior = has_prior ? 1.0 + options.prior_weight : 1.0;
+  // The components of every level at once: the valid pixels are added in increasing gray to a
+  // union-find (8-neighbours) that keeps each component's area, gray sum and box; after the
+  // pixels of a level, its components are the roots.
+  const int width = work.smooth.cols, height = work.smooth.rows;
+  const float* smooth_gray = work.smooth.ptr<float>();
+  // The valid pixels by increasing gray: a counting sort into the levels' 1/8 gray bins.
+  std::vector<int> bin_start(kLevelBins + 1, 0);
+  auto bin_of = [&](int i) {
+    return std::clamp(static_cast<int>(smooth_gray[i] * kLevelBinsPerGray), 0, kLevelBins - 1);
+  };
+  for (int i = 0; i < width * height; ++i)
+    if (work.valid.data[i]) ++bin_start[bin_of(i) + 1];
+  std::partial_sum(bin_start.begin(), bin_start.end(), bin_start.begin());
+  std::vector<int> order(bin_start.back());
+  for (int i = 0; i < width * height; ++i)
+    if (work.valid.data[i]) order[bin_start[bin_of(i)]++] = i;
+  PixelComponents components(width, height, smooth_gray);
+  std::vector<int> roots;
+  size_t next = 0;
   for (const float level : levels.grays) {
     ++sum.levels;
-    cv::compare(work.smooth, level, below, cv::CMP_LE);
-    below &= work.valid;
-    const int n = cv::connectedComponentsWithStats(below, labels, stats, centroids, 8, CV_32S);
-    for (int k = 1; k < n; ++k) {
-      const int area = stats.at<int>(k, cv::CC_STAT_AREA);
+    for (; next < order.size() && smooth_gray[order[next]] <= level; ++next) {
+      if (components.Add(order[next])) roots.push_back(order[next]);
+    }
+    std::erase_if(roots, [&](int r) { return !components.IsRoot(r); });
+    for (const int root : roots) {
+      const PixelComponents::Stats& c = components.StatsOf(root);
+      const int area = c.area;
       if (area < min_area || area > max_area) continue;
       ++sum.candidates;
-      const cv::Rect box(stats.at<int>(k, cv::CC_STAT_LEFT), stats.at<int>(k, cv::CC_STAT_TOP),
-                         stats.at<int>(k, cv::CC_STAT_WIDTH), stats.at<int>(k, cv::CC_STAT_HEIGHT));
-      const cv::Mat component = labels(box) == k;
-      Candidate candidate;
-      if (!ScoreCandidate(work, component, box, area, level, options,
-                          has_prior ? &prior_working : nullptr, prior_sigma_px, &candidate)) {
+      const cv::Rect box(c.min_x, c.min_y, c.max_x - c.min_x + 1, c.max_y - c.min_y + 1);
+      const int band = BandPx(area, options);
+      const cv::Rect outer =
+          cv::Rect(box.x - band, box.y - band, box.width + 2 * band, box.height + 2 * band) &
+          image_rect;
+      const double around_pixels = box_sum(integral_valid, outer) - area;
+      if (around_pixels <= 0.0) continue;
+      const double inside = c.gray_sum / area;
+      const double around = (box_sum(integral_gray, outer) - c.gray_sum) / around_pixels;
+      const double estimate = around > 0.0 ? (around - inside) / around : 0.0;
+      if (estimate * kEstimateSlack < options.min_score ||
+          (have_best && estimate * kEstimateSlack * max_prior <= best.choice_score)) {
         continue;
       }
-      sum.best_score = std::max(sum.best_score, candidate.score);
+      const cv::Mat component = components.MaskOf(root, box);
+      Candidate candidate;
+      if (!ScoreCandidate(work, component, box, area, level, options,
+                          has_prior ? &prior_working : nullptr, prior_sigma_px,
+                          have_best ? best.choice_score : 0.0, &candidate)) {
+        continue;
+      }
       if (candidate.score < options.min_score) continue;
       if (!have_best || candidate.choice_score > best.choice_score) {
         best = std::move(candidate);
@@ -373,6 +522,7 @@ absl::StatusOr<Lumen> DetectLumen(const cv::Mat& gray, const cv::Mat& valid_mask
     }
   }
   if (!have_best) return Lumen();
+  sum.best_score = best.score;
   sum.level_gray = best.level_gray;
   sum.inside_gray = best.mean_gray;
   sum.surround_gray = best.surround_gray;

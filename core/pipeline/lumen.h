@@ -55,7 +55,7 @@ namespace haustra {
 struct LumenOptions {
   // Shorter side of the working image, px; the input is area-downsampled by an integer factor
   // to about this (never upsampled). Range [32, 1024].
-  double working_side_px = 160.0;
+  double working_side_px = 128.0;
   // Specular highlights narrower than this fraction of the shorter side are removed (gray
   // opening) before the levels. Range [0, 0.2]; 0 = keep them.
   double specular_size_fraction = 0.04;
@@ -97,7 +97,7 @@ struct LumenSummary {
   int working_rows = 0;
   int levels = 0;       // threshold levels tried
   int candidates = 0;   // components within the area bounds, over all levels
-  double best_score = 0.0;  // highest score of any candidate (found or not)
+  double best_score = 0.0;  // the chosen lumen's score; 0 when none was found
   // The chosen lumen's terms (see above); all 0 when none was found.
   double level_gray = 0.0;
   double inside_gray = 0.0;

@@ -75,11 +75,11 @@ int main(int argc, char** argv) {
       dist = std::to_string(static_cast<int>(std::lround(std::hypot(d.x, d.y))));
     }
     std::printf("%3d %s (%6.1f %6.1f) d=%4s area %5.1f%% conf %.2f | best %.2f lvl %5.1f in %5.1f "
-                "sur %5.1f med %5.1f con %.2f clo %.2f sol %.2f asp %.2f\n",
+                "sur %5.1f med %5.1f con %.2f clo %.2f sol %.2f asp %.2f cand %d\n",
                 i, lumen->found ? "L" : "-", lumen->centre_px.x(), lumen->centre_px.y(), dist.c_str(),
                 100.0 * lumen->area_px / gray.total(), lumen->confidence, s.best_score, s.level_gray,
                 s.inside_gray, s.surround_gray, s.median_gray, s.contrast, s.closed, s.solidity,
-                s.aspect);
+                s.aspect, s.candidates);
   }
   std::printf("found %d of %zu\n", found, seq->frames.size());
   return 0;
