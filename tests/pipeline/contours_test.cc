@@ -173,6 +173,109 @@ TEST_P(ContoursOnDrawnScene, ContoursAreDeterministic) {
   }
 }
 
+// ---------------------------------------------------------------------------------------------
+// Soft folds: a fold drawn as a shading ramp (no step edge), a specular crest on it, and a
+// textured wall with no fold, around a known centre (issue 13, item 2). DISABLED: the detector
+// of today fails them (an extra ring near the centre from noise on one seed of the ramp, two
+// rings on the crest, two to six chains on the textured wall); they are the target of the
+// fold detector's rework, see docs/experiments.md.
+namespace soft_folds {
+
+constexpr int kSize = 320;
+const Eigen::Vector2d kCentre(160.0, 160.0);
+constexpr double kFoldRadiusPx = 80.0;
+
+// Near-light wall: brighter away from the centre (nearer tissue), with Gaussian noise.
+// fold_rise_gray > 0 adds a fold: going outward, a smooth rise of that height over
+// ramp_width_px centred on kFoldRadiusPx (a smoothstep: no step anywhere), decaying back over
+// the fold's face; crest_gray > 0 adds a specular crest, a thin (1.5 px) bright line on the
+// top of the rise. texture_gray > 0 adds blotchy texture (noise smoothed at 3 px).
+cv::Mat DrawWall(double fold_rise_gray, double ramp_width_px, double crest_gray,
+                 double texture_gray, uint64_t seed) {
+  cv::Mat wall(kSize, kSize, CV_32F);
+  for (int y = 0; y < kSize; ++y) {
+    for (int x = 0; x < kSize; ++x) {
+      const double r = (Eigen::Vector2d(x, y) - kCentre).norm();
+      double g = 30.0 + 120.0 * std::min(1.0, r / 150.0);
+      if (fold_rise_gray > 0.0) {
+        const double t = std::clamp((r - kFoldRadiusPx) / ramp_width_px + 0.5, 0.0, 1.0);
+        const double rise = t * t * (3.0 - 2.0 * t);
+        const double beyond = std::max(0.0, r - kFoldRadiusPx - 0.5 * ramp_width_px);
+        g += fold_rise_gray * rise * std::exp(-beyond / (2.0 * ramp_width_px));
+      }
+      if (crest_gray > 0.0) {
+        const double d = r - (kFoldRadiusPx + 0.5 * ramp_width_px);
+        g += crest_gray * std::exp(-0.5 * d * d / (0.75 * 0.75));
+      }
+      wall.at<float>(y, x) = static_cast<float>(g);
+    }
+  }
+  cv::RNG rng(seed);
+  if (texture_gray > 0.0) {
+    cv::Mat blotches(kSize, kSize, CV_32F);
+    rng.fill(blotches, cv::RNG::NORMAL, 0.0, 1.0);
+    cv::GaussianBlur(blotches, blotches, cv::Size(0, 0), 3.0);
+    double lo = 0, hi = 0;
+    cv::minMaxLoc(blotches, &lo, &hi);
+    wall += blotches * (texture_gray / std::max(1e-6, hi - lo));
+  }
+  cv::Mat noise(kSize, kSize, CV_32F);
+  rng.fill(noise, cv::RNG::NORMAL, 0.0, 3.0);
+  wall += noise;
+  cv::Mat out;
+  wall.convertTo(out, CV_8U);
+  return out;
+}
+
+Lumen CentreLumen() {
+  Lumen lumen;
+  lumen.found = true;
+  lumen.centre_px = kCentre;
+  return lumen;
+}
+
+double MeanRadiusError(const FoldContour2d& c, double radius_px) {
+  double e = 0.0;
+  for (const Eigen::Vector2d& p : c.points_px) e += std::abs((p - kCentre).norm() - radius_px);
+  return e / std::max<size_t>(1, c.points_px.size());
+}
+
+}  // namespace soft_folds
+
+// A 40 gray fold ramp over 24 px (crest_gray > 0: with a specular crest on its top), for
+// three noise seeds: exactly one ring, closed, within max_error_px of radius_px on average.
+void ExpectOneClosedRing(double crest_gray, double radius_px, double max_error_px) {
+  using namespace soft_folds;
+  for (uint64_t seed : {1u, 2u, 3u}) {
+    const cv::Mat img = DrawWall(40.0, 24.0, crest_gray, 0.0, seed);
+    auto contours = ExtractFoldContours(img, cv::Mat(), CentreLumen(), ContourOptions());
+    ASSERT_TRUE(contours.ok()) << contours.status();
+    ASSERT_EQ(contours->size(), 1u) << "seed " << seed;
+    EXPECT_TRUE(contours->front().closed) << "seed " << seed;
+    EXPECT_GT(CoverageDeg(contours->front(), kCentre), 355.0) << "seed " << seed;
+    EXPECT_LT(MeanRadiusError(contours->front(), radius_px), max_error_px) << "seed " << seed;
+  }
+}
+
+TEST(ContoursOnSoftFolds, DISABLED_ShadingRampFoundAsClosedRingAtItsRadius) {
+  ExpectOneClosedRing(0.0, soft_folds::kFoldRadiusPx, 3.0);
+}
+
+// On the rise (its middle at kFoldRadiusPx) or on the crest at its top, not elsewhere.
+TEST(ContoursOnSoftFolds, DISABLED_SpecularCrestStillGivesOneRing) {
+  ExpectOneClosedRing(90.0, soft_folds::kFoldRadiusPx + 6.0, 8.0);
+}
+
+TEST(ContoursOnSoftFolds, DISABLED_TexturedWallWithoutFoldGivesNoRing) {
+  using namespace soft_folds;
+  for (uint64_t seed : {1u, 2u, 3u}) {
+    const cv::Mat img = DrawWall(0.0, 24.0, 0.0, 30.0, seed);
+    auto contours = ExtractFoldContours(img, cv::Mat(), CentreLumen(), ContourOptions());
+    ASSERT_TRUE(contours.ok()) << contours.status();
+    EXPECT_TRUE(contours->empty()) << "seed " << seed << ": " << contours->size() << " contours";
+  }
+}
+
 // Speed is measured by tests/bench (pipeline_bench), not asserted here.
 
 INSTANTIATE_TEST_SUITE_P(Resolutions, ContoursOnDrawnScene,
