@@ -9,6 +9,8 @@
 
 #include <gtest/gtest.h>
 
+#include <opencv2/imgproc.hpp>
+
 #include "core/eval/metrics.h"
 #include "core/io/sequence_reader.h"
 #include "core/pipeline/bam.h"
@@ -37,6 +39,41 @@ TEST_F(PhantomSessionTest, BamRegistersEveryFrameAndMeasuresFoldsAndMotion) {
   EXPECT_LT(report.motion.translation_error_mm, 0.13);
   EXPECT_LT(report.motion.rotation_error_deg, 0.09);
   EXPECT_GT(report.motion.t_est_mm.z(), 1.0);  // forward
+}
+
+// A frame whose lumen cannot be seen (here its shadows lifted to the wall's gray, a fifth of
+// their texture kept) is still posed
+// from the flow against the reference, keeps its own status, adds no fold to the model, and the
+// frames after it are registered as before.
+TEST_F(PhantomSessionTest, FrameWithoutLumenIsPosedFromTheFlow) {
+  auto rec = *MakeReconstructor("bam", seq_->camera, LightCalibration{}, PipelineOptions{});
+  constexpr size_t kHidden = 6;
+  for (size_t i = 0; i < frames_->size(); ++i) {
+    cv::Mat image = (*frames_)[i];
+    if (i == kHidden) {
+      cv::Mat lifted;
+      image.convertTo(lifted, CV_32F);
+      cv::Mat dark = lifted < 110.0f;
+      cv::Mat raised = 110.0f + 0.2f * (lifted - 110.0f);
+      raised.copyTo(lifted, dark);
+      lifted.convertTo(image, CV_8U);
+    }
+    auto r = rec->ProcessFrame({image, static_cast<int64_t>(i), seq_->frames[i].timestamp_s});
+    ASSERT_TRUE(r.ok()) << r.status();
+    if (i == kHidden) {
+      EXPECT_EQ(r->status, FrameStatus::kNoLumen) << r->message;
+      EXPECT_TRUE(r->has_pose) << r->message << "; epipolar: " << MotionFailureName(r->epipolar_failure);
+      EXPECT_EQ(r->motion_source, MotionSource::kEpipolar);
+      EXPECT_TRUE(r->contours.empty());
+      // Its pose follows the truth as its neighbours' do: forward, little rotation.
+      EXPECT_GT(r->ref_from_frame.translation().z(), 0.0);
+    } else if (i > 0) {
+      EXPECT_EQ(r->status, FrameStatus::kOk) << "frame " << i << ": " << r->message;
+    }
+  }
+  const ReconstructionModel model = rec->Model();
+  ASSERT_EQ(model.trajectory.size(), frames_->size());
+  EXPECT_EQ(model.trajectory[kHidden].index, static_cast<int64_t>(kHidden));
 }
 
 // The translation's length triangulated on the flow rays (BamOptions::
@@ -207,11 +244,13 @@ TEST(SharedData, BamOnSimCol3dFollowsTheTrueRotation) {
   std::printf("simcol3d-10: %d frames, rotation error %.3f deg, translation %.1f %%\n",
               report->trajectory.frames_reconstructed, report->motion.rotation_error_deg,
               report->motion.translation_error_pct.value_or(-1.0));
-  EXPECT_GE(report->trajectory.frames_reconstructed, 9);
+  EXPECT_EQ(report->trajectory.frames_reconstructed, 10);
   ASSERT_TRUE(report->motion.available);
-  EXPECT_LT(report->motion.rotation_error_deg, 1.0);      // reaches 0.80 (1.02 deg true)
+  // Reaches 0.39 deg of a true 1.02 deg (0.80 before frame 7 was registered against frame 6
+  // instead of falling back to the 3D-3D Omega when the flow from frame 0 was lost).
+  EXPECT_LT(report->motion.rotation_error_deg, 0.5);
   ASSERT_TRUE(report->motion.translation_error_pct.has_value());
-  EXPECT_LT(*report->motion.translation_error_pct, 6.0);  // reaches 4.1
+  EXPECT_LT(*report->motion.translation_error_pct, 4.0);  // reaches 2.5
 }
 
 }  // namespace

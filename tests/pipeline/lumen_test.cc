@@ -6,6 +6,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <functional>
 #include <iostream>
 #include <opencv2/core.hpp>
 #include <string>
@@ -107,6 +108,90 @@ TEST_P(LumenOnDrawnScene, LumenIsDeterministic) {
   EXPECT_EQ(l1->centre_px, l2->centre_px);
   EXPECT_EQ(l1->area_px, l2->area_px);
   EXPECT_EQ(l1->outline_px, l2->outline_px);
+}
+
+// Shapes a person still calls the lumen, drawn on a textured, vignetted wall: a dark basin
+// whose gray falls towards its bottom at `bottom`, its outline `inside` (a function of the
+// pixel: true inside the basin), with specular speckles in it.
+cv::Mat DrawBasin(cv::Size size, const std::function<bool(int, int)>& inside, cv::Point2d bottom,
+                  uint64_t seed) {
+  cv::Mat img(size, CV_8UC1);
+  cv::RNG rng(seed);
+  const cv::Point2d c(size.width / 2.0, size.height / 2.0);
+  const double half = std::min(size.width, size.height) / 2.0;
+  for (int y = 0; y < size.height; ++y) {
+    for (int x = 0; x < size.width; ++x) {
+      const double r = std::hypot(x - c.x, y - c.y) / half;
+      double g = 170.0 - 40.0 * r * r + rng.gaussian(6.0);  // vignetted wall with texture
+      if (inside(x, y)) g = 20.0 + 0.15 * std::hypot(x - bottom.x, y - bottom.y) + rng.gaussian(3.0);
+      img.at<uint8_t>(y, x) = cv::saturate_cast<uint8_t>(g);
+    }
+  }
+  for (int k = 0; k < 6; ++k) {  // specular speckles inside the basin
+    const cv::Point p(static_cast<int>(bottom.x + rng.uniform(-8, 8)),
+                      static_cast<int>(bottom.y + rng.uniform(-8, 8)));
+    if (inside(p.x, p.y)) cv::circle(img, p, 2, cv::Scalar(255), cv::FILLED);
+  }
+  return img;
+}
+
+TEST(DetectLumen, ThreeLobedLumenFoundAtItsBottom) {
+  const cv::Point2d o(150, 170);
+  auto inside = [&](int x, int y) {
+    const double t = std::atan2(y - o.y, x - o.x), r = std::hypot(x - o.x, y - o.y);
+    return r < 38.0 * (1.0 + 0.45 * std::cos(3.0 * t));
+  };
+  const cv::Mat img = DrawBasin({320, 320}, inside, o, 1);
+  auto lumen = DetectLumen(img, cv::Mat(), LumenOptions());
+  ASSERT_TRUE(lumen.ok()) << lumen.status();
+  ASSERT_TRUE(lumen->found);
+  EXPECT_LT((lumen->centre_px - Eigen::Vector2d(o.x, o.y)).norm(), 0.05 * 320);
+  EXPECT_GT(lumen->confidence, LumenOptions().min_score);
+  EXPECT_LE(lumen->confidence, 1.0);
+}
+
+TEST(DetectLumen, LumenCutByTheImageBorderIsFound) {
+  // A large round lumen whose lower third lies below the image (C3VD's descending colon).
+  const cv::Point2d o(190, 300);
+  auto inside = [&](int x, int y) { return std::hypot(x - o.x, y - o.y) < 90.0; };
+  const cv::Mat img = DrawBasin({338, 270}, inside, o, 2);
+  auto lumen = DetectLumen(img, cv::Mat(), LumenOptions());
+  ASSERT_TRUE(lumen.ok()) << lumen.status();
+  ASSERT_TRUE(lumen->found);
+  EXPECT_LT(std::abs(lumen->centre_px.x() - o.x), 0.1 * 270);
+  EXPECT_GT(lumen->centre_px.y(), 200.0);  // near the border, where the basin is darkest
+}
+
+TEST(DetectLumen, DarkSlitBetweenTwoWallsIsNoLumen) {
+  // A cleft 12 px wide across the view (the sinus frames): dark and closed, but a slit.
+  auto inside = [](int x, int y) { return std::abs(x - 160) < 6 && y > 40 && y < 280; };
+  const cv::Mat img = DrawBasin({320, 320}, inside, {160, 160}, 3);
+  LumenSummary summary;
+  auto lumen = DetectLumen(img, cv::Mat(), LumenOptions(), nullptr, &summary);
+  ASSERT_TRUE(lumen.ok()) << lumen.status();
+  EXPECT_FALSE(lumen->found) << "at " << lumen->centre_px.transpose() << ", aspect "
+                             << summary.aspect;
+}
+
+TEST(DetectLumen, PreviousLumenDecidesBetweenTwoEqualBasins) {
+  const cv::Point2d left(90, 160), right(230, 160);
+  auto inside = [&](int x, int y) {
+    return std::hypot(x - left.x, y - left.y) < 30.0 || std::hypot(x - right.x, y - right.y) < 30.0;
+  };
+  // The same darkness at both bottoms: the gray rises from each basin's own centre.
+  cv::Mat img = DrawBasin({320, 320}, inside, left, 4);
+  const cv::Mat mirrored = DrawBasin({320, 320}, inside, right, 4);
+  mirrored(cv::Rect(160, 0, 160, 320)).copyTo(img(cv::Rect(160, 0, 160, 320)));
+  for (const cv::Point2d& near : {left, right}) {
+    Lumen prior;
+    prior.found = true;
+    prior.centre_px = Eigen::Vector2d(near.x + 10.0, near.y - 5.0);
+    auto lumen = DetectLumen(img, cv::Mat(), LumenOptions(), &prior);
+    ASSERT_TRUE(lumen.ok()) << lumen.status();
+    ASSERT_TRUE(lumen->found);
+    EXPECT_LT((lumen->centre_px - Eigen::Vector2d(near.x, near.y)).norm(), 12.0)
+        << "prior near " << near << ", lumen at " << lumen->centre_px.transpose();
+  }
 }
 
 // Speed is measured by tests/bench (pipeline_bench), not asserted here.
