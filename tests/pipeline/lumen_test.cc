@@ -1,4 +1,5 @@
-// Lumen detection (BAM step 1, Eq. 1-2) on drawn images with known geometry and on real frames.
+// Lumen detection (BAM step 1: the dark basin over many thresholds, lumen.h) on drawn images
+// with known geometry and on real frames.
 // Its check on rendered phantom frames (the lumen on the tube's far axis) runs with the fold
 // contours on the same frames, in contours_test.
 #include "core/pipeline/lumen.h"

@@ -27,7 +27,7 @@ struct SessionRun {
 // Streams every frame of the shared set `name` through a default bam session; false (with a
 // skip) when the set is missing.
 bool RunShared(const std::string& name, SessionRun* run) {
-  const std::string dir = std::string(HAUSTRA_SHARED_DATA_DIR) + "/" + name;
+  const std::string dir = (std::filesystem::path(HAUSTRA_SHARED_DATA_DIR) / name).string();
   if (!std::filesystem::exists(dir + "/camera.yaml")) return false;
   auto seq = io::ReadSequence(dir);
   EXPECT_TRUE(seq.ok()) << seq.status();
