@@ -476,11 +476,20 @@ std::vector<FoldContour2d> LevelSetRings(const cv::Mat& smooth, const cv::Mat& d
   // inside: the edge area (every full-resolution pixel under a flood pixel in it), with a
   // one-pixel frame of 0 so that no neighbour leaves the image.
   cv::Mat inside(height, width, CV_8UC1, cv::Scalar(0));
-  for (int y = 1; y + 1 < height; ++y) {
-    uint8_t* row = inside.ptr<uint8_t>(y);
-    for (int x = 1; x + 1 < width; ++x) {
-      row[x] = area.Contains(x * factor, y * factor) &&
-               area.Contains(x * factor + factor - 1, y * factor + factor - 1);
+  if (factor == 1) {
+    const int m = std::max(1, area.margin_px);
+    for (int y = m; y < height - m; ++y) {
+      uint8_t* row = inside.ptr<uint8_t>(y);
+      const uint8_t* valid = area.valid.empty() ? nullptr : area.valid.ptr<uint8_t>(y);
+      for (int x = m; x < width - m; ++x) row[x] = valid == nullptr || valid[x] != 0;
+    }
+  } else {
+    for (int y = 1; y + 1 < height; ++y) {
+      uint8_t* row = inside.ptr<uint8_t>(y);
+      for (int x = 1; x + 1 < width; ++x) {
+        row[x] = area.Contains(x * factor, y * factor) &&
+                 area.Contains(x * factor + factor - 1, y * factor + factor - 1);
+      }
     }
   }
   if (ox < 0 || oy < 0 || ox >= width || oy >= height) return {};
@@ -497,6 +506,8 @@ std::vector<FoldContour2d> LevelSetRings(const cv::Mat& smooth, const cv::Mat& d
   queued[seed] = 1;
   const int neighbours[4] = {-1, 1, -width, width};
   int rim_level = 256;  // the least level at which the region touches the rim (or grows too big)
+  std::array<cv::Rect, 256> boxes;  // the region's box after each level
+  int box_min_x = ox, box_max_x = ox, box_min_y = oy, box_max_y = oy;
   const int max_flooded = static_cast<int>(0.5 * width * height);
   int flooded = 0;
   for (int l = 0; l < 256 && l < rim_level; ++l) {
@@ -507,6 +518,11 @@ std::vector<FoldContour2d> LevelSetRings(const cv::Mat& smooth, const cv::Mat& d
       lv[p] = static_cast<uint8_t>(l);
       ++count[l];
       if (++flooded > max_flooded) rim_level = std::min(rim_level, l);
+      const int px = p % width, py = p / width;
+      box_min_x = std::min(box_min_x, px);
+      box_max_x = std::max(box_max_x, px);
+      box_min_y = std::min(box_min_y, py);
+      box_max_y = std::max(box_max_y, py);
       for (const int d : neighbours) {
         const int q = p + d;
         if (!in[q]) {
@@ -518,6 +534,7 @@ std::vector<FoldContour2d> LevelSetRings(const cv::Mat& smooth, const cv::Mat& d
         buckets[std::max<int>(l, gray[q])].push_back(q);
       }
     }
+    boxes[l] = cv::Rect(box_min_x, box_min_y, box_max_x - box_min_x + 1, box_max_y - box_min_y + 1);
   }
   if (rim_level > 255) rim_level = 255;
   std::array<double, 256> cumulative{};
@@ -555,9 +572,12 @@ std::vector<FoldContour2d> LevelSetRings(const cv::Mat& smooth, const cv::Mat& d
       duplicate |= std::abs(r - radius) < std::max(options.level_duplicate_px, 0.08 * radius);
     }
     if (duplicate) continue;
-    cv::compare(level, l, region, cv::CMP_LE);
+    // The region within its box and a pixel around it, outlined in flood image coordinates.
+    const cv::Rect roi = cv::Rect(boxes[l].x - 1, boxes[l].y - 1, boxes[l].width + 2,
+                                  boxes[l].height + 2) & cv::Rect(0, 0, width, height);
+    cv::compare(level(roi), l, region, cv::CMP_LE);
     std::vector<std::vector<cv::Point>> outlines;
-    cv::findContours(region, outlines, cv::RETR_EXTERNAL, cv::CHAIN_APPROX_NONE);
+    cv::findContours(region, outlines, cv::RETR_EXTERNAL, cv::CHAIN_APPROX_NONE, roi.tl());
     if (outlines.empty()) continue;
     const auto& outline = *std::max_element(
         outlines.begin(), outlines.end(), [](const auto& a, const auto& b) { return a.size() < b.size(); });
