@@ -96,6 +96,9 @@ def case_sdk(args, tmp):
         from haustra.v1 import haustra_pb2 as pb
         if updates[0].reference_reason != pb.REFERENCE_REASON_FIRST:
             fail(f"frame 0: reference_reason {updates[0].reference_reason}, expected REFERENCE_REASON_FIRST")
+        for u in updates:  # a found lumen says how plainly it stands out, in (0, 1]
+            if u.lumen.found and not 0.0 < u.lumen.confidence <= 1.0:
+                fail(f"frame {u.index}: lumen confidence {u.lumen.confidence} outside (0, 1]")
         registered = [u for u in updates if u.status == pb.FRAME_STATUS_OK]
         if not registered or any(u.motion_source == pb.MOTION_SOURCE_UNSPECIFIED for u in registered):
             fail("registered frames must carry their motion_source")

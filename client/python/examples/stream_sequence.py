@@ -42,7 +42,8 @@ def main():
                 pose += f" (epipolar: {pb.MotionFailure.Name(update.epipolar_failure)})"
             if update.reference_reason != pb.REFERENCE_REASON_UNSPECIFIED:
                 pose += f" reference {pb.ReferenceReason.Name(update.reference_reason)}"
-            print(f"frame {update.index}: {status} contours={len(update.contours)}{pose}")
+            lumen = (f" lumen {update.lumen.confidence:.2f}" if update.lumen.found else " no lumen")
+            print(f"frame {update.index}: {status}{lumen} contours={len(update.contours)}{pose}")
             count += 1
         session_id = client.last_session_id
         header, folds, trajectory = client.model(session_id)
