@@ -24,6 +24,16 @@ using pipeline_test::PhantomCamera;
 using pipeline_test::PhantomSessionTest;
 using pipeline_test::RenderPhantom;
 
+TEST(BamOptions, ValidateRejectsBadReferenceRules) {
+  EXPECT_TRUE(BamOptions().Validate().ok());
+  BamOptions folds;
+  folds.min_reference_folds = 0;
+  EXPECT_FALSE(folds.Validate().ok());
+  BamOptions lost;
+  lost.relocalise_after_lost_frames = 0;
+  EXPECT_FALSE(lost.Validate().ok());
+}
+
 TEST_F(PhantomSessionTest, BamRegistersEveryFrameAndMeasuresFoldsAndMotion) {
   const eval::EvalReport report = Run("bam", "near_light");
   EXPECT_EQ(report.trajectory.frames_reconstructed, 20);

@@ -87,6 +87,48 @@ TEST(ContourOptions, ValidateRejectsBadValues) {
   EXPECT_TRUE(bad([](ContourOptions& o) { o.max_edge_radial_angle_deg = 0; }));
   EXPECT_TRUE(bad([](ContourOptions& o) { o.max_join_radius_dev = -0.1; }));
   EXPECT_TRUE(bad([](ContourOptions& o) { o.max_partial_roughness = 2; }));
+  EXPECT_TRUE(bad([](ContourOptions& o) { o.level_delta_gray = 0; }));
+  EXPECT_TRUE(bad([](ContourOptions& o) { o.level_max_variation = 0; }));
+  EXPECT_TRUE(bad([](ContourOptions& o) { o.level_min_radius_fraction = 0.5; }));
+  EXPECT_TRUE(bad([](ContourOptions& o) { o.level_min_support = 1.5; }));
+  EXPECT_TRUE(bad([](ContourOptions& o) { o.level_duplicate_px = -1; }));
+}
+
+// Step 6 alone: soft folds, each a smooth rise of the gray 12 px wide (no step edge) around the
+// centre, nested as a tube's folds are, each a closed ring at its radius; without step 6 the
+// chains do not close them all.
+TEST(ExtractFoldContours, SoftNestedFoldsAreClosedLevelSetRings) {
+  const cv::Point2d o(160, 160);
+  const std::vector<double> radii = {30.0, 60.0, 100.0};
+  cv::Mat img(320, 320, CV_8UC1);
+  for (int y = 0; y < img.rows; ++y) {
+    for (int x = 0; x < img.cols; ++x) {
+      const double r = std::hypot(x - o.x, y - o.y);
+      double g = 20.0;  // the lumen
+      for (size_t k = 0; k < radii.size(); ++k) {
+        g += 55.0 / (1.0 + std::exp(-(r - radii[k]) / 3.0));  // a soft rise at each fold
+      }
+      img.at<uint8_t>(y, x) = cv::saturate_cast<uint8_t>(g);
+    }
+  }
+  Lumen lumen;
+  lumen.found = true;
+  lumen.centre_px = {o.x, o.y};
+  ContourSummary summary;
+  auto contours = ExtractFoldContours(img, cv::Mat(), lumen, ContourOptions(), &summary);
+  ASSERT_TRUE(contours.ok()) << contours.status();
+  EXPECT_GE(summary.level_rings, 1);
+  for (const double radius : radii) {
+    int rings_at_radius = 0;
+    for (const FoldContour2d& c : *contours) {
+      if (!c.closed) continue;
+      double mean = 0.0;
+      for (const Eigen::Vector2d& p : c.points_px) mean += (p - lumen.centre_px).norm();
+      mean /= c.points_px.size();
+      rings_at_radius += std::abs(mean - radius) < 3.0;
+    }
+    EXPECT_EQ(rings_at_radius, 1) << "fold at " << radius << " px";
+  }
 }
 
 TEST(ExtractFoldContours, RejectsUnusableInput) {
