@@ -274,11 +274,18 @@ RingShape MeasureRing(const RegisteredFold& fold, const std::vector<FoldObservat
     misfit = radius - basis * basis.colPivHouseholderQr().solve(radius);
   }
   out.radial_spread = std::sqrt(misfit.squaredNorm() / n) / mean;
+  // Each observed point's distance to the ring across its viewing ray: along the ray lies the
+  // brightness depth's error, which the fusion's median absorbs; across it, where the ridge is
+  // seen, which an edge of shading moves with the light.
   std::vector<double> distance;
   for (const auto& o : observations) {
     for (const auto& q : o.points_world_mm) {
+      const Eigen::Vector3d ray = (q - o.camera_centre_world).normalized();
       double best = std::numeric_limits<double>::infinity();
-      for (const auto& p : ring) best = std::min(best, (q - p).squaredNorm());
+      for (const auto& p : ring) {
+        const Eigen::Vector3d d = q - p;
+        best = std::min(best, (d - d.dot(ray) * ray).squaredNorm());
+      }
       distance.push_back(std::sqrt(best));
     }
   }

@@ -52,9 +52,12 @@ struct FusionOptions {
   // The model keeps a ring that covers at least this fraction of the azimuth bins; [0, 1].
   double min_coverage = 0.5;
   // The model keeps a ring only when the median distance of its observations' points to the
-  // fused ring (as observed, before the planar step) is at most this fraction of the ring's
-  // mean radius about the lumen axis, > 0: a ridge is fixed in the world, an edge of shading
-  // moves with the light (on the phantom: folds 0.02-0.08, spurious rings 0.2-0.34).
+  // fused ring (as observed, before the planar step), measured across each point's viewing ray,
+  // is at most this fraction of the ring's mean radius about the lumen axis, > 0: a ridge is
+  // fixed in the world, an edge of shading moves with the light; along the ray lies the
+  // brightness depth's error, which the fusion's median absorbs. Folds: phantom 0.02-0.05,
+  // path-traced 0.02-0.10 (their distance in 3D: 0.05-0.42, the far and the back-and-forth
+  // passes' highest).
   double max_fusion_residual = 0.15;
   // ... and when the standard deviation of the fused points' distances to the lumen axis (for
   // a closed ring: about their fit by the azimuth's harmonics up to the third, the haustral

@@ -150,5 +150,33 @@ TEST(FuseModelRingsTest, KeepsAgreeingRingsSeenOftenEnough) {
   EXPECT_EQ(FuseModelRings(observations, 10, lenient).size(), 2u);
 }
 
+// A far fold whose brightness depth errs by up to 30 % from frame to frame, each point on its
+// ray from the camera: the observations disagree along the rays (as much as 0.4 of the ring's
+// radius in 3D) but not across them, so the ring stays; an edge that moves across the rays as
+// much is dropped.
+TEST(FuseModelRingsTest, DepthErrorsAlongTheRaysDoNotDropARing) {
+  std::map<int, std::vector<FoldObservation>> observations;
+  for (int k = 0; k < 10; ++k) {
+    FoldObservation fold, edge;
+    fold.frame_index = edge.frame_index = k;
+    fold.closed = edge.closed = true;
+    const double depth_factor = 0.7 + 0.6 * k / 9.0;          // along each ray
+    const Eigen::Vector3d across(0.4 * 9.0 * (k % 2 ? 1 : -1), 0.0, 0.0);  // 0.4 radius
+    for (int i = 0; i < 180; ++i) {
+      const double az = 2 * kPi * i / 180;
+      const Eigen::Vector3d p(9.0 * std::cos(az), 9.0 * std::sin(az), 120.0);
+      fold.points_world_mm.push_back(p * depth_factor);
+      edge.points_world_mm.push_back(p + Eigen::Vector3d(0.0, 0.0, 30.0) + across);
+    }
+    observations[0].push_back(fold);
+    observations[1].push_back(edge);
+  }
+  const std::vector<RegisteredFold> rings = FuseModelRings(observations, 10, FusionOptions{});
+  ASSERT_EQ(rings.size(), 1u);
+  EXPECT_EQ(rings[0].label, 0);
+  EXPECT_LT(MeasureRing(FuseFold(0, observations[0], FusionOptions{}, nullptr), observations[0]).residual,
+            FusionOptions().max_fusion_residual);
+}
+
 }  // namespace
 }  // namespace haustra
