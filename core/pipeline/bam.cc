@@ -527,7 +527,7 @@ absl::Status BamReconstructor::PoseFromFlowAlone(const FrameInput& frame, const 
   ApplyMotion(frame, motion, no_matches, r);
   r->status = status;
   r->message = absl::StrCat(folds.message, "; pose from the optical flow alone");
-  trajectory_.push_back({r->index, r->timestamp_s, r->world_from_frame});
+  Record(*r, folds.lumen_ray);  // the pose only: the frame has no contours
   return absl::OkStatus();
 }
 

@@ -144,6 +144,33 @@ bool MakeWorkingImage(const cv::Mat& gray, const cv::Mat& valid_mask, const Lume
 constexpr int kLevelBinsPerGray = 8;
 constexpr int kLevelBins = 256 * kLevelBinsPerGray;
 
+// The valid pixels of the smoothed working image by increasing gray (a counting sort into the
+// level bins; within a bin, in image order), and how many lie in each bin or below.
+struct PixelsByGray {
+  std::vector<int> pixels;             // indices into the working image
+  std::vector<int> through_bin;        // [b] = valid pixels in bins 0..b
+};
+
+PixelsByGray SortPixelsByGray(const WorkingImage& work) {
+  const int n = work.smooth.cols * work.smooth.rows;
+  const float* gray = work.smooth.ptr<float>();
+  const uint8_t* valid = work.valid.ptr<uint8_t>();
+  auto bin_of = [&](int i) {
+    return std::clamp(static_cast<int>(gray[i] * kLevelBinsPerGray), 0, kLevelBins - 1);
+  };
+  PixelsByGray out;
+  out.through_bin.assign(kLevelBins, 0);
+  for (int i = 0; i < n; ++i)
+    if (valid[i]) ++out.through_bin[bin_of(i)];
+  std::partial_sum(out.through_bin.begin(), out.through_bin.end(), out.through_bin.begin());
+  std::vector<int> next(kLevelBins, 0);  // where bin b's next pixel goes
+  for (int b = 1; b < kLevelBins; ++b) next[b] = out.through_bin[b - 1];
+  out.pixels.resize(out.through_bin.back());
+  for (int i = 0; i < n; ++i)
+    if (valid[i]) out.pixels[next[bin_of(i)]++] = i;
+  return out;
+}
+
 // Threshold levels at quantiles of the valid smoothed gray, increasing, without repeats; and
 // that gray's median.
 struct Levels {
@@ -151,27 +178,14 @@ struct Levels {
   double median_gray = 0.0;
 };
 
-Levels LevelGrays(const WorkingImage& work, const LumenOptions& options) {
-  // Quantiles from a histogram of the level bins (the smoothed image is float).
-  constexpr int kBinsPerGray = kLevelBinsPerGray;
-  constexpr int kBins = kLevelBins;
-  std::vector<int> histogram(kBins, 0);
-  for (int y = 0; y < work.smooth.rows; ++y) {
-    const float* s = work.smooth.ptr<float>(y);
-    const uint8_t* v = work.valid.ptr<uint8_t>(y);
-    for (int x = 0; x < work.smooth.cols; ++x) {
-      if (v[x]) ++histogram[std::clamp(static_cast<int>(s[x] * kBinsPerGray), 0, kBins - 1)];
-    }
-  }
-  // The gray below which a fraction q of the valid pixels lie.
-  std::vector<int> cumulative(kBins);
-  std::partial_sum(histogram.begin(), histogram.end(), cumulative.begin());
-  const double total = cumulative.back();
+Levels LevelGrays(const PixelsByGray& sorted, const LumenOptions& options) {
+  // The gray below which a fraction q of the valid pixels lie (the upper edge of its bin).
+  const std::vector<int>& through = sorted.through_bin;
+  const double total = through.back();
   auto quantile = [&](double q) {
     const int bin = static_cast<int>(
-        std::lower_bound(cumulative.begin(), cumulative.end(), std::max(1.0, q * total)) -
-        cumulative.begin());
-    return static_cast<float>((bin + 1.0) / kBinsPerGray);
+        std::lower_bound(through.begin(), through.end(), std::max(1.0, q * total)) - through.begin());
+    return static_cast<float>((bin + 1.0) / kLevelBinsPerGray);
   };
   Levels out;
   out.median_gray = quantile(0.5);
@@ -199,7 +213,6 @@ struct Candidate {
   double aspect = 0.0;
 };
 
-// Scores one component (its box-sized mask) at one level; false when it cannot be the lumen.
 // Union-find over the pixels of a width x height image, added one at a time; a pixel joins its
 // added 8-neighbours' components. Each component keeps its area, gray sum and box.
 class PixelComponents {
@@ -284,6 +297,7 @@ int BandPx(int area, const LumenOptions& options) {
   return std::max(2, static_cast<int>(std::lround(options.band_fraction * std::sqrt(area / M_PI))));
 }
 
+// Scores one component (its box-sized mask) at one level; false when it cannot be the lumen.
 // Candidates whose contrast cannot beat min_score, or best_choice (the best choice score so
 // far) with the largest prior, are rejected before their outline and shape are measured.
 bool ScoreCandidate(const WorkingImage& work, const cv::Mat& component, const cv::Rect& box,
@@ -446,7 +460,8 @@ absl::StatusOr<Lumen> DetectLumen(const cv::Mat& gray, const cv::Mat& valid_mask
 
   Candidate best;
   bool have_best = false;
-  const Levels levels = LevelGrays(work, options);
+  const PixelsByGray sorted = SortPixelsByGray(work);
+  const Levels levels = LevelGrays(sorted, options);
   sum.median_gray = levels.median_gray;
   // A cheap estimate of each candidate's contrast first (integral images: its surround taken as
   // the valid pixels of its box grown by the band, less its own), so that the exact score is
@@ -468,17 +483,7 @@ absl::StatusOr<Lumen> DetectLumen(const cv::Mat& gray, const cv::Mat& valid_mask
   // pixels of a level, its components are the roots.
   const int width = work.smooth.cols, height = work.smooth.rows;
   const float* smooth_gray = work.smooth.ptr<float>();
-  // The valid pixels by increasing gray: a counting sort into the levels' 1/8 gray bins.
-  std::vector<int> bin_start(kLevelBins + 1, 0);
-  auto bin_of = [&](int i) {
-    return std::clamp(static_cast<int>(smooth_gray[i] * kLevelBinsPerGray), 0, kLevelBins - 1);
-  };
-  for (int i = 0; i < width * height; ++i)
-    if (work.valid.data[i]) ++bin_start[bin_of(i) + 1];
-  std::partial_sum(bin_start.begin(), bin_start.end(), bin_start.begin());
-  std::vector<int> order(bin_start.back());
-  for (int i = 0; i < width * height; ++i)
-    if (work.valid.data[i]) order[bin_start[bin_of(i)]++] = i;
+  const std::vector<int>& order = sorted.pixels;
   PixelComponents components(width, height, smooth_gray);
   std::vector<int> roots;
   size_t next = 0;
