@@ -602,9 +602,10 @@ std::vector<FoldContour2d> LevelSetRings(const cv::Mat& smooth, const cv::Mat& d
     for (Polar& s : samples) {
       double best_r = s.r, best_g = -1.0;
       const double reach = options.level_duplicate_px + factor - 1;
+      const double cos_theta = std::cos(s.theta), sin_theta = std::sin(s.theta);
       for (double r = s.r - reach; r <= s.r + reach; r += 0.5) {
-        const int x = static_cast<int>(std::lround(o.x() + r * std::cos(s.theta)));
-        const int y = static_cast<int>(std::lround(o.y() + r * std::sin(s.theta)));
+        const int x = static_cast<int>(std::lround(o.x() + r * cos_theta));
+        const int y = static_cast<int>(std::lround(o.y() + r * sin_theta));
         if (r <= 0.0 || !area.Contains(x, y)) continue;
         const double g = std::abs(dx.at<int16_t>(y, x)) + std::abs(dy.at<int16_t>(y, x));
         if (g > best_g) {

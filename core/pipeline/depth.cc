@@ -39,13 +39,6 @@ bool Usable(const cv::Mat& gray, const cv::Mat& valid_mask, double x, double y,
   return true;
 }
 
-double Median(std::vector<double> values) {
-  if (values.empty()) return 0.0;
-  const size_t mid = values.size() / 2;
-  std::nth_element(values.begin(), values.begin() + mid, values.end());
-  return values[mid];
-}
-
 }  // namespace
 
 int ContourRays::num_valid() const {
@@ -125,17 +118,29 @@ void SmoothAlongContour(bool closed, double window_fraction, int min_half_window
     if (closed) return ((j % n) + n) % n;
     return j < 0 || j >= n ? -1 : j;
   };
+  // The running median keeps the window's valid values sorted: each step drops the value that
+  // leaves and inserts the one that enters (O(window) per point, where re-selecting the median
+  // of every window cost O(window) with a copy and dominated the depth stage). Its median is
+  // the element at size / 2, as std::nth_element picks. 2 hw + 1 <= n, so a closed contour's
+  // window never holds a point twice.
   std::vector<double> median(n, 0.0);
   std::vector<bool> median_valid(n, false);
   std::vector<double> window;
+  window.reserve(2 * hw + 1);
+  auto insert = [&](int j) {
+    if (j >= 0 && raw_valid[j]) window.insert(std::upper_bound(window.begin(), window.end(), raw[j]), raw[j]);
+  };
+  auto erase = [&](int j) {
+    if (j >= 0 && raw_valid[j]) window.erase(std::lower_bound(window.begin(), window.end(), raw[j]));
+  };
+  for (int k = -hw; k <= hw; ++k) insert(index(k));
   for (int i = 0; i < n; ++i) {
-    window.clear();
-    for (int k = -hw; k <= hw; ++k) {
-      const int j = index(i + k);
-      if (j >= 0 && raw_valid[j]) window.push_back(raw[j]);
+    if (i > 0) {
+      erase(index(i - 1 - hw));
+      insert(index(i + hw));
     }
     if (window.empty()) continue;
-    median[i] = hw > 0 ? Median(window) : raw[i];
+    median[i] = hw > 0 ? window[window.size() / 2] : raw[i];
     median_valid[i] = true;
   }
   for (int i = 0; i < n; ++i) {

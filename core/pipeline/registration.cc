@@ -104,11 +104,12 @@ void FoldCorrespondences(const std::vector<Eigen::Vector2d>& ref_px, const Point
                          const Camera* camera, Points3d* target_rays, std::vector<int>* ref_indices) {
   if (target_px.size() < 2) return;
   const int n = static_cast<int>(ref_px.size());
+  const double longest_px = LongestSegment(target_px);
   for (int i = 0; i < n; ++i) {
     if (!ref_valid[i]) continue;
     const Eigen::Vector2d warped = ref_px[i] + FlowAt(flow, ref_px[i]);
     int j = -1;
-    const double d = DistanceToPolyline(warped, target_px, &j);
+    const double d = DistanceToPolylineWithin(warped, target_px, longest_px, options.max_distance_px, &j);
     if (j < 0 || d > options.max_distance_px || !target_valid[j]) continue;
     if (camera) {
       const auto ray = camera->Unproject(warped);

@@ -39,9 +39,6 @@ Eigen::Vector2d FlowAt(const cv::Mat& flow, const Eigen::Vector2d& p) {
   return out;
 }
 
-namespace {
-
-// The longest segment of a polyline (0 for fewer than two points).
 double LongestSegment(const std::vector<Eigen::Vector2d>& line) {
   double longest_squared = 0.0;
   for (size_t i = 0; i + 1 < line.size(); ++i)
@@ -49,8 +46,6 @@ double LongestSegment(const std::vector<Eigen::Vector2d>& line) {
   return std::sqrt(longest_squared);
 }
 
-// DistanceToPolyline when the distance is at most max_distance_px (bit for bit, nearest vertex
-// included); otherwise some value above max_distance_px. `longest` is LongestSegment(line).
 // The registry and the correspondences ask this for every point of one contour against a whole
 // other contour, so it is kept sublinear where it can be while returning exactly what testing
 // every segment in order gives (the first segment at the smallest distance wins):
@@ -61,8 +56,8 @@ double LongestSegment(const std::vector<Eigen::Vector2d>& line) {
 //   when vertex i is at least that much (plus a margin far above rounding) farther than the
 //   bound (the best so far, or max_distance_px), none of those segments can be strictly nearer
 //   than the bound: they are skipped.
-double BoundedDistanceToPolyline(const Eigen::Vector2d& p, const std::vector<Eigen::Vector2d>& line,
-                                 double longest, double max_distance_px, int* nearest_vertex) {
+double DistanceToPolylineWithin(const Eigen::Vector2d& p, const std::vector<Eigen::Vector2d>& line,
+                                double longest, double max_distance_px, int* nearest_vertex) {
   constexpr double kInf = std::numeric_limits<double>::infinity();
   double best = kInf;
   int best_vertex = -1;
@@ -72,10 +67,11 @@ double BoundedDistanceToPolyline(const Eigen::Vector2d& p, const std::vector<Eig
   }
   // A distance equal to max_distance_px must still be found exactly: the bound sits just above.
   double bound = max_distance_px < kInf ? max_distance_px * (1.0 + 1e-12) + 1e-9 : kInf;
-  // A vertex lies on the line, so the nearest of every 4th vertex bounds the distance from the
-  // start (the bound only prunes: best still comes from the scan in order).
+  // Without a bound: a vertex lies on the line, so the nearest of every 4th vertex bounds the
+  // distance from the start (the bound only prunes: best still comes from the scan in order).
+  // A caller's bound (a few px) already prunes more cheaply than that quarter scan.
   constexpr size_t kSeedStride = 4;
-  if (line.size() >= 4 * kSeedStride) {
+  if (bound == kInf && line.size() >= 4 * kSeedStride) {
     double nearest_squared = kInf;
     for (size_t i = 0; i < line.size(); i += kSeedStride)
       nearest_squared = std::min(nearest_squared, (p - line[i]).squaredNorm());
@@ -115,12 +111,10 @@ double BoundedDistanceToPolyline(const Eigen::Vector2d& p, const std::vector<Eig
   return best;
 }
 
-}  // namespace
-
 double DistanceToPolyline(const Eigen::Vector2d& p, const std::vector<Eigen::Vector2d>& line,
                           int* nearest_vertex) {
-  return BoundedDistanceToPolyline(p, line, LongestSegment(line),
-                                   std::numeric_limits<double>::infinity(), nearest_vertex);
+  return DistanceToPolylineWithin(p, line, LongestSegment(line),
+                                  std::numeric_limits<double>::infinity(), nearest_vertex);
 }
 
 bool ContourMatchCost(const std::vector<Eigen::Vector2d>& warped_reference,
@@ -142,7 +136,7 @@ bool ContourMatchCost(const std::vector<Eigen::Vector2d>& warped_reference,
     const auto& p = warped_reference[i];
     if ((p.array() < lo.array()).any() || (p.array() > hi.array()).any()) continue;
     // Only distances up to overlap_distance_px count, and those come out exact.
-    const double d = BoundedDistanceToPolyline(p, target, longest, overlap_distance_px, nullptr);
+    const double d = DistanceToPolylineWithin(p, target, longest, overlap_distance_px, nullptr);
     if (d <= overlap_distance_px) { ++overlapping; sum += d; }
   }
   if (overlapping == 0) return false;

@@ -48,6 +48,17 @@ Eigen::Vector2d FlowAt(const cv::Mat& flow, const Eigen::Vector2d& p);
 double DistanceToPolyline(const Eigen::Vector2d& p, const std::vector<Eigen::Vector2d>& line,
                           int* nearest_vertex = nullptr);
 
+// The longest segment of a polyline, px (0 for fewer than two points).
+double LongestSegment(const std::vector<Eigen::Vector2d>& line);
+
+// DistanceToPolyline where that is at most max_distance_px (the same value and nearest vertex,
+// bit for bit); otherwise some value above max_distance_px. For many points against one line:
+// `longest` is LongestSegment(line), computed once, and the search skips the parts of the line
+// that cannot come within the bound.
+double DistanceToPolylineWithin(const Eigen::Vector2d& p, const std::vector<Eigen::Vector2d>& line,
+                                double longest, double max_distance_px,
+                                int* nearest_vertex = nullptr);
+
 // Match cost of a displaced reference contour against a target contour: mean distance over the
 // overlapping points; overlap = fraction of the shorter contour covered. Returns false when they
 // do not overlap enough.

@@ -1,6 +1,7 @@
 // Per-stage and whole-frame cost of the pipelines, one thread, at 320 x 320 and 960 x 720, on
 // rendered phantom frames (motion 1, frames 0 and 10; noise on, JPEG 85).
 //   pipeline_bench [--benchmark_min_time=0.01]   (a smoke run; not a ctest test)
+#include <algorithm>
 #include <map>
 #include <memory>
 #include <string>
@@ -106,6 +107,7 @@ void BM_Frame(benchmark::State& state) {
   const Fixture& fx = GetFixture(state.range(0), state.range(1));
   const char* pipeline = state.range(2) == 0 ? "bam" : "single-frame";
   std::unique_ptr<Reconstructor> rec;
+  std::map<std::string, double> stage_ms;
   int i = kFrames;
   for (auto _ : state) {
     if (i == kFrames) {
@@ -119,10 +121,15 @@ void BM_Frame(benchmark::State& state) {
       i = 0;
       state.ResumeTiming();
     }
-    benchmark::DoNotOptimize(rec->ProcessFrame({fx.frames[i], i, i * 0.2}));
+    auto result = rec->ProcessFrame({fx.frames[i], i, i * 0.2});
+    if (result.ok())
+      for (const auto& t : result->timings) stage_ms[t.stage] += t.ms;
     ++i;
   }
   state.SetItemsProcessed(state.iterations());
+  // Each stage's mean wall time per frame, ms (a stage that runs twice in a frame counts twice).
+  for (const auto& [stage, ms] : stage_ms)
+    state.counters[stage + "_ms"] = benchmark::Counter(ms / std::max<int64_t>(1, state.iterations()));
 }
 
 #define SIZES Args({320, 320})->Args({960, 720})

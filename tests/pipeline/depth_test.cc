@@ -202,5 +202,70 @@ TEST(EstimateDepthTest, RejectsBadInput) {
   EXPECT_FALSE(ParseDepthModel("sfs").ok());
 }
 
+// ---------------------------------------------------------------- SmoothAlongContour
+
+// The definition, point by point: the median (the element at size / 2 of the sorted valid
+// values) of each window, then the mean of the window's medians.
+void SmoothByDefinition(bool closed, int hw, std::vector<double>* values, std::vector<bool>* valid) {
+  const int n = static_cast<int>(values->size());
+  auto index = [&](int j) { return closed ? ((j % n) + n) % n : (j < 0 || j >= n ? -1 : j); };
+  std::vector<double> median(n, 0.0);
+  std::vector<bool> median_valid(n, false);
+  for (int i = 0; i < n; ++i) {
+    std::vector<double> window;
+    for (int k = -hw; k <= hw; ++k)
+      if (const int j = index(i + k); j >= 0 && (*valid)[j]) window.push_back((*values)[j]);
+    if (window.empty()) continue;
+    std::sort(window.begin(), window.end());
+    median[i] = window[window.size() / 2];
+    median_valid[i] = true;
+  }
+  for (int i = 0; i < n; ++i) {
+    double sum = 0.0;
+    int count = 0;
+    for (int k = -hw; k <= hw; ++k)
+      if (const int j = index(i + k); j >= 0 && median_valid[j]) { sum += median[j]; ++count; }
+    (*valid)[i] = count > 0;
+    (*values)[i] = count > 0 ? sum / count : 0.0;
+  }
+}
+
+TEST(SmoothAlongContourTest, IsTheRunningMedianThenMeanOfItsDefinition) {
+  uint32_t state = 12345;
+  auto next = [&] { return (state = state * 1664525u + 1013904223u) >> 8; };
+  for (const bool closed : {true, false}) {
+    for (const int n : {1, 2, 3, 7, 40, 301}) {
+      for (const int min_half : {0, 1, 4}) {
+        std::vector<double> values(n);
+        std::vector<bool> valid(n);
+        for (int i = 0; i < n; ++i) {
+          values[i] = static_cast<double>(next() % 50);  // repeated values: ties in the windows
+          valid[i] = next() % 4 != 0;
+        }
+        if (n >= 40) std::fill(valid.begin() + 10, valid.begin() + 30, false);  // a gap wider than a window
+        std::vector<double> got = values, want = values;
+        std::vector<bool> got_valid = valid, want_valid = valid;
+        SmoothAlongContour(closed, 0.06, min_half, &got, &got_valid);
+        const int hw = std::min((n - 1) / 2, std::max(min_half, static_cast<int>(std::lround(0.06 * n))));
+        SmoothByDefinition(closed, hw, &want, &want_valid);
+        EXPECT_EQ(got_valid, want_valid) << "closed " << closed << " n " << n << " min_half " << min_half;
+        EXPECT_EQ(got, want) << "closed " << closed << " n " << n << " min_half " << min_half;
+      }
+    }
+  }
+}
+
+TEST(SmoothAlongContourTest, RemovesAnOutlierAndFillsAGap) {
+  std::vector<double> values(60, 50.0);
+  std::vector<bool> valid(60, true);
+  values[20] = 500.0;  // a specular spike
+  valid[40] = false;
+  SmoothAlongContour(true, 0.06, 4, &values, &valid);
+  for (int i = 0; i < 60; ++i) {
+    EXPECT_TRUE(valid[i]) << i;
+    EXPECT_DOUBLE_EQ(values[i], 50.0) << i;
+  }
+}
+
 }  // namespace
 }  // namespace haustra

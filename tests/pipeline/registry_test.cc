@@ -84,8 +84,9 @@ TEST(RegistryTest, TheCheapestOfTwoCandidateContoursTakesTheLabel) {
   }
 }
 
-// The distance and nearest vertex of DistanceToPolyline equal those of testing every segment in
-// order (the first segment at the smallest distance wins), on rings, arcs with uneven spacing,
+// The distance and nearest vertex of DistanceToPolyline (and of DistanceToPolylineWithin, within
+// its bound) equal those of testing every segment in order (the first segment at the smallest
+// distance wins), on rings, arcs with uneven spacing,
 // repeated vertices and points near, on and far from the line.
 TEST(RegistryTest, DistanceToPolylineEqualsTheSegmentBySegmentMinimum) {
   auto brute = [](const Eigen::Vector2d& p, const std::vector<Eigen::Vector2d>& line, int* vertex) {
@@ -127,6 +128,19 @@ TEST(RegistryTest, DistanceToPolylineEqualsTheSegmentBySegmentMinimum) {
       const double expected = brute(p, line, &expected_vertex);
       ASSERT_EQ(DistanceToPolyline(p, line, &vertex), expected) << "trial " << trial << " point " << k;
       ASSERT_EQ(vertex, expected_vertex) << "trial " << trial << " point " << k;
+      // Within a bound: the same distance and vertex where it is within the bound, and some
+      // value above the bound elsewhere (bounds below, at and above the distance).
+      const double longest = LongestSegment(line);
+      for (const double bound : {0.5 * expected, expected, 2.0 * expected + 0.1, 3.0}) {
+        int bounded_vertex = -3;
+        const double d = DistanceToPolylineWithin(p, line, longest, bound, &bounded_vertex);
+        if (expected <= bound) {
+          ASSERT_EQ(d, expected) << "trial " << trial << " point " << k << " bound " << bound;
+          ASSERT_EQ(bounded_vertex, expected_vertex) << "trial " << trial << " point " << k;
+        } else {
+          ASSERT_GT(d, bound) << "trial " << trial << " point " << k << " bound " << bound;
+        }
+      }
     }
   }
 }
