@@ -1,6 +1,7 @@
 // Robust statistics shared by the core.
 #pragma once
 
+#include <optional>
 #include <utility>
 #include <vector>
 
@@ -18,5 +19,10 @@ double Quantile(std::vector<double> values, double q);
 // The weighted median of (value, weight) pairs: the least value at which the cumulated weights
 // (in increasing order of value) reach half of their total. Needs at least one pair.
 double WeightedMedian(std::vector<std::pair<double, double>> value_weight);
+
+// Spearman's rank correlation of paired values: the Pearson correlation of their ranks, tied
+// values sharing their mean rank. nullopt when a and b differ in size, there are fewer than 3
+// pairs, or either side is constant (its ranks have no spread).
+std::optional<double> SpearmanRho(const std::vector<double>& a, const std::vector<double>& b);
 
 }  // namespace haustra

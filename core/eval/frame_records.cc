@@ -15,11 +15,28 @@ double JsonDouble(const nlohmann::json& v) {
   return v.get<double>();
 }
 
+// A proto3 JSON int64: a string of digits, or a number.
+int64_t JsonInt64(const nlohmann::json& v) {
+  if (v.is_string()) return std::stoll(v.get<std::string>());
+  return v.get<int64_t>();
+}
+
 // One line's object; nlohmann's type errors become the caller's InvalidArgument.
 FrameRecord RecordOf(const nlohmann::json& j) {
   FrameRecord r;
   r.timestamp_s = JsonDouble(j.at("timestamp_s"));
   r.has_pose = j.value("has_pose", false);
+  if (j.contains("index")) r.index = JsonInt64(j.at("index"));
+  if (j.contains("reference_index")) r.reference_index = JsonInt64(j.at("reference_index"));
+  if (j.contains("pose_confidence")) r.pose_confidence = JsonDouble(j.at("pose_confidence"));
+  if (j.contains("ref_from_frame") && j.at("ref_from_frame").contains("m")) {
+    const nlohmann::json& m = j.at("ref_from_frame").at("m");
+    if (m.is_array() && m.size() == 16) {
+      Eigen::Matrix4d t;
+      for (int k = 0; k < 16; ++k) t(k / 4, k % 4) = JsonDouble(m.at(k));
+      r.ref_from_frame = Eigen::Isometry3d(t);
+    }
+  }
   if (j.contains("lumen")) {
     const nlohmann::json& lumen = j.at("lumen");
     r.lumen_found = lumen.value("found", false);

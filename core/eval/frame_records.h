@@ -1,5 +1,5 @@
-// What a session reported for each frame, as far as the front-end metrics need it (lumen,
-// pose, the pipeline's own timing), and its reader from frames.jsonl: one JSON object per
+// What a session reported for each frame, as far as the front-end and pose-confidence metrics
+// need it (lumen, pose, the pipeline's own timing), and its reader from frames.jsonl: one JSON object per
 // processed frame, the proto3 JSON form of haustra.v1.FrameUpdate that `haustra eval` and
 // `haustra replay` write (client/results_writer.h). Only the keys below are read; unknown keys
 // are ignored, so any writer of those keys can be scored.
@@ -9,7 +9,10 @@
 #include <string>
 #include <vector>
 
+#include <cstdint>
+
 #include <Eigen/Core>
+#include <Eigen/Geometry>
 
 #include "absl/status/statusor.h"
 
@@ -23,6 +26,11 @@ struct FrameRecord {
   bool lumen_found = false;                                  // "lumen": {"found"}
   Eigen::Vector2d lumen_centre_px = Eigen::Vector2d::Zero();  // "lumen": {"centre_px": {x, y}}
   bool has_pose = false;                                     // "has_pose"
+  int64_t index = 0;            // "index" (the client's frame index)
+  int64_t reference_index = 0;  // "reference_index"
+  // "ref_from_frame": {"m": 16 values, row-major}, when present with 16 values.
+  std::optional<Eigen::Isometry3d> ref_from_frame;
+  double pose_confidence = 0.0;  // "pose_confidence"
   std::optional<double> total_ms;  // "timings": [{"stage": "total", "ms"}], when present
 };
 

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <map>
 #include <string>
 #include <utility>
 
@@ -848,6 +849,115 @@ FrontEndMetrics ScoreFrontEnd(const GroundTruth& truth, const Reconstruction& re
   return fe;
 }
 
+// ---- pose confidence and the scale per reference ----
+
+// A posed frame's ref_from_frame against the truth's (PoseConfidenceMetrics' selection).
+struct ScoredPose {
+  int64_t reference_index = 0;
+  double confidence = 0.0;
+  Eigen::Isometry3d est, gt;
+};
+
+std::vector<ScoredPose> ScoredPoses(const GroundTruth& truth, const Reconstruction& rec,
+                                    const EvalOptions& options) {
+  std::vector<double> stamps;
+  for (const FrameRecord& r : rec.frames) stamps.push_back(r.timestamp_s);
+  const FrameMatch fm =
+      MatchTimestamps(truth.frame_timestamps_s, stamps, options.timestamp_tolerance_s);
+  std::map<int64_t, int> frame_of_index;  // the client's index -> the sequence's frame
+  for (size_t f = 0; f < fm.line_of_frame.size(); ++f) {
+    if (fm.line_of_frame[f] >= 0) frame_of_index[rec.frames[fm.line_of_frame[f]].index] = static_cast<int>(f);
+  }
+  const std::vector<Eigen::Isometry3d>& world_from_cam = *truth.world_from_cam;
+  std::vector<ScoredPose> out;
+  for (size_t f = 0; f < fm.line_of_frame.size(); ++f) {
+    if (fm.line_of_frame[f] < 0) continue;
+    const FrameRecord& r = rec.frames[fm.line_of_frame[f]];
+    if (!r.has_pose || !r.ref_from_frame || r.reference_index == r.index) continue;
+    const auto ref = frame_of_index.find(r.reference_index);
+    if (ref == frame_of_index.end()) continue;
+    out.push_back({r.reference_index, r.pose_confidence, *r.ref_from_frame,
+                   world_from_cam[ref->second].inverse() * world_from_cam[f]});
+  }
+  return out;
+}
+
+PoseConfidenceMetrics ScorePoseConfidence(const std::vector<ScoredPose>& poses,
+                                          const EvalOptions& options) {
+  PoseConfidenceMetrics pc;
+  pc.available = true;
+  std::vector<double> confidence, rotation_deg, direction_confidence, direction_deg;
+  for (const ScoredPose& p : poses) {
+    const Eigen::AngleAxisd rotation_error(p.gt.linear().transpose() * p.est.linear());
+    confidence.push_back(p.confidence);
+    rotation_deg.push_back(std::abs(rotation_error.angle()) * kRadToDeg);
+    const Eigen::Vector3d t_est = p.est.translation();
+    if (p.gt.translation().norm() >= options.min_translation_for_pct_mm && t_est.norm() > 0.0) {
+      direction_confidence.push_back(p.confidence);
+      direction_deg.push_back(AngleBetweenDeg(t_est, p.gt.translation()));
+    }
+  }
+  pc.frames_scored = static_cast<int>(confidence.size());
+  pc.direction_scored = static_cast<int>(direction_deg.size());
+  pc.rho_rotation = SpearmanRho(confidence, rotation_deg);
+  pc.rho_direction = SpearmanRho(direction_confidence, direction_deg);
+  if (confidence.empty()) return pc;
+  pc.confidence_median = Median(confidence);
+  std::vector<double> confident, doubtful;
+  for (size_t i = 0; i < confidence.size(); ++i) {
+    (confidence[i] >= *pc.confidence_median ? confident : doubtful).push_back(rotation_deg[i]);
+  }
+  if (!confident.empty()) pc.rotation_error_median_confident_deg = Median(confident);
+  if (!doubtful.empty()) pc.rotation_error_median_doubtful_deg = Median(doubtful);
+  return pc;
+}
+
+ReferenceScaleMetrics ScoreReferenceScales(const std::vector<ScoredPose>& poses,
+                                           const EvalOptions& options) {
+  ReferenceScaleMetrics rs;
+  rs.available = true;
+  double dot = 0.0, est2 = 0.0;
+  ReferenceScaleSegment segment;
+  const auto close_segment = [&]() {
+    if (segment.frames > 0 && est2 > 0.0) {
+      segment.scale = dot / est2;
+      rs.segments.push_back(segment);
+    }
+    segment = ReferenceScaleSegment();
+    dot = est2 = 0.0;
+  };
+  for (const ScoredPose& p : poses) {
+    if (p.gt.translation().norm() < options.min_translation_for_pct_mm) continue;
+    if (segment.frames > 0 && p.reference_index != segment.reference_index) close_segment();
+    segment.reference_index = p.reference_index;
+    ++segment.frames;
+    dot += p.gt.translation().dot(p.est.translation());
+    est2 += p.est.translation().squaredNorm();
+  }
+  close_segment();
+  if (rs.segments.empty()) return rs;
+  std::vector<double> drift_pct;
+  for (size_t k = 1; k < rs.segments.size(); ++k) {
+    drift_pct.push_back(100.0 * std::abs(rs.segments[k].scale / rs.segments[k - 1].scale - 1.0));
+  }
+  rs.switches_scored = static_cast<int>(drift_pct.size());
+  if (!drift_pct.empty()) {
+    rs.drift_median_pct = Median(drift_pct);
+    rs.drift_max_pct = *std::max_element(drift_pct.begin(), drift_pct.end());
+  }
+  rs.last_to_first_ratio = rs.segments.back().scale / rs.segments.front().scale;
+  return rs;
+}
+
+// Both sections from the per-frame records; unavailable without true poses or records.
+void ScorePoses(const GroundTruth& truth, const Reconstruction& rec, const EvalOptions& options,
+                EvalReport* report) {
+  if (!truth.world_from_cam || rec.frames.empty()) return;
+  const std::vector<ScoredPose> poses = ScoredPoses(truth, rec, options);
+  report->pose_confidence = ScorePoseConfidence(poses, options);
+  report->reference_scale = ScoreReferenceScales(poses, options);
+}
+
 }  // namespace
 
 // ---- Evaluate ----------------------------------------------------------------------------
@@ -862,6 +972,7 @@ absl::StatusOr<EvalReport> Evaluate(const GroundTruth& truth, const Reconstructi
     report.trajectory.frames = static_cast<int>(truth.frame_timestamps_s.size());
     report.trajectory.has_gt = truth.world_from_cam.has_value();
     report.front_end = ScoreFrontEnd(truth, rec, report.folds, options);
+    ScorePoses(truth, rec, options, &report);
     return report;
   }
   absl::StatusOr<AlignedFrames> frames = AlignFrames(truth, rec, options, &report.trajectory);
@@ -876,6 +987,7 @@ absl::StatusOr<EvalReport> Evaluate(const GroundTruth& truth, const Reconstructi
   if (!depth.ok()) return depth.status();
   report.depth = *depth;
   report.front_end = ScoreFrontEnd(truth, rec, report.folds, options);
+  ScorePoses(truth, rec, options, &report);
   return report;
 }
 

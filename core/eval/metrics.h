@@ -345,6 +345,47 @@ struct FrontEndMetrics {
   std::optional<double> frame_time_max_ms;
 };
 
+// Whether the reported pose confidence (frames.jsonl "pose_confidence") ranks the poses' errors.
+// Each posed frame that is not its own reference (reference_index != index), whose record has a
+// ref_from_frame and whose reference is a recorded frame (found by its "index"), is scored
+// against the truth's ref_from_frame = inverse(world_from_cam[reference]) world_from_cam[frame]:
+// the rotation error is the angle of R_gt^T R_est (deg), the direction error the angle between
+// the estimated and true translations (deg; scale-free; only where the true translation is at
+// least min_translation_for_pct_mm). Spearman's rho of the confidence against each error:
+// negative when higher confidence goes with smaller errors (-1: the confidence orders the errors
+// exactly). nullopt with fewer than 3 frames or a constant side.
+struct PoseConfidenceMetrics {
+  bool available = false;  // the truth has poses and the reconstruction per-frame records
+  int frames_scored = 0;
+  std::optional<double> rho_rotation;
+  int direction_scored = 0;
+  std::optional<double> rho_direction;
+  std::optional<double> confidence_median;
+  // The median rotation error of the frames at or above the median confidence, and below it.
+  std::optional<double> rotation_error_median_confident_deg;
+  std::optional<double> rotation_error_median_doubtful_deg;
+};
+
+// How the scale of the reconstruction's motion changes from one reference to the next (a
+// relative-scale session gets a scale per reference unless it ties them). The frames scored for
+// the pose confidence (above) whose true translation is at least min_translation_for_pct_mm form
+// one segment per reference; a segment's scale is the least-squares
+// s = sum t_gt . t_est / sum |t_est|^2 of its ref_from_frame translations, and each switch
+// between two consecutive segments (in frame order) drifts by s_next / s_previous - 1.
+struct ReferenceScaleSegment {
+  int64_t reference_index = 0;  // the client's index of the reference
+  int frames = 0;
+  double scale = 1.0;
+};
+struct ReferenceScaleMetrics {
+  bool available = false;  // as for PoseConfidenceMetrics
+  std::vector<ReferenceScaleSegment> segments;
+  int switches_scored = 0;  // segments.size() - 1 when there are any
+  std::optional<double> drift_median_pct;  // median |s_next / s_previous - 1|, %
+  std::optional<double> drift_max_pct;
+  std::optional<double> last_to_first_ratio;  // s_last / s_first
+};
+
 struct EvalReport {
   std::string sequence;
   EvalOptions options;
@@ -353,10 +394,13 @@ struct EvalReport {
   MotionMetrics motion;
   DepthMetrics depth;
   FrontEndMetrics front_end;
+  PoseConfidenceMetrics pose_confidence;
+  ReferenceScaleMetrics reference_scale;
 };
 
 // Scores a reconstruction against the truth: the named steps of evaluation.md in order (frame
-// matching, folds, ATE, motion, RPE, travel, dense depth, front end). Errors (InvalidArgument /
+// matching, folds, ATE, motion, RPE, travel, dense depth, front end), then the pose confidence
+// and the scale per reference. Errors (InvalidArgument /
 // FailedPrecondition) for bad options, an empty trajectory without per-frame records, a pose
 // count other than the frame count, or a trajectory that matches none of the frames. An empty
 // trajectory with per-frame records scores the front end alone (no frame was posed). Missing

@@ -274,6 +274,46 @@ std::string FrontEndSection(const EvalReport& r) {
   return out;
 }
 
+std::string Rho(const std::optional<double>& rho) {
+  return rho ? absl::StrFormat("%+.2f", *rho) : std::string("n/a");
+}
+
+// Pose confidence against the poses' errors.
+std::string PoseConfidenceSection(const EvalReport& r) {
+  const PoseConfidenceMetrics& p = r.pose_confidence;
+  std::string out = "\nPose confidence (Spearman rho against the error of ref_from_frame; -1 = ranks them exactly)\n";
+  if (!p.available) {
+    absl::StrAppend(&out, "  not available (no gt/poses.txt or no per-frame records)\n");
+    return out;
+  }
+  absl::StrAppend(&out, absl::StrFormat("  rotation   rho %s over %d frames; median confidence %s; median error %s "
+                                        "(confident half), %s (the rest)\n",
+                                        Rho(p.rho_rotation), p.frames_scored,
+                                        OptMs(p.confidence_median, "%.3f"),
+                                        OptMs(p.rotation_error_median_confident_deg, "%.3f deg"),
+                                        OptMs(p.rotation_error_median_doubtful_deg, "%.3f deg")));
+  absl::StrAppend(&out, absl::StrFormat("  direction  rho %s over %d frames (true translation >= %.1f mm)\n",
+                                        Rho(p.rho_direction), p.direction_scored,
+                                        r.options.min_translation_for_pct_mm));
+  return out;
+}
+
+// The motion's scale per reference and its drift at each switch.
+std::string ReferenceScaleSection(const EvalReport& r) {
+  const ReferenceScaleMetrics& rs = r.reference_scale;
+  std::string out = "\nScale per reference (least-squares scale of each reference's ref_from_frame translations)\n";
+  if (!rs.available) {
+    absl::StrAppend(&out, "  not available (no gt/poses.txt or no per-frame records)\n");
+    return out;
+  }
+  absl::StrAppend(&out, absl::StrFormat("  %d references scored, %d switches: drift per switch median %s, max %s; "
+                                        "last / first scale %s\n",
+                                        static_cast<int>(rs.segments.size()), rs.switches_scored,
+                                        OptMs(rs.drift_median_pct, "%.1f %%"), OptMs(rs.drift_max_pct, "%.1f %%"),
+                                        OptMs(rs.last_to_first_ratio, "%.3f")));
+  return out;
+}
+
 nlohmann::json OptionsJson(const EvalOptions& o) {
   return {{"timestamp_tolerance_s", o.timestamp_tolerance_s},
           {"visible_min_fraction", o.visible_min_fraction},
@@ -417,11 +457,36 @@ nlohmann::json FrontEndJson(const FrontEndMetrics& f) {
             {"frame_time_max_ms", OptJson(f.frame_time_max_ms)}}}};
 }
 
+nlohmann::json PoseConfidenceJson(const PoseConfidenceMetrics& p) {
+  return {{"available", p.available},
+          {"frames_scored", p.frames_scored},
+          {"rho_rotation", OptJson(p.rho_rotation)},
+          {"direction_scored", p.direction_scored},
+          {"rho_direction", OptJson(p.rho_direction)},
+          {"confidence_median", OptJson(p.confidence_median)},
+          {"rotation_error_median_confident_deg", OptJson(p.rotation_error_median_confident_deg)},
+          {"rotation_error_median_doubtful_deg", OptJson(p.rotation_error_median_doubtful_deg)}};
+}
+
+nlohmann::json ReferenceScaleJson(const ReferenceScaleMetrics& rs) {
+  nlohmann::json segments = nlohmann::json::array();
+  for (const ReferenceScaleSegment& s : rs.segments) {
+    segments.push_back({{"reference_index", s.reference_index}, {"frames", s.frames}, {"scale", s.scale}});
+  }
+  return {{"available", rs.available},
+          {"segments", segments},
+          {"switches_scored", rs.switches_scored},
+          {"drift_median_pct", OptJson(rs.drift_median_pct)},
+          {"drift_max_pct", OptJson(rs.drift_max_pct)},
+          {"last_to_first_ratio", OptJson(rs.last_to_first_ratio)}};
+}
+
 }  // namespace
 
 std::string FormatPaperTables(const EvalReport& r) {
   return absl::StrCat(HeaderLines(r), FoldTable(r), MotionTable(r), TrajectorySection(r),
-                      DenseDepthSection(r), FrontEndSection(r));
+                      DenseDepthSection(r), FrontEndSection(r),
+                      PoseConfidenceSection(r), ReferenceScaleSection(r));
 }
 
 std::string ReportToJson(const EvalReport& r) {
@@ -433,6 +498,8 @@ std::string ReportToJson(const EvalReport& r) {
   j["motion"] = MotionJson(r.motion);
   j["depth"] = DepthJson(r.depth);
   j["front_end"] = FrontEndJson(r.front_end);
+  j["pose_confidence"] = PoseConfidenceJson(r.pose_confidence);
+  j["reference_scale"] = ReferenceScaleJson(r.reference_scale);
   return j.dump(2);
 }
 

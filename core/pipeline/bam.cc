@@ -37,6 +37,8 @@ absl::Status BamOptions::Validate() const {
   if (!(min_common_label_fraction >= 0.0 && min_common_label_fraction <= 1.0))
     return absl::InvalidArgumentError("min_common_label_fraction must be in [0, 1]");
   if (pose_smoothing_frames < 1) return absl::InvalidArgumentError("pose_smoothing_frames must be >= 1");
+  if (!(pose_confidence_sigma_deg > 0.0 && std::isfinite(pose_confidence_sigma_deg)))
+    return absl::InvalidArgumentError("pose_confidence_sigma_deg must be > 0");
   if (min_reference_folds < 1) return absl::InvalidArgumentError("min_reference_folds must be >= 1");
   if (relocalise_after_lost_frames < 1)
     return absl::InvalidArgumentError("relocalise_after_lost_frames must be >= 1");
@@ -81,6 +83,9 @@ struct FrameMotion {
   // The epipolar motion had registered frames against this reference and failed for another
   // reason than too little parallax: the frame becomes the next reference.
   bool epipolar_lost = false;
+  // How well the flow's grid rays pin the estimate down (whichever its source); none when they
+  // do not (too few inliers at the estimate).
+  std::optional<EpipolarUncertainty> uncertainty;
 };
 
 // The epipolar grid: pixels every step inside the valid image whose rays are at most
@@ -133,13 +138,21 @@ class BamReconstructor : public Reconstructor {
   absl::StatusOr<cv::Mat> FlowFromReference(const cv::Mat& gray, FrameResult* result);
   void AssignLabels(const cv::Mat& flow, FrameResult* result);
   FoldMatches MatchFolds(const FrameResult& result, const cv::Mat& flow) const;
+  // The motion and its uncertainty on the epipolar grid.
   FrameMotion EstimateFrameMotion(const FoldMatches& matches, const cv::Mat& flow);
+  FrameMotion MotionFromRays(const Points3d& ref_rays, const Points3d& target_rays,
+                             const FoldMatches& matches, const cv::Mat& flow);
   // Eq. 10-11 on the fold matches (draws from the session's generator).
   absl::StatusOr<MotionEstimate> Registration3d(const FoldMatches& matches);
   // *failure: why there is no epipolar motion (kNone when there is one).
-  absl::StatusOr<EpipolarMotion> EpipolarFromFlow(const cv::Mat& flow, const FoldMatches& matches,
+  // The epipolar grid's rays and their targets carried by the flow.
+  void GridRays(const cv::Mat& flow, Points3d* ref_rays, Points3d* target_rays) const;
+  absl::StatusOr<EpipolarMotion> EpipolarFromFlow(const Points3d& ref_rays, const Points3d& target_rays,
+                                                  const FoldMatches& matches,
                                                   std::optional<absl::StatusOr<MotionEstimate>>* registration,
                                                   MotionFailure* failure);
+  // The pose's confidence (BamOptions::pose_confidence_sigma_deg) and sigmas into *result.
+  void SetPoseConfidence(const FrameMotion& motion, FrameResult* result) const;
   std::optional<double> TranslationScale(const EpipolarMotion& epipolar, const FoldMatches& matches,
                                          const cv::Mat& flow) const;
   void ApplyMotion(const FrameInput& frame, const FrameMotion& motion, const FoldMatches& matches,
@@ -151,6 +164,7 @@ class BamReconstructor : public Reconstructor {
   void SwitchReferenceIfNeeded(const FrameFolds& folds, const FoldMatches& matches, const FrameMotion& motion,
                                const cv::Mat& flow, FrameResult* result);
   void MakeReference(const FrameFolds& folds, FrameResult* result);
+
   void Record(const FrameResult& result, const Eigen::Vector3d& lumen_ray);
 
   Camera camera_;
@@ -247,6 +261,7 @@ absl::StatusOr<FrameResult> BamReconstructor::ProcessFrame(const FrameInput& fra
     // The session's first reference: the world frame.
     r.has_pose = true;
     r.world_from_frame = Eigen::Isometry3d::Identity();
+    r.pose_confidence = 1.0;  // the world frame
     MakeReference(*folds, &r);
     r.reference_reason = ReferenceReason::kFirst;
     for (auto& c : r.contours) c.points_world_mm = c.points_cam_mm;
@@ -350,12 +365,25 @@ absl::StatusOr<MotionEstimate> BamReconstructor::Registration3d(const FoldMatche
 }
 
 FrameMotion BamReconstructor::EstimateFrameMotion(const FoldMatches& matches, const cv::Mat& flow) {
+  Points3d ref_rays, target_rays;
+  GridRays(flow, &ref_rays, &target_rays);
+  FrameMotion out = MotionFromRays(ref_rays, target_rays, matches, flow);
+  if (out.estimate) {
+    Eigen::Isometry3d unit = out.estimate->ref_from_target;
+    if (unit.translation().norm() > 0.0) unit.translation().normalize();
+    out.uncertainty = EpipolarPoseUncertainty(ref_rays, target_rays, unit, options_.epipolar);
+  }
+  return out;
+}
+
+FrameMotion BamReconstructor::MotionFromRays(const Points3d& ref_rays, const Points3d& target_rays,
+                                             const FoldMatches& matches, const cv::Mat& flow) {
   FrameMotion out;
   // The 3D-3D Omega (Eq. 10-11), computed when first needed (a start of the epipolar motion, or
   // the fallback), so that the RANSAC draws from the session's generator only then.
   std::optional<absl::StatusOr<MotionEstimate>> registration;
   MotionFailure epipolar_failure = MotionFailure::kNone;
-  auto epipolar = EpipolarFromFlow(flow, matches, &registration, &epipolar_failure);
+  auto epipolar = EpipolarFromFlow(ref_rays, target_rays, matches, &registration, &epipolar_failure);
   // Lost unless it works (cleared below) or there was too little parallax.
   out.epipolar_lost = epipolar_registered_ &&
                       (epipolar.ok() || epipolar.status().code() != absl::StatusCode::kOutOfRange);
@@ -402,16 +430,18 @@ FrameMotion BamReconstructor::EstimateFrameMotion(const FoldMatches& matches, co
 // the valley of the cost that the later frames' starts stay in). The RANSAC only when the starts
 // fail for another reason than too little parallax (the rays' property, which the RANSAC would
 // meet too); its work is capped at options_.epipolar.ransac_max_iterations minimal sets.
-absl::StatusOr<EpipolarMotion> BamReconstructor::EpipolarFromFlow(
-    const cv::Mat& flow, const FoldMatches& matches, std::optional<absl::StatusOr<MotionEstimate>>* registration,
-    MotionFailure* failure) {
-  Points3d ref_rays, target_rays;
+void BamReconstructor::GridRays(const cv::Mat& flow, Points3d* ref_rays, Points3d* target_rays) const {
   for (size_t g = 0; g < grid_px_.size(); ++g) {
     const auto target_ray = camera_.Unproject(grid_px_[g] + FlowAt(flow, grid_px_[g]));
     if (!target_ray) continue;
-    ref_rays.push_back(grid_rays_[g]);
-    target_rays.push_back(*target_ray);
+    ref_rays->push_back(grid_rays_[g]);
+    target_rays->push_back(*target_ray);
   }
+}
+
+absl::StatusOr<EpipolarMotion> BamReconstructor::EpipolarFromFlow(
+    const Points3d& ref_rays, const Points3d& target_rays, const FoldMatches& matches,
+    std::optional<absl::StatusOr<MotionEstimate>>* registration, MotionFailure* failure) {
   std::vector<Eigen::Isometry3d> starts;
   if (last_epipolar_unit_) {
     starts.push_back(*last_epipolar_unit_);
@@ -495,6 +525,7 @@ void BamReconstructor::ApplyMotion(const FrameInput& frame, const FrameMotion& m
   r->world_from_frame = world_from_ref_ * r->ref_from_frame;
   r->omega_residual_mm = estimate.rms_residual;
   r->omega_inliers = estimate.inliers;
+  SetPoseConfidence(motion, r);
   best_.Offer(frame.index, estimate);
   for (auto& c : r->contours) {
     c.points_ref_mm = Transform(r->ref_from_frame, c.points_cam_mm);
@@ -506,6 +537,22 @@ void BamReconstructor::ApplyMotion(const FrameInput& frame, const FrameMotion& m
       : motion.epipolar_failure_text.empty()   ? ", 3D-3D motion"
                                                : absl::StrCat(", 3D-3D motion (epipolar: ", motion.epipolar_failure_text, ")");
   r->message = absl::StrCat(matches.common_folds, " of ", reference_folds_.size(), " reference folds in common", source);
+}
+
+void BamReconstructor::SetPoseConfidence(const FrameMotion& motion, FrameResult* r) const {
+  r->pose_confidence = 0.0;
+  r->pose_rotation_sigma_deg = 0.0;
+  r->pose_direction_sigma_deg = 0.0;
+  if (!motion.uncertainty || motion.uncertainty->usable_rays == 0) return;
+  const EpipolarUncertainty& u = *motion.uncertainty;
+  constexpr double kDegPerRad = 180.0 / M_PI;
+  r->pose_rotation_sigma_deg = u.rotation_sigma_rad * kDegPerRad;
+  r->pose_direction_sigma_deg = u.direction_sigma_rad * kDegPerRad;
+  const double sigma2_deg2 = r->pose_rotation_sigma_deg * r->pose_rotation_sigma_deg +
+                             r->pose_direction_sigma_deg * r->pose_direction_sigma_deg;
+  const double ref2 = options_.pose_confidence_sigma_deg * options_.pose_confidence_sigma_deg;
+  const double inlier_fraction = static_cast<double>(u.inliers) / u.usable_rays;
+  r->pose_confidence = inlier_fraction / (1.0 + sigma2_deg2 / ref2);
 }
 
 absl::Status BamReconstructor::PoseFromFlowAlone(const FrameInput& frame, const FrameFolds& folds,

@@ -87,6 +87,11 @@ struct BamOptions {
   // After this many frames in a row without a pose (tracking lost, >= 1), the next frame with
   // folds becomes a new reference, posed where the last posed frame was (kRelocalised).
   int relocalise_after_lost_frames = 2;
+  // A pose's confidence (FrameResult::pose_confidence) is the fraction of the epipolar grid's
+  // usable rays that are inliers of it times 1 / (1 + sigma^2 / this^2), sigma^2 the sum of the
+  // squared marginal sigmas of its rotation and translation direction (deg^2,
+  // EpipolarPoseUncertainty), deg, > 0: the sigma at which the second factor is one half.
+  double pose_confidence_sigma_deg = 0.5;
   // The pose prior's window (PoseSmoother), frames, >= 1 (1 = each frame's own Omega); it
   // restarts at each new reference.
   int pose_smoothing_frames = 12;

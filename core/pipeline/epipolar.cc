@@ -5,6 +5,7 @@
 #include <limits>
 #include <random>
 
+#include <Eigen/Cholesky>
 #include <opencv2/calib3d.hpp>
 #include <opencv2/core/eigen.hpp>
 
@@ -383,6 +384,48 @@ absl::StatusOr<EpipolarMotion> RefineEpipolarFromStarts(const Points3d& ref_rays
   std::vector<bool> inlier = EpipolarInliers(ref_rays, target_rays, best, options);
   if (std::count(inlier.begin(), inlier.end(), true) < options.min_points) return absl::FailedPreconditionError("too few epipolar inliers from the start poses");
   return FinishEpipolar(ref_rays, target_rays, best, std::move(inlier), options);
+}
+
+std::optional<EpipolarUncertainty> EpipolarPoseUncertainty(const Points3d& ref_rays,
+                                                           const Points3d& target_rays,
+                                                           const Eigen::Isometry3d& pose,
+                                                           const EpipolarOptions& options) {
+  if (ref_rays.size() != target_rays.size() || !pose.matrix().allFinite() ||
+      pose.translation().norm() < 1e-12) {
+    return std::nullopt;
+  }
+  EpipolarUncertainty out;
+  Points3d a, b;
+  double sum2 = 0.0;
+  for (size_t i = 0; i < ref_rays.size(); ++i) {
+    if (ref_rays[i].z() < options.min_ray_z || target_rays[i].z() < options.min_ray_z) continue;
+    ++out.usable_rays;
+    const double e = EpipolarAngleError(ref_rays[i], target_rays[i], pose);
+    if (std::abs(e) > options.refine_inlier_rad) continue;
+    a.push_back(ref_rays[i]);
+    b.push_back(target_rays[i]);
+    sum2 += e * e;
+  }
+  out.inliers = static_cast<int>(a.size());
+  if (out.inliers < options.min_points) return std::nullopt;
+  const EpipolarRefinement model(a, b, pose);
+  cv::Mat x = cv::Mat::zeros(5, 1, CV_64F), err, jac;
+  model.compute(x, err, jac);
+  Eigen::Matrix<double, 5, 5> jtj = Eigen::Matrix<double, 5, 5>::Zero();
+  for (int i = 0; i < jac.rows; ++i) {
+    const Eigen::Map<const Eigen::Matrix<double, 1, 5>> row(jac.ptr<double>(i));
+    jtj += row.transpose() * row;
+  }
+  const Eigen::LDLT<Eigen::Matrix<double, 5, 5>> ldlt(jtj);
+  if (ldlt.info() != Eigen::Success || !(ldlt.vectorD().minCoeff() > 1e-12 * ldlt.vectorD().maxCoeff()))
+    return std::nullopt;
+  // The rays' own scatter, with the 5 parameters' degrees of freedom taken out.
+  const double sigma2 = sum2 / std::max(1, out.inliers - 5);
+  const Eigen::Matrix<double, 5, 5> covariance =
+      sigma2 * ldlt.solve(Eigen::Matrix<double, 5, 5>::Identity());
+  out.rotation_sigma_rad = std::sqrt(std::max(0.0, covariance.topLeftCorner<3, 3>().trace()));
+  out.direction_sigma_rad = std::sqrt(std::max(0.0, covariance.bottomRightCorner<2, 2>().trace()));
+  return out;
 }
 
 }  // namespace haustra

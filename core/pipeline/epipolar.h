@@ -6,6 +6,7 @@
 #pragma once
 
 #include <cstdint>
+#include <optional>
 #include <vector>
 
 #include <Eigen/Core>
@@ -121,6 +122,26 @@ Eigen::Isometry3d RefineEpipolarMotion(const Points3d& ref_rays, const Points3d&
 absl::StatusOr<EpipolarMotion> RefineEpipolarFromStarts(const Points3d& ref_rays, const Points3d& target_rays,
                                                         const std::vector<Eigen::Isometry3d>& starts,
                                                         const EpipolarOptions& options);
+
+// How well the flow's rays pin a pose down: the Gauss-Newton covariance sigma^2 (J^T J)^-1 of
+// the 5 parameters of the angular epipolar error (rotation, translation direction) at `pose`,
+// over the rays within options.refine_inlier_rad of it (sigma^2 = their sum of squared errors
+// over (count - 5), J the error's Jacobian). A pose that the rays do not separate from a sideways translation (the
+// rotation-for-translation valley of a narrow, forward-looking view) has a large marginal
+// rotation sigma; a pose away from the rays' optimum has few inliers.
+struct EpipolarUncertainty {
+  int usable_rays = 0;  // rays with both z >= min_ray_z
+  int inliers = 0;      // of those, within refine_inlier_rad of the pose
+  double rotation_sigma_rad = 0.0;   // sqrt of the trace of the rotation block
+  double direction_sigma_rad = 0.0;  // sqrt of the trace of the direction block
+};
+
+// nullopt when fewer than options.min_points rays are inliers, the pose has no translation
+// direction, or J^T J is singular.
+std::optional<EpipolarUncertainty> EpipolarPoseUncertainty(const Points3d& ref_rays,
+                                                           const Points3d& target_rays,
+                                                           const Eigen::Isometry3d& pose,
+                                                           const EpipolarOptions& options);
 
 // Distance along the reference ray a of the point seen along the target ray b (target camera
 // coordinates), by the midpoint of the closest approach; parallax: the angle between the two

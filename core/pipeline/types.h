@@ -111,6 +111,16 @@ struct FrameResult {
   Eigen::Isometry3d world_from_frame = Eigen::Isometry3d::Identity();
   double omega_residual_mm = 0.0;  // RMS residual of the contour registration
   int omega_inliers = 0;           // correspondences kept
+  // How far the pose can be trusted, [0, 1] (0 without a pose; 1 for the session's first
+  // reference, the world frame by definition). bam: the fraction of the flow's epipolar grid
+  // rays consistent with the pose, times 1 / (1 + sigma^2 / BamOptions::pose_confidence_sigma_deg^2),
+  // sigma^2 = pose_rotation_sigma_deg^2 + pose_direction_sigma_deg^2, the marginal 1-sigma
+  // uncertainties (Gauss-Newton covariance of the angular epipolar error at the pose) of its
+  // rotation and translation direction against the reference, deg. A reference keeps the
+  // confidence of the pose it was registered with; a relocalised one (posed at the last pose) has 0.
+  double pose_confidence = 0.0;
+  double pose_rotation_sigma_deg = 0.0;
+  double pose_direction_sigma_deg = 0.0;
 
   // Why the frame got the motion it got: its source, why the epipolar motion was not used
   // (kNone when it was, or was not tried), why the 3D-3D registration gave none (kNone unless

@@ -286,6 +286,9 @@ v1::FrameUpdate ToProto(const FrameResult& r) {
   *out.mutable_world_from_frame() = ToProto(r.world_from_frame);
   out.set_omega_residual_mm(r.omega_residual_mm);
   out.set_omega_inliers(r.omega_inliers);
+  out.set_pose_confidence(r.pose_confidence);
+  out.set_pose_rotation_sigma_deg(r.pose_rotation_sigma_deg);
+  out.set_pose_direction_sigma_deg(r.pose_direction_sigma_deg);
   out.set_best_omega_index(r.best_omega_index);
   *out.mutable_best_ref_from_frame() = ToProto(r.best_ref_from_frame);
   out.set_best_omega_residual_mm(r.best_omega_residual_mm);
@@ -368,6 +371,9 @@ absl::StatusOr<FrameResult> FromProto(const v1::FrameUpdate& u) {
   r.world_from_frame = *t;
   r.omega_residual_mm = u.omega_residual_mm();
   r.omega_inliers = u.omega_inliers();
+  r.pose_confidence = u.pose_confidence();
+  r.pose_rotation_sigma_deg = u.pose_rotation_sigma_deg();
+  r.pose_direction_sigma_deg = u.pose_direction_sigma_deg();
   r.motion_source = MotionSourceFromProto(u.motion_source());
   r.epipolar_failure = MotionFailureFromProto(u.epipolar_failure());
   r.registration_failure = MotionFailureFromProto(u.registration_failure());

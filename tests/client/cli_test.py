@@ -99,6 +99,11 @@ def case_sdk(args, tmp):
         for u in updates:  # a found lumen says how plainly it stands out, in (0, 1]
             if u.lumen.found and not 0.0 < u.lumen.confidence <= 1.0:
                 fail(f"frame {u.index}: lumen confidence {u.lumen.confidence} outside (0, 1]")
+        for u in updates:  # a pose says how far it can be trusted, in [0, 1]; no pose, 0
+            if not 0.0 <= u.pose_confidence <= 1.0 or (not u.has_pose and u.pose_confidence != 0.0):
+                fail(f"frame {u.index}: pose confidence {u.pose_confidence} (has_pose {u.has_pose})")
+        if updates[0].pose_confidence != 1.0:
+            fail(f"frame 0 (the world frame): pose confidence {updates[0].pose_confidence}, expected 1")
         registered = [u for u in updates if u.status == pb.FRAME_STATUS_OK]
         if not registered or any(u.motion_source == pb.MOTION_SOURCE_UNSPECIFIED for u in registered):
             fail("registered frames must carry their motion_source")

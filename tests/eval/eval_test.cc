@@ -842,6 +842,19 @@ TEST(Quantile, InterpolatesBetweenOrderStatistics) {
 // Frames: 0 found 23.9 px from the truth (right), 1 found 24.1 px away (wrong), 2 out of view
 // (not scored), 3 not found (wrong), 4 without lumen truth. Without poses in the truth: the
 // trajectory and folds are unavailable, the front end is scored all the same.
+TEST(SpearmanRho, RanksNotValues) {
+  // Any increasing map of one side keeps rho; reversing the order flips its sign.
+  EXPECT_NEAR(*SpearmanRho({1, 2, 3, 4}, {10, 200, 3000, 40000}), 1.0, 1e-12);
+  EXPECT_NEAR(*SpearmanRho({1, 2, 3, 4}, {4, 3, 2, 1}), -1.0, 1e-12);
+  // Ranks (1, 2, 3) and (1, 3, 2): 1 - 6 * 2 / (3 * 8) = 0.5.
+  EXPECT_NEAR(*SpearmanRho({1, 2, 3}, {5, 9, 7}), 0.5, 1e-12);
+  // Ties share their mean rank: a = (1, 2.5, 2.5, 4) against (1, 2, 3, 4): 4.5 / sqrt(4.5 * 5).
+  EXPECT_NEAR(*SpearmanRho({0, 1, 1, 2}, {1, 2, 3, 4}), std::sqrt(4.5 / 5.0), 1e-12);
+  EXPECT_FALSE(SpearmanRho({1, 2}, {1, 2}).has_value());
+  EXPECT_FALSE(SpearmanRho({1, 1, 1}, {1, 2, 3}).has_value());
+  EXPECT_FALSE(SpearmanRho({1, 2, 3}, {1, 2}).has_value());
+}
+
 TEST(FrontEnd, LumenRightWithinTenPercentOfTheShorterSide) {
   GroundTruth truth;
   truth.source = "memory";
@@ -1003,11 +1016,13 @@ TEST(FrameRecords, ReadFromFramesJsonl) {
     out << R"({"index":"0","timestamp_s":0,"lumen":{"found":true,"centre_px":{"x":12.5,"y":7}},)"
         << R"("has_pose":true,"timings":[{"stage":"lumen","ms":1.5},{"stage":"total","ms":9.25}]})"
         << "\n\n"
-        << R"({"index":"1","timestamp_s":0.2,"lumen":{"found":false},"has_pose":false})" << "\n";
+        << R"({"index":"1","timestamp_s":0.2,"lumen":{"found":false},"has_pose":false})" << "\n"
+        << R"({"index":"7","reference_index":"5","timestamp_s":0.4,"has_pose":true,"pose_confidence":0.25,)"
+        << R"("ref_from_frame":{"m":[1,0,0,1.5, 0,1,0,0, 0,0,1,2, 0,0,0,1]}})" << "\n";
   }
   absl::StatusOr<std::vector<FrameRecord>> records = ReadFramesJsonl(path);
   ASSERT_TRUE(records.ok()) << records.status();
-  ASSERT_EQ(records->size(), 2u);
+  ASSERT_EQ(records->size(), 3u);
   EXPECT_TRUE((*records)[0].lumen_found);
   EXPECT_EQ((*records)[0].lumen_centre_px, Eigen::Vector2d(12.5, 7.0));
   EXPECT_TRUE((*records)[0].has_pose);
@@ -1015,14 +1030,124 @@ TEST(FrameRecords, ReadFromFramesJsonl) {
   EXPECT_DOUBLE_EQ((*records)[1].timestamp_s, 0.2);
   EXPECT_FALSE((*records)[1].lumen_found);
   EXPECT_FALSE((*records)[1].total_ms.has_value());
+  EXPECT_FALSE((*records)[1].ref_from_frame.has_value());
+  EXPECT_EQ((*records)[2].index, 7);
+  EXPECT_EQ((*records)[2].reference_index, 5);
+  EXPECT_DOUBLE_EQ((*records)[2].pose_confidence, 0.25);
+  ASSERT_TRUE((*records)[2].ref_from_frame.has_value());
+  EXPECT_EQ((*records)[2].ref_from_frame->translation(), Eigen::Vector3d(1.5, 0.0, 2.0));
   {
     std::ofstream out(path, std::ios::app);
     out << R"({"index":"2","lumen":{"found":true}})" << "\n";
   }
   absl::StatusOr<std::vector<FrameRecord>> bad = ReadFramesJsonl(path);
   ASSERT_FALSE(bad.ok());
-  EXPECT_THAT(std::string(bad.status().message()), HasSubstr("line 4: not a frame record"));
+  EXPECT_THAT(std::string(bad.status().message()), HasSubstr("line 5: not a frame record"));
   EXPECT_FALSE(ReadFramesJsonl((dir / "missing.jsonl").string()).ok());
+}
+
+// A per-frame record with a pose against a reference (client indices = frame numbers).
+FrameRecord PoseRecord(int index, int reference, const Eigen::Isometry3d& ref_from_frame,
+                       double confidence) {
+  FrameRecord r;
+  r.timestamp_s = 0.2 * index;
+  r.index = index;
+  r.reference_index = reference;
+  r.has_pose = true;
+  r.ref_from_frame = ref_from_frame;
+  r.pose_confidence = confidence;
+  return r;
+}
+
+// Six frames 2 mm apart with a slow yaw, two references (0 and 3). The estimates' rotation
+// and direction errors are 0.1, 0.2 deg at frames 1, 2 and 0.3, 0.4 deg at frames 4, 5; the
+// references are not scored.
+TEST(PoseConfidence, RankCorrelationWithTheRotationAndDirectionErrors) {
+  const std::vector<Eigen::Isometry3d> gt = Forward(6, 2.0, 0.5);
+  GroundTruth truth = MakeTruth(gt, {});
+  truth.folds.reset();
+  Reconstruction rec;
+  rec.trajectory = Trajectory(gt, 1.0);
+  const std::vector<double> error_deg = {0, 0.1, 0.2, 0, 0.3, 0.4};
+  const auto records = [&](const std::vector<double>& confidence) {
+    std::vector<FrameRecord> out;
+    for (int i = 0; i < 6; ++i) {
+      const int ref = i < 3 ? 0 : 3;
+      // Rotated by the error about x, the translation turned by it about y (it lies in the
+      // x-z plane): both errors are error_deg[i].
+      const Eigen::Isometry3d ref_from_frame_gt = gt[ref].inverse() * gt[i];
+      Eigen::Isometry3d est = ref_from_frame_gt;
+      est.linear() = ref_from_frame_gt.linear() * Eigen::AngleAxisd(error_deg[i] * kDeg, Eigen::Vector3d::UnitX());
+      est.translation() = Eigen::AngleAxisd(error_deg[i] * kDeg, Eigen::Vector3d::UnitY()) * ref_from_frame_gt.translation();
+      out.push_back(PoseRecord(i, ref, est, confidence[i]));
+    }
+    return out;
+  };
+  rec.frames = records({1.0, 0.9, 0.8, 0.5, 0.7, 0.6});  // higher for the smaller errors
+  absl::StatusOr<EvalReport> report = Evaluate(truth, rec);
+  ASSERT_TRUE(report.ok()) << report.status();
+  const PoseConfidenceMetrics& pc = report->pose_confidence;
+  ASSERT_TRUE(pc.available);
+  EXPECT_EQ(pc.frames_scored, 4);  // frames 1, 2, 4, 5
+  EXPECT_NEAR(*pc.rho_rotation, -1.0, 1e-12);
+  EXPECT_EQ(pc.direction_scored, 4);  // each true translation is >= 2 mm
+  EXPECT_NEAR(*pc.rho_direction, -1.0, 1e-12);
+  EXPECT_NEAR(*pc.confidence_median, 0.75, 1e-12);
+  EXPECT_NEAR(*pc.rotation_error_median_confident_deg, 0.15, 1e-9);
+  EXPECT_NEAR(*pc.rotation_error_median_doubtful_deg, 0.35, 1e-9);
+  rec.frames = records({1.0, 0.1, 0.2, 1.0, 0.3, 0.4});  // higher for the larger errors
+  report = Evaluate(truth, rec);
+  ASSERT_TRUE(report.ok()) << report.status();
+  EXPECT_NEAR(*report->pose_confidence.rho_rotation, 1.0, 1e-12);
+  // A frame whose reference has no record is not scored.
+  rec.frames.erase(rec.frames.begin() + 3);
+  report = Evaluate(truth, rec);
+  ASSERT_TRUE(report.ok()) << report.status();
+  EXPECT_EQ(report->pose_confidence.frames_scored, 2);
+  EXPECT_FALSE(report->pose_confidence.rho_rotation.has_value());  // fewer than 3
+  // Without true poses there is nothing to score.
+  truth.world_from_cam.reset();
+  rec.trajectory.clear();
+  report = Evaluate(truth, rec);
+  ASSERT_TRUE(report.ok()) << report.status();
+  EXPECT_FALSE(report->pose_confidence.available);
+}
+
+// The same six frames, the translations of the first reference's frames estimated at half their
+// length and the second's at a quarter: segment scales 2 and 4, a drift of 100 % at the switch.
+TEST(ReferenceScale, LeastSquaresScalePerReferenceAndItsDrift) {
+  const std::vector<Eigen::Isometry3d> gt = Forward(6, 2.0, 0.5);
+  GroundTruth truth = MakeTruth(gt, {});
+  truth.folds.reset();
+  Reconstruction rec;
+  rec.trajectory = Trajectory(gt, 1.0);
+  for (int i = 0; i < 6; ++i) {
+    const int ref = i < 3 ? 0 : 3;
+    Eigen::Isometry3d est = gt[ref].inverse() * gt[i];
+    est.translation() *= ref == 0 ? 0.5 : 0.25;
+    rec.frames.push_back(PoseRecord(i, ref, est, 0.5));
+  }
+  absl::StatusOr<EvalReport> report = Evaluate(truth, rec);
+  ASSERT_TRUE(report.ok()) << report.status();
+  const ReferenceScaleMetrics& rs = report->reference_scale;
+  ASSERT_TRUE(rs.available);
+  ASSERT_EQ(rs.segments.size(), 2u);
+  EXPECT_EQ(rs.segments[0].reference_index, 0);
+  EXPECT_EQ(rs.segments[0].frames, 2);
+  EXPECT_NEAR(rs.segments[0].scale, 2.0, 1e-9);
+  EXPECT_EQ(rs.segments[1].reference_index, 3);
+  EXPECT_NEAR(rs.segments[1].scale, 4.0, 1e-9);
+  EXPECT_EQ(rs.switches_scored, 1);
+  EXPECT_NEAR(*rs.drift_median_pct, 100.0, 1e-6);
+  EXPECT_NEAR(*rs.drift_max_pct, 100.0, 1e-6);
+  EXPECT_NEAR(*rs.last_to_first_ratio, 2.0, 1e-9);
+  // A scale tied across the switch: no drift.
+  for (int i = 3; i < 6; ++i) {
+    rec.frames[i].ref_from_frame->translation() *= 2.0;
+  }
+  report = Evaluate(truth, rec);
+  ASSERT_TRUE(report.ok()) << report.status();
+  EXPECT_NEAR(*report->reference_scale.drift_max_pct, 0.0, 1e-6);
 }
 
 TEST(Options, ValidateRejectsImpossibleValues) {

@@ -179,12 +179,21 @@ class FastPhantomTest : public ::testing::Test {
 // becomes the reference (an earlier frame: reference_index goes back) and the frame is registered
 // against that one, so no frame falls back to the 3D-3D Omega once the epipolar motion has
 // worked, and the reference does change on this pass.
-TEST_F(FastPhantomTest, LostEpipolarMotionRetreatsToTheLastPosedFrame) {
+TEST_F(FastPhantomTest, LostEpipolarMotionRetreatsToTheLastPosedFrame) {  // and pose confidence
   bool tracked = false;
   int fallbacks = 0, switches = 0, retreats = 0;
   int64_t reference = 0;
   for (const FrameResult& r : Run()) {
     EXPECT_TRUE(r.has_pose) << "frame " << r.index << ": " << r.message;
+    // Each pose says how far it can be trusted: in [0, 1], 1 for the world frame, 0 for a pose
+    // taken over from the last posed frame, above 0 for an epipolar pose (its rays agree).
+    EXPECT_GE(r.pose_confidence, 0.0) << "frame " << r.index;
+    EXPECT_LE(r.pose_confidence, 1.0) << "frame " << r.index;
+    EXPECT_GE(r.pose_rotation_sigma_deg, 0.0);
+    EXPECT_GE(r.pose_direction_sigma_deg, 0.0);
+    if (r.index == 0) EXPECT_EQ(r.pose_confidence, 1.0);
+    if (r.reference_reason == ReferenceReason::kRelocalised) EXPECT_EQ(r.pose_confidence, 0.0);
+    if (r.motion_source == MotionSource::kEpipolar) EXPECT_GT(r.pose_confidence, 0.0) << "frame " << r.index;
     if (r.motion_source == MotionSource::kEpipolar) tracked = true;
     if (r.index > 0 && r.reference_reason != ReferenceReason::kNone) {
       ++switches;

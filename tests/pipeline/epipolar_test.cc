@@ -92,6 +92,59 @@ TEST(EpipolarMotionTest, EpipolarErrorIsZeroOnTheTruthAndTooLittleParallaxIsAnEr
   EXPECT_EQ(warm.status().code(), absl::StatusCode::kOutOfRange) << warm.status();
 }
 
+// The covariance of a pose: none without noise; it grows with the rays' noise and when the view
+// narrows (a far, narrow view cannot tell a rotation from a sideways translation); a pose away
+// from the rays' optimum keeps few inliers.
+TEST(EpipolarMotionTest, PoseUncertaintyGrowsWithNoiseAndANarrowView) {
+  const Eigen::Isometry3d truth =
+      MakeIsometry(Eigen::Vector3d(0.3, 0.5, 0.0) * kPi / 180.0, Eigen::Vector3d(0.2, 0.0, 2.0));
+  Eigen::Isometry3d unit = truth;
+  unit.translation().normalize();
+  const EpipolarOptions options;
+  // Tube-wall rays from z_min to 150 mm ahead, with angular noise (rad).
+  const auto rays = [&](double z_min_mm, double noise_rad, Points3d* a, Points3d* b) {
+    std::mt19937 rng(3);
+    std::uniform_real_distribution<double> z(z_min_mm, 150.0), az(0.0, 2 * kPi);
+    std::normal_distribution<double> noise(0.0, noise_rad);
+    for (int i = 0; i < 400; ++i) {
+      const double t = az(rng);
+      const Eigen::Vector3d x(15.0 * std::cos(t), 15.0 * std::sin(t), z(rng));
+      const Eigen::Vector3d n(noise(rng), noise(rng), noise(rng));
+      a->push_back(x.normalized());
+      b->push_back(((truth.inverse() * x).normalized() + n).normalized());
+    }
+  };
+  const auto sigma = [&](double z_min_mm, double noise_rad) {
+    Points3d a, b;
+    rays(z_min_mm, noise_rad, &a, &b);
+    return EpipolarPoseUncertainty(a, b, unit, options);
+  };
+  const auto clean = sigma(20.0, 0.0);
+  ASSERT_TRUE(clean.has_value());
+  EXPECT_EQ(clean->usable_rays, 400);
+  EXPECT_EQ(clean->inliers, 400);
+  EXPECT_LT(clean->rotation_sigma_rad, 1e-9);
+  EXPECT_LT(clean->direction_sigma_rad, 1e-9);
+  const auto wide = sigma(20.0, 0.0005), noisier = sigma(20.0, 0.002), narrow = sigma(80.0, 0.0005);
+  ASSERT_TRUE(wide && noisier && narrow);
+  EXPECT_GT(wide->rotation_sigma_rad, 0.0);
+  // sigma is linear in the noise: 4x the noise, 3-5x the sigma (the noise's samples differ).
+  EXPECT_GT(noisier->rotation_sigma_rad, 3.0 * wide->rotation_sigma_rad);
+  EXPECT_LT(noisier->rotation_sigma_rad, 5.0 * wide->rotation_sigma_rad);
+  EXPECT_GT(narrow->rotation_sigma_rad, 2.0 * wide->rotation_sigma_rad);
+  EXPECT_GT(narrow->direction_sigma_rad, wide->direction_sigma_rad);
+  // 2 degrees off the truth, few rays agree with the pose.
+  Points3d a, b;
+  rays(20.0, 0.0005, &a, &b);
+  const Eigen::Isometry3d off = unit * MakeIsometry(Eigen::Vector3d(0.0, 2.0, 0.0) * kPi / 180.0,
+                                                    Eigen::Vector3d::Zero());
+  const auto far = EpipolarPoseUncertainty(a, b, off, options);
+  EXPECT_TRUE(!far || far->inliers < wide->inliers / 2);
+  // No translation direction: no covariance of one.
+  Eigen::Isometry3d pure = unit;
+  pure.translation().setZero();
+  EXPECT_FALSE(EpipolarPoseUncertainty(a, b, pure, options).has_value());
+}
 
 // Pure-noise correspondences (each target ray unrelated to its reference ray): the RANSAC stops
 // at its iteration cap and says why there is no motion; no motion is made up.

@@ -65,6 +65,9 @@ class FakeReconstructor final : public Reconstructor {
     r.world_from_frame = world_from_frame_;
     r.omega_residual_mm = s / 100.0;
     r.omega_inliers = static_cast<int>(state_ % 50);
+    r.pose_confidence = s / 100.0;
+    r.pose_rotation_sigma_deg = s / 300.0;
+    r.pose_direction_sigma_deg = s / 30.0;
     r.best_omega_index = frames_ == 0 ? -1 : frame.index - 1;
     r.best_ref_from_frame = r.ref_from_frame;
     r.best_omega_residual_mm = s / 200.0;

@@ -35,7 +35,9 @@ def main():
             pose = ""
             if update.has_pose:
                 t = update.world_from_frame.m
-                pose = f" world t = ({t[3]:.2f}, {t[7]:.2f}, {t[11]:.2f})"
+                pose = (f" world t = ({t[3]:.2f}, {t[7]:.2f}, {t[11]:.2f})"
+                        f" confidence {update.pose_confidence:.2f}"
+                        f" (rotation +- {update.pose_rotation_sigma_deg:.2f} deg)")
             if update.motion_source != pb.MOTION_SOURCE_UNSPECIFIED:
                 pose += f" motion {pb.MotionSource.Name(update.motion_source)}"
             if update.epipolar_failure != pb.MOTION_FAILURE_UNSPECIFIED:
