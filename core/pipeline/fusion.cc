@@ -188,6 +188,7 @@ absl::Status FusionOptions::Validate() const {
     return absl::InvalidArgumentError("min_bin_observation_fraction must be in [0, 1]");
   if (smoothing_half_bins < 0) return absl::InvalidArgumentError("smoothing_half_bins must be >= 0");
   if (min_observations < 1) return absl::InvalidArgumentError("min_observations must be >= 1");
+  if (observation_window_frames < 1) return absl::InvalidArgumentError("observation_window_frames must be >= 1");
   if (!(min_coverage >= 0.0 && min_coverage <= 1.0)) return absl::InvalidArgumentError("min_coverage must be in [0, 1]");
   if (!(min_observation_fraction >= 0.0 && min_observation_fraction <= 1.0))
     return absl::InvalidArgumentError("min_observation_fraction must be in [0, 1]");
@@ -299,9 +300,12 @@ std::vector<RegisteredFold> DropDoubledRings(std::vector<RegisteredFold> folds,
   std::vector<size_t> order(folds.size());
   for (size_t i = 0; i < order.size(); ++i) order[i] = i;
   auto residual = [&](size_t i) { return i < residuals.size() ? residuals[i] : 0.0; };
-  // Strongest first: closed before open, then the observations that agree best.
+  // Strongest first: closed before open, then the most observations (a fold seen again under
+  // a new label keeps the ring fused from its longer view), then the observations that agree
+  // best.
   std::stable_sort(order.begin(), order.end(), [&](size_t a, size_t b) {
     if (folds[a].closed != folds[b].closed) return folds[a].closed;
+    if (folds[a].observations != folds[b].observations) return folds[a].observations > folds[b].observations;
     return residual(a) < residual(b);
   });
   std::vector<RegisteredFold> out;
@@ -324,7 +328,8 @@ std::vector<RegisteredFold> FuseModelRings(const std::map<int, std::vector<FoldO
                                            size_t registered_frames, const FusionOptions& options) {
   const size_t min_observations = std::max<size_t>(
       options.min_observations,
-      static_cast<size_t>(std::ceil(options.min_observation_fraction * registered_frames)));
+      static_cast<size_t>(std::ceil(options.min_observation_fraction *
+                                    std::min<size_t>(registered_frames, options.observation_window_frames))));
   std::vector<RegisteredFold> kept;
   std::vector<double> residuals;
   for (const auto& [label, fold_observations] : observations) {

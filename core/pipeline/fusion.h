@@ -45,10 +45,14 @@ struct FusionOptions {
   // keep where the ridge is seen; the plane takes the ring's median distance (the brightness
   // depth errs around a ring with the wall's slant and the light).
   bool planar_rings = true;
-  // The model keeps a fold seen in at least max(min_observations, min_observation_fraction x the
-  // session's registered frames) frames (>= 1; [0, 1]).
+  // The model keeps a fold seen in at least max(min_observations, min_observation_fraction x
+  // min(the session's registered frames, observation_window_frames)) frames (>= 1; [0, 1];
+  // frames, >= 1): a fold that flickers is dropped, and a fold passed long ago stays however
+  // long the session grows (a 2,000-frame session asked 400 observations of each fold without
+  // the window, and its model emptied). 50 frames: 10-25 s at 2-6 frames/s.
   int min_observations = 3;
   double min_observation_fraction = 0.2;
+  int observation_window_frames = 50;
   // The model keeps a ring that covers at least this fraction of the azimuth bins; [0, 1].
   double min_coverage = 0.5;
   // The model keeps a ring only when the median distance of its observations' points to the
@@ -97,7 +101,7 @@ std::vector<RegisteredFold> DropDoubledRings(std::vector<RegisteredFold> folds,
                                              double max_distance_fraction);
 
 // The session's model rings: each label's observations fused (FuseFold), kept when seen often
-// enough (of registered_frames registered frames) and when its shape passes the residual and
+// enough (FusionOptions::min_observations; of registered_frames registered frames) and when its shape passes the residual and
 // spread tests, then one ring per fold (DropDoubledRings).
 std::vector<RegisteredFold> FuseModelRings(const std::map<int, std::vector<FoldObservation>>& observations,
                                            size_t registered_frames, const FusionOptions& options);

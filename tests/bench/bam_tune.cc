@@ -3,7 +3,7 @@
 // (../shared/docs/evaluation.md): visible GT folds, those matched, frames with a pose, fold
 // depth and circumference error (%, after the 0# scale), ref_from_last translation and
 // rotation error (%; n/a below evaluation.md's thresholds).
-//   bam_tune CACHE_DIR [motions=1234] [sizes=320,960] [pipelines=bam,single-frame]
+//   bam_tune CACHE_DIR [motions=1234] [sizes=320,960] [sequences=DIR,DIR...] [pipelines=bam,single-frame]
 //            [depth=near_light,paper] [frames=0] [verbose=0] [seed=1]
 //            [flow_side=PX] [refine_side=PX] [fixed_point=N] [sor=N] [dis_iterations=N]
 //            [dis_stride=PX] [finest=N] [alpha=F]  (FlowOptions)
@@ -97,11 +97,20 @@ int main(int argc, char** argv) {
   const uint64_t seed = std::stoull(Arg(argc, argv, "seed", "1"));
   std::printf("%-14s %-12s %-10s %5s %5s %5s %8s %8s %8s %8s %6s\n", "sequence", "pipeline", "depth", "vis",
               "match", "poses", "depth%", "circ%", "trans%", "rot%", "ms/f");
-  for (const std::string& size : sizes) {
+  // The sequences to score: the listed folders (any sequence with gt/, e.g. ../shared/data's),
+  // or the phantom's motions, rendered into the cache when missing.
+  std::vector<std::pair<std::string, std::string>> named_dirs;  // (name, folder)
+  const std::string listed = Arg(argc, argv, "sequences", "");
+  for (const std::string& dir : std::vector<std::string>(absl::StrSplit(listed, ',', absl::SkipEmpty()))) {
+    const std::filesystem::path path = std::filesystem::path(dir).lexically_normal();
+    named_dirs.emplace_back((path.has_filename() ? path : path.parent_path()).filename().string(), dir);
+  }
+  for (const std::string& size : listed.empty() ? sizes : std::vector<std::string>{}) {
     const int w = size == "960" ? 960 : 320, h = size == "960" ? 720 : 320;
     for (char m : motions) {
       const std::string name = absl::StrCat("m", std::string(1, m), "_", w, "x", h, seed == 1 ? "" : absl::StrCat("_s", seed));
       const std::string dir = cache + "/" + name;
+      named_dirs.emplace_back(name, dir);
       if (!std::filesystem::exists(dir + "/sequence.yaml")) {
         synth::SynthOptions so;
         so.trajectory.motion = std::string(1, m);
@@ -118,7 +127,11 @@ int main(int argc, char** argv) {
         if (!sum.ok()) { std::fprintf(stderr, "%s: %s\n", name.c_str(), std::string(sum.status().message()).c_str()); return 1; }
         std::fprintf(stderr, "rendered %s: %d frames, %.0f ms/frame\n", name.c_str(), sum->frames, sum->render_ms_per_frame);
       }
-      if (pipelines.size() == 1 && pipelines[0] == "none") continue;  // render only
+    }
+  }
+  if (pipelines.size() == 1 && pipelines[0] == "none") return 0;  // render only
+  {
+    for (const auto& [name, dir] : named_dirs) {
       auto seq = io::ReadSequence(dir);
       if (!seq.ok()) { std::fprintf(stderr, "%s\n", std::string(seq.status().message()).c_str()); return 1; }
       std::vector<Eigen::Isometry3d> gt;

@@ -61,12 +61,13 @@ TEST_F(PhantomSessionTest, FrameWithoutLumenIsPosedFromTheFlow) {
   for (size_t i = 0; i < frames_->size(); ++i) {
     cv::Mat image = (*frames_)[i];
     if (i == kHidden) {
-      cv::Mat lifted;
+      cv::Mat lifted, hidden;  // a new image: the suite's frames are shared by its tests
       image.convertTo(lifted, CV_32F);
       cv::Mat dark = lifted < 110.0f;
       cv::Mat raised = 110.0f + 0.2f * (lifted - 110.0f);
       raised.copyTo(lifted, dark);
-      lifted.convertTo(image, CV_8U);
+      lifted.convertTo(hidden, CV_8U);
+      image = hidden;
     }
     auto r = rec->ProcessFrame({image, static_cast<int64_t>(i), seq_->frames[i].timestamp_s});
     ASSERT_TRUE(r.ok()) << r.status();

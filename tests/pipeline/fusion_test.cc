@@ -150,6 +150,29 @@ TEST(FuseModelRingsTest, KeepsAgreeingRingsSeenOftenEnough) {
   EXPECT_EQ(FuseModelRings(observations, 10, lenient).size(), 2u);
 }
 
+// The model accumulates: a ring seen in 10 frames of a 2,000-frame session stays in it (10 of
+// the 50-frame window: FusionOptions::observation_window_frames), a ring seen in 2 frames is
+// dropped.
+TEST(FuseModelRingsTest, AFoldPassedLongAgoStaysInTheModel) {
+  std::map<int, std::vector<FoldObservation>> observations;
+  const auto ring = [](int64_t frame, double z_mm) {
+    FoldObservation o;
+    o.frame_index = frame;
+    o.closed = true;
+    for (int i = 0; i < 180; ++i) {
+      const double az = 2 * kPi * i / 180;
+      o.points_world_mm.push_back(Eigen::Vector3d(20.0 * std::cos(az), 20.0 * std::sin(az), z_mm));
+    }
+    return o;
+  };
+  for (int k = 0; k < 10; ++k) observations[0].push_back(ring(k, 80.0));
+  observations[1] = {ring(3, 160.0), ring(6, 160.0)};
+  const std::vector<RegisteredFold> rings = FuseModelRings(observations, 2000, FusionOptions{});
+  ASSERT_EQ(rings.size(), 1u);
+  EXPECT_EQ(rings[0].label, 0);
+  EXPECT_EQ(rings[0].observations, 10);
+}
+
 // A far fold whose brightness depth errs by up to 30 % from frame to frame, each point on its
 // ray from the camera: the observations disagree along the rays (as much as 0.4 of the ring's
 // radius in 3D) but not across them, so the ring stays; an edge that moves across the rays as
