@@ -2,6 +2,7 @@ add_library(haustra_common
   camera.cc
   geometry.cc
   statistics.cc
+  travel.cc
 )
 add_library(haustra::common ALIAS haustra_common)
 haustra_target_defaults(haustra_common)

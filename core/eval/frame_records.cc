@@ -29,6 +29,8 @@ FrameRecord RecordOf(const nlohmann::json& j) {
   if (j.contains("index")) r.index = JsonInt64(j.at("index"));
   if (j.contains("reference_index")) r.reference_index = JsonInt64(j.at("reference_index"));
   if (j.contains("pose_confidence")) r.pose_confidence = JsonDouble(j.at("pose_confidence"));
+  if (j.contains("travel_distance_mm")) r.travel_distance_mm = JsonDouble(j.at("travel_distance_mm"));
+  if (j.contains("distance_from_start_mm")) r.distance_from_start_mm = JsonDouble(j.at("distance_from_start_mm"));
   if (j.contains("ref_from_frame") && j.at("ref_from_frame").contains("m")) {
     const nlohmann::json& m = j.at("ref_from_frame").at("m");
     if (m.is_array() && m.size() == 16) {

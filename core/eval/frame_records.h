@@ -31,6 +31,8 @@ struct FrameRecord {
   // "ref_from_frame": {"m": 16 values, row-major}, when present with 16 values.
   std::optional<Eigen::Isometry3d> ref_from_frame;
   double pose_confidence = 0.0;  // "pose_confidence"
+  double travel_distance_mm = 0.0;      // "travel_distance_mm"
+  double distance_from_start_mm = 0.0;  // "distance_from_start_mm"
   std::optional<double> total_ms;  // "timings": [{"stage": "total", "ms"}], when present
 };
 

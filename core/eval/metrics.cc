@@ -11,6 +11,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "core/common/statistics.h"
+#include "core/common/travel.h"
 #include "core/io/folds_json.h"
 #include "core/io/sequence_reader.h"
 #include "core/io/tum.h"
@@ -161,6 +162,8 @@ absl::Status EvalOptions::Validate() const {
     return absl::InvalidArgumentError("EvalOptions.lumen_right_fraction must be in (0, 1]");
   if (!(recall_max_depth_mm > 0.0))
     return absl::InvalidArgumentError("EvalOptions.recall_max_depth_mm must be > 0");
+  if (!(travel_truth_step_mm > 0.0))
+    return absl::InvalidArgumentError("EvalOptions.travel_truth_step_mm must be > 0");
   return absl::OkStatus();
 }
 
@@ -698,7 +701,34 @@ void ScoreRpe(const AlignedFrames& frames, const MotionScale& scale, const EvalO
 
 // Travel distance: the true path over every frame from the reference to the last, the
 // estimated (scaled) path over the lined frames.
-void ScoreTravel(const AlignedFrames& frames, const MotionScale& scale, TrajectoryMetrics* tm) {
+// The last lined frame's record (frames.jsonl): its reported travel and distance from the
+// start, scaled as the trajectory, against the truth's path and the truth's distance from the
+// start (TravelMeter over the true positions, step options.travel_truth_step_mm).
+void ScoreReportedTravel(const AlignedFrames& frames, const MotionScale& scale,
+                         const EvalOptions& options, TrajectoryMetrics* tm) {
+  const double t_last = frames.truth->frame_timestamps_s[frames.last];
+  const FrameRecord* last = nullptr;
+  for (const FrameRecord& r : frames.rec->frames) {
+    if (std::abs(r.timestamp_s - t_last) <= options.timestamp_tolerance_s) last = &r;
+  }
+  if (last == nullptr) return;
+  TravelMeter truth(options.travel_truth_step_mm);
+  for (int i = frames.ref; i <= frames.last; ++i) {
+    const Eigen::Isometry3d gt = frames.GtRefFrom(i);
+    truth.Add(gt.translation(), gt.linear().col(2));
+  }
+  tm->reported_travel_mm = scale.scale * last->travel_distance_mm;
+  tm->reported_from_start_mm = scale.scale * last->distance_from_start_mm;
+  tm->from_start_gt_mm = truth.distance_from_start();
+  if (tm->travel_gt_mm > 0) {
+    tm->reported_travel_error_pct = 100.0 * std::abs(*tm->reported_travel_mm - tm->travel_gt_mm) / tm->travel_gt_mm;
+    tm->reported_from_start_error_pct =
+        100.0 * std::abs(*tm->reported_from_start_mm - *tm->from_start_gt_mm) / tm->travel_gt_mm;
+  }
+}
+
+void ScoreTravel(const AlignedFrames& frames, const MotionScale& scale, const EvalOptions& options,
+                 TrajectoryMetrics* tm) {
   tm->travel_scale = scale.scale;
   tm->travel_scale_source = scale.source;
   if (!frames.has_gt() || frames.last <= frames.ref) return;
@@ -716,6 +746,7 @@ void ScoreTravel(const AlignedFrames& frames, const MotionScale& scale, Trajecto
   if (tm->travel_gt_mm > 0) {
     tm->end_point_error_pct = 100.0 * *tm->end_point_error_mm / tm->travel_gt_mm;
   }
+  ScoreReportedTravel(frames, scale, options, tm);
 }
 
 // ---- dense depth ----
@@ -982,7 +1013,7 @@ absl::StatusOr<EvalReport> Evaluate(const GroundTruth& truth, const Reconstructi
   const MotionScale scale = ChooseMotionScale(rec.metric_scale, report.folds, report.trajectory);
   report.motion = ScoreMotion(*frames, scale, options);
   ScoreRpe(*frames, scale, options, &report.trajectory);
-  ScoreTravel(*frames, scale, &report.trajectory);
+  ScoreTravel(*frames, scale, options, &report.trajectory);
   absl::StatusOr<DepthMetrics> depth = ScoreDenseDepth(truth, rec, options);
   if (!depth.ok()) return depth.status();
   report.depth = *depth;

@@ -130,6 +130,9 @@ struct EvalOptions {
   // Fold recall counts the visible GT folds whose depth (ring centroid z in the reference
   // camera) is at most this (mm).
   double recall_max_depth_mm = 150.0;
+  // The truth's distance from the start along the way in: TravelMeter over the true positions
+  // with this step (mm, > 0).
+  double travel_truth_step_mm = 0.5;
 
   absl::Status Validate() const;
 };
@@ -293,6 +296,16 @@ struct TrajectoryMetrics {
   // needs travel_gt_mm > 0).
   std::optional<double> end_point_error_mm;
   std::optional<double> end_point_error_pct;
+  // What the session reported at the last lined frame (frames.jsonl travel_distance_mm and
+  // distance_from_start_mm, times the travel scale s), with the travel distance: the reported
+  // travel against travel_gt_mm, and the reported distance from the start against the truth's
+  // (TravelMeter, core/common/travel.h, over the true positions with a step of
+  // travel_truth_step_mm); both errors in % of travel_gt_mm. Unset without a record there.
+  std::optional<double> reported_travel_mm;
+  std::optional<double> reported_travel_error_pct;
+  std::optional<double> reported_from_start_mm;
+  std::optional<double> from_start_gt_mm;
+  std::optional<double> reported_from_start_error_pct;
 };
 
 struct DepthMetrics {

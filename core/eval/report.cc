@@ -189,6 +189,13 @@ std::string TrajectorySection(const EvalReport& r) {
                                             t.last_index, *t.end_point_error_mm,
                                             Pct(t.end_point_error_pct)));
     }
+    if (t.reported_travel_mm) {
+      absl::StrAppend(&out, absl::StrFormat("  Reported at frame %d (scale %g): travel %.2f mm (%s off the true path), "
+                                            "from the start %.2f mm (true %.2f mm; %s of the path off)\n",
+                                            t.last_index, t.travel_scale, *t.reported_travel_mm,
+                                            Pct(t.reported_travel_error_pct), *t.reported_from_start_mm,
+                                            *t.from_start_gt_mm, Pct(t.reported_from_start_error_pct)));
+    }
     absl::StrAppend(&out, "\n");
   }
 
@@ -327,7 +334,8 @@ nlohmann::json OptionsJson(const EvalOptions& o) {
           {"rpe_gap_frames", o.rpe_gap_frames},
           {"depth_cap_mm", o.depth_cap_mm},
           {"lumen_right_fraction", o.lumen_right_fraction},
-          {"recall_max_depth_mm", o.recall_max_depth_mm}};
+          {"recall_max_depth_mm", o.recall_max_depth_mm},
+          {"travel_truth_step_mm", o.travel_truth_step_mm}};
 }
 
 nlohmann::json TrajectoryJson(const TrajectoryMetrics& t) {
@@ -354,7 +362,12 @@ nlohmann::json TrajectoryJson(const TrajectoryMetrics& t) {
           {"travel_error_mm", t.travel_error_mm},
           {"travel_error_pct", t.travel_error_pct},
           {"end_point_error_mm", OptJson(t.end_point_error_mm)},
-          {"end_point_error_pct", OptJson(t.end_point_error_pct)}};
+          {"end_point_error_pct", OptJson(t.end_point_error_pct)},
+          {"reported_travel_mm", OptJson(t.reported_travel_mm)},
+          {"reported_travel_error_pct", OptJson(t.reported_travel_error_pct)},
+          {"reported_from_start_mm", OptJson(t.reported_from_start_mm)},
+          {"from_start_gt_mm", OptJson(t.from_start_gt_mm)},
+          {"reported_from_start_error_pct", OptJson(t.reported_from_start_error_pct)}};
 }
 
 nlohmann::json FoldsJson(const FoldMetrics& f) {

@@ -11,6 +11,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "core/common/statistics.h"
+#include "core/common/travel.h"
 #include "core/pipeline/pose_smoother.h"
 #include "core/pipeline/stage_timer.h"
 
@@ -36,6 +37,8 @@ absl::Status BamOptions::Validate() const {
   if (correspondence_stride < 1) return absl::InvalidArgumentError("correspondence_stride must be >= 1");
   if (!(min_common_label_fraction >= 0.0 && min_common_label_fraction <= 1.0))
     return absl::InvalidArgumentError("min_common_label_fraction must be in [0, 1]");
+  if (!(travel_step_fraction > 0.0 && travel_step_fraction <= 1.0))
+    return absl::InvalidArgumentError("travel_step_fraction must be in (0, 1]");
   if (pose_smoothing_frames < 1) return absl::InvalidArgumentError("pose_smoothing_frames must be >= 1");
   if (!(pose_confidence_sigma_deg > 0.0 && std::isfinite(pose_confidence_sigma_deg)))
     return absl::InvalidArgumentError("pose_confidence_sigma_deg must be > 0");
@@ -164,6 +167,8 @@ class BamReconstructor : public Reconstructor {
   void SwitchReferenceIfNeeded(const FrameFolds& folds, const FoldMatches& matches, const FrameMotion& motion,
                                const cv::Mat& flow, FrameResult* result);
   void MakeReference(const FrameFolds& folds, FrameResult* result);
+  // The travel meter, its step from the first reference's contours (BamOptions::travel_step_fraction).
+  void StartTravel(const std::vector<FoldContour>& contours);
 
   void Record(const FrameResult& result, const Eigen::Vector3d& lumen_ray);
 
@@ -213,6 +218,8 @@ class BamReconstructor : public Reconstructor {
   // The model: every observation per label, and the trajectory.
   std::map<int, std::vector<FoldObservation>> observations_;
   std::vector<TrajectoryPoint> trajectory_;
+  // From the session's first reference on (its fold distances set the step).
+  std::optional<TravelMeter> travel_;
 };
 
 absl::StatusOr<FrameResult> BamReconstructor::ProcessFrame(const FrameInput& frame) {
@@ -231,6 +238,11 @@ absl::StatusOr<FrameResult> BamReconstructor::ProcessFrame(const FrameInput& fra
     r.best_omega_index = best_.frame_index;
     r.best_ref_from_frame = best_.ref_from_target;
     r.best_omega_residual_mm = best_.rms_residual;
+    if (r.has_pose && travel_) travel_->Add(r.world_from_frame.translation(), r.world_from_frame.linear().col(2));
+    if (travel_) {
+      r.travel_distance_mm = travel_->travel();
+      r.distance_from_start_mm = travel_->distance_from_start();
+    }
     r.timings.push_back({"total", total.ms()});
     return r;
   };
@@ -263,6 +275,7 @@ absl::StatusOr<FrameResult> BamReconstructor::ProcessFrame(const FrameInput& fra
     r.world_from_frame = Eigen::Isometry3d::Identity();
     r.pose_confidence = 1.0;  // the world frame
     MakeReference(*folds, &r);
+    StartTravel(r.contours);
     r.reference_reason = ReferenceReason::kFirst;
     for (auto& c : r.contours) c.points_world_mm = c.points_cam_mm;
     Record(r, folds->lumen_ray);
@@ -636,6 +649,14 @@ void BamReconstructor::MakeReference(const FrameFolds& folds, FrameResult* r) {
   for (auto& c : r->contours) c.points_ref_mm = c.points_cam_mm;
 }
 
+void BamReconstructor::StartTravel(const std::vector<FoldContour>& contours) {
+  std::vector<double> distances;
+  for (const auto& c : contours)
+    for (const auto& p : c.points_cam_mm) distances.push_back(p.norm());
+  const double median = distances.empty() ? 1.0 : Median(std::move(distances));
+  travel_.emplace(options_.travel_step_fraction * (median > 0.0 ? median : 1.0));
+}
+
 void BamReconstructor::Record(const FrameResult& r, const Eigen::Vector3d& lumen_ray) {
   trajectory_.push_back({r.index, r.timestamp_s, r.world_from_frame});
   for (const auto& c : r.contours) {
@@ -653,6 +674,10 @@ ReconstructionModel BamReconstructor::Model() const {
   ReconstructionModel m;
   m.metric_scale = light_.known;
   m.trajectory = trajectory_;
+  if (travel_) {
+    m.travel_distance_mm = travel_->travel();
+    m.distance_from_start_mm = travel_->distance_from_start();
+  }
   m.folds = FuseModelRings(observations_, trajectory_.size(), options_.fusion);
   return m;
 }

@@ -92,6 +92,10 @@ struct BamOptions {
   // squared marginal sigmas of its rotation and translation direction (deg^2,
   // EpipolarPoseUncertainty), deg, > 0: the sigma at which the second factor is one half.
   double pose_confidence_sigma_deg = 0.5;
+  // The travel distance's step (TravelMeter::min_step, tremor below it adds nothing): this
+  // fraction of the median distance of the first reference's fold points, (0, 1] (0.02: ~1 mm in
+  // a colon whose folds are seen ~50 mm away).
+  double travel_step_fraction = 0.02;
   // The pose prior's window (PoseSmoother), frames, >= 1 (1 = each frame's own Omega); it
   // restarts at each new reference.
   int pose_smoothing_frames = 12;

@@ -121,6 +121,12 @@ struct FrameResult {
   double pose_confidence = 0.0;
   double pose_rotation_sigma_deg = 0.0;
   double pose_direction_sigma_deg = 0.0;
+  // Where the capsule is along its way (TravelMeter over the posed frames' positions, this
+  // frame's included when it has a pose; carried over when it has none), in the session's unit
+  // (mm with light calibration): the path length travelled since the session's first frame, and
+  // the distance from the start along the way in (a return leg brings it back down).
+  double travel_distance_mm = 0.0;
+  double distance_from_start_mm = 0.0;
 
   // Why the frame got the motion it got: its source, why the epipolar motion was not used
   // (kNone when it was, or was not tried), why the 3D-3D registration gave none (kNone unless
@@ -153,6 +159,9 @@ struct TrajectoryPoint {
 // The session's accumulated model.
 struct ReconstructionModel {
   bool metric_scale = false;
+  // As FrameResult's, at the last frame the model reflects.
+  double travel_distance_mm = 0.0;
+  double distance_from_start_mm = 0.0;
   std::vector<RegisteredFold> folds;
   std::vector<TrajectoryPoint> trajectory;  // frames that have a pose, in order
 };

@@ -289,6 +289,8 @@ v1::FrameUpdate ToProto(const FrameResult& r) {
   out.set_pose_confidence(r.pose_confidence);
   out.set_pose_rotation_sigma_deg(r.pose_rotation_sigma_deg);
   out.set_pose_direction_sigma_deg(r.pose_direction_sigma_deg);
+  out.set_travel_distance_mm(r.travel_distance_mm);
+  out.set_distance_from_start_mm(r.distance_from_start_mm);
   out.set_best_omega_index(r.best_omega_index);
   *out.mutable_best_ref_from_frame() = ToProto(r.best_ref_from_frame);
   out.set_best_omega_residual_mm(r.best_omega_residual_mm);
@@ -374,6 +376,8 @@ absl::StatusOr<FrameResult> FromProto(const v1::FrameUpdate& u) {
   r.pose_confidence = u.pose_confidence();
   r.pose_rotation_sigma_deg = u.pose_rotation_sigma_deg();
   r.pose_direction_sigma_deg = u.pose_direction_sigma_deg();
+  r.travel_distance_mm = u.travel_distance_mm();
+  r.distance_from_start_mm = u.distance_from_start_mm();
   r.motion_source = MotionSourceFromProto(u.motion_source());
   r.epipolar_failure = MotionFailureFromProto(u.epipolar_failure());
   r.registration_failure = MotionFailureFromProto(u.registration_failure());
@@ -439,6 +443,8 @@ std::vector<v1::ModelChunk> ToChunks(const ReconstructionModel& model,
   header->set_fold_count(static_cast<int64_t>(model.folds.size()));
   header->set_trajectory_count(static_cast<int64_t>(model.trajectory.size()));
   header->set_next_frame_index(next_frame_index);
+  header->set_travel_distance_mm(model.travel_distance_mm);
+  header->set_distance_from_start_mm(model.distance_from_start_mm);
   int64_t bytes = static_cast<int64_t>(chunks[0].ByteSizeLong());
   bool chunk_has_item = false;
   auto make_room = [&](int64_t item_bytes) {
@@ -471,6 +477,8 @@ absl::StatusOr<ReconstructionModel> FromChunks(const std::vector<v1::ModelChunk>
   const v1::ModelHeader& header = chunks[0].header();
   ReconstructionModel model;
   model.metric_scale = header.scale() == v1::SCALE_METRIC;
+  model.travel_distance_mm = header.travel_distance_mm();
+  model.distance_from_start_mm = header.distance_from_start_mm();
   for (const v1::ModelChunk& chunk : chunks) {
     for (const v1::RegisteredFold& pf : chunk.folds()) {
       RegisteredFold f;

@@ -102,6 +102,11 @@ def case_sdk(args, tmp):
         for u in updates:  # a pose says how far it can be trusted, in [0, 1]; no pose, 0
             if not 0.0 <= u.pose_confidence <= 1.0 or (not u.has_pose and u.pose_confidence != 0.0):
                 fail(f"frame {u.index}: pose confidence {u.pose_confidence} (has_pose {u.has_pose})")
+        travel = [u.travel_distance_mm for u in updates]  # the path so far: never shrinks
+        if travel[0] != 0.0 or any(b < a for a, b in zip(travel, travel[1:])):
+            fail(f"travel_distance_mm {travel} must start at 0 and never decrease")
+        if any(abs(u.distance_from_start_mm) > u.travel_distance_mm + 1e-9 for u in updates):
+            fail("distance_from_start_mm must lie within the travel so far")
         if updates[0].pose_confidence != 1.0:
             fail(f"frame 0 (the world frame): pose confidence {updates[0].pose_confidence}, expected 1")
         registered = [u for u in updates if u.status == pb.FRAME_STATUS_OK]
@@ -115,6 +120,8 @@ def case_sdk(args, tmp):
         header, folds, trajectory = client.model(sid)
         if header is None or header.next_frame_index != 6:
             fail("model header missing or wrong")
+        if header.travel_distance_mm != updates[-1].travel_distance_mm:
+            fail(f"model travel {header.travel_distance_mm} != the last update's {updates[-1].travel_distance_mm}")
         client.close_session(sid)
         try:
             client.get_session(sid)

@@ -1150,6 +1150,36 @@ TEST(ReferenceScale, LeastSquaresScalePerReferenceAndItsDrift) {
   EXPECT_NEAR(*report->reference_scale.drift_max_pct, 0.0, 1e-6);
 }
 
+// The travel and the distance from the start that the session reported at its last frame,
+// against the truth's: 10 mm forward in 2 mm steps; the session says 11 and 9 mm.
+TEST(ReportedTravel, LastRecordAgainstTheTruth) {
+  const std::vector<Eigen::Isometry3d> gt = Forward(6, 2.0);
+  GroundTruth truth = MakeTruth(gt, {});
+  truth.folds.reset();
+  Reconstruction rec;
+  rec.trajectory = Trajectory(gt, 1.0);
+  rec.metric_scale = true;
+  for (int i = 0; i < 6; ++i) {
+    FrameRecord r = PoseRecord(i, 0, gt[i], 1.0);
+    r.travel_distance_mm = i == 5 ? 11.0 : 2.0 * i;
+    r.distance_from_start_mm = i == 5 ? 9.0 : 2.0 * i;
+    rec.frames.push_back(r);
+  }
+  absl::StatusOr<EvalReport> report = Evaluate(truth, rec);
+  ASSERT_TRUE(report.ok()) << report.status();
+  const TrajectoryMetrics& t = report->trajectory;
+  EXPECT_NEAR(t.travel_gt_mm, 10.0, 1e-9);
+  EXPECT_NEAR(*t.reported_travel_mm, 11.0, 1e-9);
+  EXPECT_NEAR(*t.reported_travel_error_pct, 10.0, 1e-6);
+  EXPECT_NEAR(*t.from_start_gt_mm, 10.0, 1e-9);
+  EXPECT_NEAR(*t.reported_from_start_mm, 9.0, 1e-9);
+  EXPECT_NEAR(*t.reported_from_start_error_pct, 10.0, 1e-6);
+  rec.frames.pop_back();  // no record at the last frame: nothing reported
+  report = Evaluate(truth, rec);
+  ASSERT_TRUE(report.ok()) << report.status();
+  EXPECT_FALSE(report->trajectory.reported_travel_mm.has_value());
+}
+
 TEST(Options, ValidateRejectsImpossibleValues) {
   EXPECT_TRUE(EvalOptions().Validate().ok());
   EvalOptions o;

@@ -68,6 +68,8 @@ class FakeReconstructor final : public Reconstructor {
     r.pose_confidence = s / 100.0;
     r.pose_rotation_sigma_deg = s / 300.0;
     r.pose_direction_sigma_deg = s / 30.0;
+    r.travel_distance_mm = 2.0 * frames_ + s / 100.0;
+    r.distance_from_start_mm = 1.0 * frames_ + s / 100.0;
     r.best_omega_index = frames_ == 0 ? -1 : frame.index - 1;
     r.best_ref_from_frame = r.ref_from_frame;
     r.best_omega_residual_mm = s / 200.0;
@@ -86,6 +88,8 @@ class FakeReconstructor final : public Reconstructor {
     model_.folds.push_back(std::move(fold));
     model_.trajectory.push_back({frame.index, frame.timestamp_s, world_from_frame_});
     model_.metric_scale = metric_;
+    model_.travel_distance_mm = r.travel_distance_mm;
+    model_.distance_from_start_mm = r.distance_from_start_mm;
     return r;
   }
 

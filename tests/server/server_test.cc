@@ -423,6 +423,9 @@ TEST_P(ServerTest, ModelComesInChunksAndEqualsThePipelineModel) {
         expected.trajectory[i].world_from_frame, 0.0));
   }
   EXPECT_EQ(chunks[0].header().next_frame_index(), 10);
+  EXPECT_GT(model->travel_distance_mm, 0.0);
+  EXPECT_EQ(model->travel_distance_mm, expected.travel_distance_mm);
+  EXPECT_EQ(model->distance_from_start_mm, expected.distance_from_start_mm);
 }
 
 TEST_P(ServerTest, HealthReportsServing) {

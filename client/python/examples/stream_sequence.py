@@ -37,7 +37,8 @@ def main():
                 t = update.world_from_frame.m
                 pose = (f" world t = ({t[3]:.2f}, {t[7]:.2f}, {t[11]:.2f})"
                         f" confidence {update.pose_confidence:.2f}"
-                        f" (rotation +- {update.pose_rotation_sigma_deg:.2f} deg)")
+                        f" (rotation +- {update.pose_rotation_sigma_deg:.2f} deg)"
+                        f" travelled {update.travel_distance_mm:.1f}, in {update.distance_from_start_mm:.1f}")
             if update.motion_source != pb.MOTION_SOURCE_UNSPECIFIED:
                 pose += f" motion {pb.MotionSource.Name(update.motion_source)}"
             if update.epipolar_failure != pb.MOTION_FAILURE_UNSPECIFIED:
@@ -50,7 +51,8 @@ def main():
         session_id = client.last_session_id
         header, folds, trajectory = client.model(session_id)
         print(f"session {session_id}: {count} updates, {len(folds)} folds, "
-              f"{len(trajectory)} poses")
+              f"{len(trajectory)} poses, travelled {header.travel_distance_mm:.1f}, "
+              f"{header.distance_from_start_mm:.1f} from the start")
         client.close_session(session_id)
     return 0 if count == len(seq.entries) else 1
 
