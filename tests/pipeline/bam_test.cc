@@ -241,6 +241,32 @@ TEST_F(FastPhantomTest, PosesChainAcrossReferenceSwitches) {
             0.7);  // reaches 0.60
 }
 
+// The travel distance along the 24 mm pass (a slow yaw, across reference switches): every
+// update carries it, it never shrinks, it is the trajectory's path within the tremor it leaves
+// out, and on a pass forward the distance from the start keeps up with it; the model carries
+// the last update's.
+TEST_F(FastPhantomTest, TravelDistanceFollowsThePass) {
+  std::unique_ptr<Reconstructor> rec;
+  const std::vector<FrameResult> results = Run(&rec);
+  ASSERT_EQ(results.size(), phantom_->frames.size());
+  EXPECT_EQ(results.front().travel_distance_mm, 0.0);
+  for (size_t i = 1; i < results.size(); ++i) {
+    EXPECT_GE(results[i].travel_distance_mm, results[i - 1].travel_distance_mm) << "frame " << i;
+  }
+  const ReconstructionModel model = rec->Model();
+  Points3d path;
+  for (const TrajectoryPoint& p : model.trajectory) path.push_back(p.world_from_frame.translation());
+  const double path_length = eval::PathLength(path);
+  const FrameResult& last = results.back();
+  std::printf("fast phantom: travel %.3f, from the start %.3f, trajectory path %.3f (session units)\n",
+              last.travel_distance_mm, last.distance_from_start_mm, path_length);
+  EXPECT_GT(last.travel_distance_mm, 0.9 * path_length);
+  EXPECT_LE(last.travel_distance_mm, path_length + 1e-9);  // counted steps are a subset of the path
+  EXPECT_GT(last.distance_from_start_mm, 0.95 * last.travel_distance_mm);
+  EXPECT_EQ(model.travel_distance_mm, last.travel_distance_mm);
+  EXPECT_EQ(model.distance_from_start_mm, last.distance_from_start_mm);
+}
+
 // SimCol3D (another renderer, a pinhole camera; ../shared/data/real/simcol3d-10, with true
 // poses): the first target's start towards the lumen keeps the motion out of the
 // rotation-for-translation valley that the 3D-3D start alone led into (2.28 deg, 12.9 %).
