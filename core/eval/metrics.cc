@@ -118,6 +118,13 @@ FrameMatch MatchTimestamps(const std::vector<double>& frames_s, const std::vecto
   return fm;
 }
 
+// The per-frame records (frames.jsonl) matched to the sequence's frames by timestamp.
+FrameMatch MatchRecords(const GroundTruth& truth, const Reconstruction& rec, const EvalOptions& options) {
+  std::vector<double> stamps;
+  for (const FrameRecord& r : rec.frames) stamps.push_back(r.timestamp_s);
+  return MatchTimestamps(truth.frame_timestamps_s, stamps, options.timestamp_tolerance_s);
+}
+
 double ScaleRmse(const std::vector<double>& sq) {
   if (sq.empty()) return 0.0;
   double s = 0.0;
@@ -706,12 +713,9 @@ void ScoreRpe(const AlignedFrames& frames, const MotionScale& scale, const EvalO
 // start (TravelMeter over the true positions, step options.travel_truth_step_mm).
 void ScoreReportedTravel(const AlignedFrames& frames, const MotionScale& scale,
                          const EvalOptions& options, TrajectoryMetrics* tm) {
-  const double t_last = frames.truth->frame_timestamps_s[frames.last];
-  const FrameRecord* last = nullptr;
-  for (const FrameRecord& r : frames.rec->frames) {
-    if (std::abs(r.timestamp_s - t_last) <= options.timestamp_tolerance_s) last = &r;
-  }
-  if (last == nullptr) return;
+  const int line = MatchRecords(*frames.truth, *frames.rec, options).line_of_frame[frames.last];
+  if (line < 0) return;
+  const FrameRecord* last = &frames.rec->frames[line];
   TravelMeter truth(options.travel_truth_step_mm);
   for (int i = frames.ref; i <= frames.last; ++i) {
     const Eigen::Isometry3d gt = frames.GtRefFrom(i);
@@ -804,10 +808,7 @@ std::optional<double> Pct(int count, int of) {
 // Lumen found and right, posed, frame times: from the records matched to frames by timestamp.
 void ScoreFrameRecords(const GroundTruth& truth, const Reconstruction& rec,
                        const EvalOptions& options, FrontEndMetrics* fe) {
-  std::vector<double> stamps;
-  for (const FrameRecord& r : rec.frames) stamps.push_back(r.timestamp_s);
-  const FrameMatch fm =
-      MatchTimestamps(truth.frame_timestamps_s, stamps, options.timestamp_tolerance_s);
+  const FrameMatch fm = MatchRecords(truth, rec, options);
   const auto record_of = [&](int frame) -> const FrameRecord* {
     const int line = fm.line_of_frame[frame];
     return line >= 0 ? &rec.frames[line] : nullptr;
@@ -891,10 +892,7 @@ struct ScoredPose {
 
 std::vector<ScoredPose> ScoredPoses(const GroundTruth& truth, const Reconstruction& rec,
                                     const EvalOptions& options) {
-  std::vector<double> stamps;
-  for (const FrameRecord& r : rec.frames) stamps.push_back(r.timestamp_s);
-  const FrameMatch fm =
-      MatchTimestamps(truth.frame_timestamps_s, stamps, options.timestamp_tolerance_s);
+  const FrameMatch fm = MatchRecords(truth, rec, options);
   std::map<int64_t, int> frame_of_index;  // the client's index -> the sequence's frame
   for (size_t f = 0; f < fm.line_of_frame.size(); ++f) {
     if (fm.line_of_frame[f] >= 0) frame_of_index[rec.frames[fm.line_of_frame[f]].index] = static_cast<int>(f);
@@ -919,9 +917,8 @@ PoseConfidenceMetrics ScorePoseConfidence(const std::vector<ScoredPose>& poses,
   pc.available = true;
   std::vector<double> confidence, rotation_deg, direction_confidence, direction_deg;
   for (const ScoredPose& p : poses) {
-    const Eigen::AngleAxisd rotation_error(p.gt.linear().transpose() * p.est.linear());
     confidence.push_back(p.confidence);
-    rotation_deg.push_back(std::abs(rotation_error.angle()) * kRadToDeg);
+    rotation_deg.push_back(RotationAngleDeg(p.gt.linear().transpose() * p.est.linear()));
     const Eigen::Vector3d t_est = p.est.translation();
     if (p.gt.translation().norm() >= options.min_translation_for_pct_mm && t_est.norm() > 0.0) {
       direction_confidence.push_back(p.confidence);

@@ -130,107 +130,105 @@ int main(int argc, char** argv) {
     }
   }
   if (pipelines.size() == 1 && pipelines[0] == "none") return 0;  // render only
-  {
-    for (const auto& [name, dir] : named_dirs) {
-      auto seq = io::ReadSequence(dir);
-      if (!seq.ok()) { std::fprintf(stderr, "%s\n", std::string(seq.status().message()).c_str()); return 1; }
-      std::vector<Eigen::Isometry3d> gt;
-      for (const auto& p : *seq->gt_poses) gt.push_back(p.world_from_cam);
-      const eval::GroundTruth truth = eval::GroundTruthOf(*seq);
-      std::vector<cv::Mat> images;
-      for (size_t i = 0; i < seq->frames.size(); ++i) images.push_back(*io::ReadFrame(*seq, static_cast<int>(i)));
-      for (const std::string& pipe : pipelines) {
-        for (const std::string& dm : depths) {
-          PipelineOptions po;
-          po.depth_model = dm;
-          LightCalibration light = use_light && seq->light ? *seq->light : LightCalibration{};
-          auto rec = MakeReconstructor(pipe, seq->camera, light, po);
-          if (pipe == "bam") {
-            BamOptions bo = *BamOptionsFrom(po);
-            // Every key defaults to the pipeline's own default (BamOptions), so that a run with
-            // no keys scores the configuration that `haustra eval` runs.
-            bo.epipolar.refine_iterations = std::stoi(Arg(argc, argv, "epiref", std::to_string(bo.epipolar.refine_iterations)));
-            bo.epipolar_grid_max_off_axis_deg = std::stod(Arg(argc, argv, "gridang", std::to_string(bo.epipolar_grid_max_off_axis_deg)));
-            bo.epipolar_grid_fraction = std::stod(Arg(argc, argv, "grid", std::to_string(bo.epipolar_grid_fraction)));
-            bo.epipolar.ransac_threshold = std::stod(Arg(argc, argv, "epithr", std::to_string(bo.epipolar.ransac_threshold)));
-            bo.epipolar.refine_inlier_rad = std::stod(Arg(argc, argv, "epiinl", std::to_string(bo.epipolar.refine_inlier_rad)));
-            bo.pose_smoothing_frames = std::stoi(Arg(argc, argv, "smooth", std::to_string(bo.pose_smoothing_frames)));
-            FlowOptions& fo = bo.flow;
-            fo.max_side_px = std::stoi(Arg(argc, argv, "flow_side", std::to_string(fo.max_side_px)));
-            fo.refinement_max_side_px =
-                std::stoi(Arg(argc, argv, "refine_side", std::to_string(fo.refinement_max_side_px)));
-            fo.refinement_fixed_point_iterations = std::stoi(
-                Arg(argc, argv, "fixed_point", std::to_string(fo.refinement_fixed_point_iterations)));
-            fo.refinement_sor_iterations =
-                std::stoi(Arg(argc, argv, "sor", std::to_string(fo.refinement_sor_iterations)));
-            fo.gradient_descent_iterations = std::stoi(
-                Arg(argc, argv, "dis_iterations", std::to_string(fo.gradient_descent_iterations)));
-            fo.patch_stride_px =
-                std::stoi(Arg(argc, argv, "dis_stride", std::to_string(fo.patch_stride_px)));
-            auto num = [&](const char* key, double def) { return std::stod(Arg(argc, argv, key, std::to_string(def))); };
-            fo.dis_finest_scale = static_cast<int>(num("finest", fo.dis_finest_scale));
-            fo.refinement_alpha = static_cast<float>(num("alpha", fo.refinement_alpha));
-            bo.min_common_label_fraction = num("common", bo.min_common_label_fraction);
-            bo.epipolar.min_median_parallax_rad = num("epipar", bo.epipolar.min_median_parallax_rad);
-            bo.correspondence_stride = static_cast<int>(num("qstride", bo.correspondence_stride));
-            bo.fusion.smoothing_half_bins = static_cast<int>(num("fsmooth", bo.fusion.smoothing_half_bins));
-            bo.fusion.azimuth_bins = static_cast<int>(num("fbins", bo.fusion.azimuth_bins));
-            bo.fusion.planar_rings = num("planar", bo.fusion.planar_rings) != 0;
-            bo.scale_parallax_exponent = num("pexp", bo.scale_parallax_exponent);
-            bo.epipolar_contour_stride = static_cast<int>(num("cstride", bo.epipolar_contour_stride));
-            bo.epipolar.refine_iterations = static_cast<int>(num("epiit", bo.epipolar.refine_iterations));
-            bo.epipolar.start_inlier_factor = num("epiwide", bo.epipolar.start_inlier_factor);
-            bo.epipolar.refine_inlier_rad = num("epirin", bo.epipolar.refine_inlier_rad);
-            rec = MakeBamReconstructor(seq->camera, light, bo);
-          }
-          if (!rec.ok()) { std::fprintf(stderr, "%s\n", std::string(rec.status().message()).c_str()); return 1; }
-          double total_ms = 0;
-          std::map<std::string, double> stage_ms;
-          for (size_t i = 0; i < images.size(); ++i) {
-            auto r = (*rec)->ProcessFrame({images[i], static_cast<int64_t>(i), seq->frames[i].timestamp_s});
-            if (!r.ok()) { std::fprintf(stderr, "frame %zu: %s\n", i, std::string(r.status().message()).c_str()); return 1; }
-            for (const auto& t : r->timings) {
-              stage_ms[t.stage] += t.ms;
-              if (t.stage == "total") total_ms += t.ms;
-            }
-            if (i == 0 && Arg(argc, argv, "dump", "") != "") {
-              cv::Mat vis = images[0].clone();
-              if (vis.channels() == 1) cv::cvtColor(vis, vis, cv::COLOR_GRAY2BGR);
-              const Eigen::Isometry3d cam_from_world = gt[0].inverse();
-              for (const FoldRing& ring : seq->gt_folds->folds) {
-                for (const auto& p : ring.points_world_mm) {
-                  const auto px = seq->camera.Project(cam_from_world * p);
-                  if (px && seq->camera.IsValidPixel(*px)) cv::circle(vis, cv::Point(std::lround(px->x()), std::lround(px->y())), 0, cv::Scalar(0, 255, 0), -1);
-                }
-              }
-              for (const auto& c : r->contours)
-                for (const auto& p : c.points_px) cv::circle(vis, cv::Point(std::lround(p.x()), std::lround(p.y())), 0, cv::Scalar(0, 0, 255), -1);
-              const cv::Rect crop(vis.cols / 4, vis.rows / 4, vis.cols / 2, vis.rows / 2);
-              cv::Mat big;
-              cv::resize(vis(crop), big, {}, 3, 3, cv::INTER_NEAREST);
-              cv::imwrite(Arg(argc, argv, "dump", ""), big);
-            }
-            if (verbose) {
-              std::string labels;
-              for (const auto& c : r->contours) labels += absl::StrCat(" ", c.label, c.closed ? "c" : "p", "(", c.points_px.size(), ")");
-              const Eigen::Isometry3d g = gt[0].inverse() * gt[i];
-              const Eigen::Vector3d rv = RotationVector(r->world_from_frame.linear()) * 57.2958, gv = RotationVector(g.linear()) * 57.2958;
-              std::printf("  f%zu %s%s inl=%d res=%.3f t=(%.2f %.2f %.2f) gt=(%.2f %.2f %.2f) r=(%.2f %.2f %.2f) gt=(%.2f %.2f %.2f) %s\n", i, std::string(FrameStatusName(r->status)).c_str(), labels.c_str(),
-                          r->omega_inliers, r->omega_residual_mm, r->world_from_frame.translation().x(),
-                          r->world_from_frame.translation().y(), r->world_from_frame.translation().z(),
-                          g.translation().x(), g.translation().y(), g.translation().z(), rv.x(), rv.y(), rv.z(), gv.x(), gv.y(), gv.z(), r->message.c_str());
-            }
-          }
-          const ReconstructionModel model = (*rec)->Model();
-          std::string detail;
-          const std::string scores = ScoreColumns(model, truth, &detail);
-          std::printf("%-14s %-12s %-10s %s %6.1f %s\n", name.c_str(), pipe.c_str(), dm.c_str(),
-                      scores.c_str(), total_ms / images.size(), verbose ? detail.c_str() : "");
-          if (verbose) {
-            for (const auto& [k, v] : stage_ms) std::printf("   %s %.2f ms/frame\n", k.c_str(), v / images.size());
-          }
-          std::fflush(stdout);
+  for (const auto& [name, dir] : named_dirs) {
+    auto seq = io::ReadSequence(dir);
+    if (!seq.ok()) { std::fprintf(stderr, "%s\n", std::string(seq.status().message()).c_str()); return 1; }
+    std::vector<Eigen::Isometry3d> gt;
+    for (const auto& p : *seq->gt_poses) gt.push_back(p.world_from_cam);
+    const eval::GroundTruth truth = eval::GroundTruthOf(*seq);
+    std::vector<cv::Mat> images;
+    for (size_t i = 0; i < seq->frames.size(); ++i) images.push_back(*io::ReadFrame(*seq, static_cast<int>(i)));
+    for (const std::string& pipe : pipelines) {
+      for (const std::string& dm : depths) {
+        PipelineOptions po;
+        po.depth_model = dm;
+        LightCalibration light = use_light && seq->light ? *seq->light : LightCalibration{};
+        auto rec = MakeReconstructor(pipe, seq->camera, light, po);
+        if (pipe == "bam") {
+          BamOptions bo = *BamOptionsFrom(po);
+          // Every key defaults to the pipeline's own default (BamOptions), so that a run with
+          // no keys scores the configuration that `haustra eval` runs.
+          bo.epipolar.refine_iterations = std::stoi(Arg(argc, argv, "epiref", std::to_string(bo.epipolar.refine_iterations)));
+          bo.epipolar_grid_max_off_axis_deg = std::stod(Arg(argc, argv, "gridang", std::to_string(bo.epipolar_grid_max_off_axis_deg)));
+          bo.epipolar_grid_fraction = std::stod(Arg(argc, argv, "grid", std::to_string(bo.epipolar_grid_fraction)));
+          bo.epipolar.ransac_threshold = std::stod(Arg(argc, argv, "epithr", std::to_string(bo.epipolar.ransac_threshold)));
+          bo.epipolar.refine_inlier_rad = std::stod(Arg(argc, argv, "epiinl", std::to_string(bo.epipolar.refine_inlier_rad)));
+          bo.pose_smoothing_frames = std::stoi(Arg(argc, argv, "smooth", std::to_string(bo.pose_smoothing_frames)));
+          FlowOptions& fo = bo.flow;
+          fo.max_side_px = std::stoi(Arg(argc, argv, "flow_side", std::to_string(fo.max_side_px)));
+          fo.refinement_max_side_px =
+              std::stoi(Arg(argc, argv, "refine_side", std::to_string(fo.refinement_max_side_px)));
+          fo.refinement_fixed_point_iterations = std::stoi(
+              Arg(argc, argv, "fixed_point", std::to_string(fo.refinement_fixed_point_iterations)));
+          fo.refinement_sor_iterations =
+              std::stoi(Arg(argc, argv, "sor", std::to_string(fo.refinement_sor_iterations)));
+          fo.gradient_descent_iterations = std::stoi(
+              Arg(argc, argv, "dis_iterations", std::to_string(fo.gradient_descent_iterations)));
+          fo.patch_stride_px =
+              std::stoi(Arg(argc, argv, "dis_stride", std::to_string(fo.patch_stride_px)));
+          auto num = [&](const char* key, double def) { return std::stod(Arg(argc, argv, key, std::to_string(def))); };
+          fo.dis_finest_scale = static_cast<int>(num("finest", fo.dis_finest_scale));
+          fo.refinement_alpha = static_cast<float>(num("alpha", fo.refinement_alpha));
+          bo.min_common_label_fraction = num("common", bo.min_common_label_fraction);
+          bo.epipolar.min_median_parallax_rad = num("epipar", bo.epipolar.min_median_parallax_rad);
+          bo.correspondence_stride = static_cast<int>(num("qstride", bo.correspondence_stride));
+          bo.fusion.smoothing_half_bins = static_cast<int>(num("fsmooth", bo.fusion.smoothing_half_bins));
+          bo.fusion.azimuth_bins = static_cast<int>(num("fbins", bo.fusion.azimuth_bins));
+          bo.fusion.planar_rings = num("planar", bo.fusion.planar_rings) != 0;
+          bo.scale_parallax_exponent = num("pexp", bo.scale_parallax_exponent);
+          bo.epipolar_contour_stride = static_cast<int>(num("cstride", bo.epipolar_contour_stride));
+          bo.epipolar.refine_iterations = static_cast<int>(num("epiit", bo.epipolar.refine_iterations));
+          bo.epipolar.start_inlier_factor = num("epiwide", bo.epipolar.start_inlier_factor);
+          bo.epipolar.refine_inlier_rad = num("epirin", bo.epipolar.refine_inlier_rad);
+          rec = MakeBamReconstructor(seq->camera, light, bo);
         }
+        if (!rec.ok()) { std::fprintf(stderr, "%s\n", std::string(rec.status().message()).c_str()); return 1; }
+        double total_ms = 0;
+        std::map<std::string, double> stage_ms;
+        for (size_t i = 0; i < images.size(); ++i) {
+          auto r = (*rec)->ProcessFrame({images[i], static_cast<int64_t>(i), seq->frames[i].timestamp_s});
+          if (!r.ok()) { std::fprintf(stderr, "frame %zu: %s\n", i, std::string(r.status().message()).c_str()); return 1; }
+          for (const auto& t : r->timings) {
+            stage_ms[t.stage] += t.ms;
+            if (t.stage == "total") total_ms += t.ms;
+          }
+          if (i == 0 && Arg(argc, argv, "dump", "") != "") {
+            cv::Mat vis = images[0].clone();
+            if (vis.channels() == 1) cv::cvtColor(vis, vis, cv::COLOR_GRAY2BGR);
+            const Eigen::Isometry3d cam_from_world = gt[0].inverse();
+            for (const FoldRing& ring : seq->gt_folds->folds) {
+              for (const auto& p : ring.points_world_mm) {
+                const auto px = seq->camera.Project(cam_from_world * p);
+                if (px && seq->camera.IsValidPixel(*px)) cv::circle(vis, cv::Point(std::lround(px->x()), std::lround(px->y())), 0, cv::Scalar(0, 255, 0), -1);
+              }
+            }
+            for (const auto& c : r->contours)
+              for (const auto& p : c.points_px) cv::circle(vis, cv::Point(std::lround(p.x()), std::lround(p.y())), 0, cv::Scalar(0, 0, 255), -1);
+            const cv::Rect crop(vis.cols / 4, vis.rows / 4, vis.cols / 2, vis.rows / 2);
+            cv::Mat big;
+            cv::resize(vis(crop), big, {}, 3, 3, cv::INTER_NEAREST);
+            cv::imwrite(Arg(argc, argv, "dump", ""), big);
+          }
+          if (verbose) {
+            std::string labels;
+            for (const auto& c : r->contours) labels += absl::StrCat(" ", c.label, c.closed ? "c" : "p", "(", c.points_px.size(), ")");
+            const Eigen::Isometry3d g = gt[0].inverse() * gt[i];
+            const Eigen::Vector3d rv = RotationVector(r->world_from_frame.linear()) * 57.2958, gv = RotationVector(g.linear()) * 57.2958;
+            std::printf("  f%zu %s%s inl=%d res=%.3f t=(%.2f %.2f %.2f) gt=(%.2f %.2f %.2f) r=(%.2f %.2f %.2f) gt=(%.2f %.2f %.2f) %s\n", i, std::string(FrameStatusName(r->status)).c_str(), labels.c_str(),
+                        r->omega_inliers, r->omega_residual_mm, r->world_from_frame.translation().x(),
+                        r->world_from_frame.translation().y(), r->world_from_frame.translation().z(),
+                        g.translation().x(), g.translation().y(), g.translation().z(), rv.x(), rv.y(), rv.z(), gv.x(), gv.y(), gv.z(), r->message.c_str());
+          }
+        }
+        const ReconstructionModel model = (*rec)->Model();
+        std::string detail;
+        const std::string scores = ScoreColumns(model, truth, &detail);
+        std::printf("%-14s %-12s %-10s %s %6.1f %s\n", name.c_str(), pipe.c_str(), dm.c_str(),
+                    scores.c_str(), total_ms / images.size(), verbose ? detail.c_str() : "");
+        if (verbose) {
+          for (const auto& [k, v] : stage_ms) std::printf("   %s %.2f ms/frame\n", k.c_str(), v / images.size());
+        }
+        std::fflush(stdout);
       }
     }
   }
