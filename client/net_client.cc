@@ -77,6 +77,7 @@ StreamResult StreamSession(v1::Reconstruction::Stub* stub, const v1::SessionConf
   using Clock = std::chrono::steady_clock;
   StreamResult result;
   result.session_id = options.session_id.empty() ? RandomUuid() : options.session_id;
+  result.sessions.push_back({result.session_id, 0});
   const Clock::time_point start = Clock::now();
 
   std::mutex mu;
@@ -209,8 +210,21 @@ StreamResult StreamSession(v1::Reconstruction::Stub* stub, const v1::SessionConf
                                    absl::StrCat("reading the source: ", source_error.message()));
       break;
     }
-    if (result.status.ok() || attempt >= options.max_reconnects ||
-        !Retryable(result.status, attempt > 0)) {
+    if (result.status.ok() || attempt >= options.max_reconnects) break;
+    const bool lost = resuming && result.status.error_code() == grpc::StatusCode::NOT_FOUND;
+    if (lost) {
+      if (!options.reopen_lost_session) break;
+      const std::string lost_id = result.session_id;
+      result.session_id = RandomUuid();
+      int64_t first_index = next_source;
+      {
+        std::lock_guard<std::mutex> lock(mu);
+        session_exists = false;
+        if (!unacknowledged.empty()) first_index = unacknowledged.begin()->first;
+      }
+      result.sessions.push_back({result.session_id, first_index});
+      if (options.on_new_session) options.on_new_session(lost_id, result.session_id, first_index);
+    } else if (!Retryable(result.status, attempt > 0)) {
       break;
     }
     if (result.status.error_code() == grpc::StatusCode::ALREADY_EXISTS) {
@@ -222,6 +236,7 @@ StreamResult StreamSession(v1::Reconstruction::Stub* stub, const v1::SessionConf
     std::this_thread::sleep_for(std::chrono::duration<double>(backoff_s));
     backoff_s = std::min(2.0 * backoff_s, 8.0);
   }
+  for (const auto& [index, frame] : unacknowledged) result.missing_indices.push_back(index);
   result.elapsed_s = std::chrono::duration<double>(Clock::now() - start).count();
   return result;
 }
@@ -231,6 +246,12 @@ absl::StatusOr<std::unique_ptr<v1::Reconstruction::Stub>> ConnectReconstruction(
   grpc::ChannelArguments channel_args;
   channel_args.SetMaxReceiveMessageSize(-1);
   channel_args.SetMaxSendMessageSize(-1);
+  // Keepalive during calls: a server that vanished without closing the connection (network
+  // drop, kill -9 behind a balancer) is noticed within 15 s, and the stream ends UNAVAILABLE,
+  // ready for a resume. 10 s is above the 5 s the server accepts (haustra.proto, Sessions).
+  channel_args.SetInt(GRPC_ARG_KEEPALIVE_TIME_MS, 10000);
+  channel_args.SetInt(GRPC_ARG_KEEPALIVE_TIMEOUT_MS, 5000);
+  channel_args.SetInt(GRPC_ARG_HTTP2_MAX_PINGS_WITHOUT_DATA, 0);
   absl::StatusOr<std::shared_ptr<grpc::Channel>> channel =
       CreateChannel(server, WithEnvironmentFallbacks(security), channel_args);
   if (!channel.ok()) return channel.status();

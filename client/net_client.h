@@ -54,11 +54,29 @@ struct StreamOptions {
   int max_reconnects = 0;
   // Wait before the first reconnection; doubled after each failed attempt, up to 8 s.
   double reconnect_backoff_s = 0.5;
+  // When a resume finds the session gone (NOT_FOUND: the server restarted or expired it), open
+  // a new session (a new random id) and go on with the frames that have no update yet; each
+  // counts as a reconnection. The new session starts its own world frame (its first frame).
+  // false: stop with the NOT_FOUND.
+  bool reopen_lost_session = true;
+  // Called when a new session replaces a lost one, with the new id and its first frame index.
+  std::function<void(const std::string& lost_id, const std::string& new_id, int64_t first_index)>
+      on_new_session;
+};
+
+// One session of a stream's frames.
+struct SessionSpan {
+  std::string session_id;
+  int64_t first_index = 0;  // the first frame sent to it
 };
 
 struct StreamResult {
   grpc::Status status;
-  std::string session_id;
+  std::string session_id;           // the last session
+  std::vector<SessionSpan> sessions;  // every session, in order (more than one after a reopen)
+  // Frames taken from the source whose update never arrived (sent and lost with a failure, or
+  // not accepted), in index order.
+  std::vector<int64_t> missing_indices;
   std::vector<v1::FrameUpdate> updates;  // one per frame index, in arrival order
   std::vector<double> latency_ms;        // one per update
   int64_t frames_sent = 0;               // resent frames count again

@@ -19,6 +19,7 @@ struct ReplayArgs {
   std::string label;        // session label (never logged by the server)
   bool quiet = false;       // no progress bar
   int reconnects = 5;       // resume a dropped stream this many times at most (0 = never)
+  bool no_reopen = false;   // a resume that finds the session gone stops instead of reopening
   ClientSecurityOptions security;
 };
 

@@ -154,6 +154,50 @@ absl::Status WritePly(const std::string& path, const std::vector<std::pair<int, 
   return absl::OkStatus();
 }
 
+// "frames 3, 7-9 have no update" (the source's frames that never got one), or "every frame
+// has its update".
+std::string MissingFramesText(const StreamResult& result, int total) {
+  std::vector<int64_t> missing = result.missing_indices;
+  int64_t last_taken = -1;
+  for (const v1::FrameUpdate& u : result.updates) last_taken = std::max(last_taken, u.index());
+  for (int64_t i : missing) last_taken = std::max(last_taken, i);
+  const bool known = total != std::numeric_limits<int>::max();
+  const int64_t never_sent = known ? total - 1 - last_taken : 0;
+  if (missing.empty() && never_sent <= 0) return "every frame has its update";
+  std::string text;
+  for (size_t i = 0; i < missing.size();) {
+    size_t j = i;
+    while (j + 1 < missing.size() && missing[j + 1] == missing[j] + 1) ++j;
+    absl::StrAppend(&text, text.empty() ? "" : ", ", missing[i]);
+    if (j > i) absl::StrAppend(&text, "-", missing[j]);
+    i = j + 1;
+  }
+  std::string out;
+  if (!text.empty()) out = absl::StrCat("frames ", text, " were sent and have no update");
+  if (never_sent > 0) {
+    absl::StrAppend(&out, out.empty() ? "" : "; ", "frames ", last_taken + 1, "-", total - 1,
+                    " were never sent");
+  }
+  return out;
+}
+
+// What can be rebuilt of the model when the server cannot give it (it restarted or is gone):
+// the trajectory of the posed updates, without folds.
+ReconstructionModel ModelFromUpdates(const std::vector<v1::FrameUpdate>& updates) {
+  ReconstructionModel model;
+  for (const v1::FrameUpdate& u : updates) {
+    absl::StatusOr<FrameResult> frame = convert::FromProto(u);
+    if (!frame.ok() || !frame->has_pose) continue;
+    model.metric_scale = frame->metric_scale;
+    model.travel_distance_mm = frame->travel_distance_mm;
+    model.distance_from_start_mm = frame->distance_from_start_mm;
+    model.trajectory.push_back({frame->index, frame->timestamp_s, frame->world_from_frame});
+  }
+  std::sort(model.trajectory.begin(), model.trajectory.end(),
+            [](const TrajectoryPoint& a, const TrajectoryPoint& b) { return a.index < b.index; });
+  return model;
+}
+
 }  // namespace
 
 int RunReplay(const ReplayArgs& args) {
@@ -184,6 +228,15 @@ int RunReplay(const ReplayArgs& args) {
   options.fps = args.fps;
   options.session_id = RandomUuid();
   options.max_reconnects = args.reconnects;
+  options.reopen_lost_session = !args.no_reopen;
+  options.on_new_session = [&](const std::string& lost_id, const std::string& new_id,
+                               int64_t first_index) {
+    if (progress) std::fprintf(stderr, "\n");
+    std::fprintf(stderr,
+                 "haustra replay: session %s is gone from the server (restarted?); opened session "
+                 "%s for the frames from %lld on (a new world frame starts there)\n",
+                 lost_id.c_str(), new_id.c_str(), static_cast<long long>(first_index));
+  };
   options.on_reconnect = [&](const grpc::Status& dropped, int attempt) {
     if (progress) std::fprintf(stderr, "\n");
     std::fprintf(stderr, "haustra replay: stream ended with %d (%s); resuming session %s (%d of %d)\n",
@@ -206,15 +259,20 @@ int RunReplay(const ReplayArgs& args) {
   };
   StreamResult result = StreamSession(stub->get(), *config, total, source->frame_at, options);
   if (progress) std::fprintf(stderr, "\n");
-  if (!result.status.ok()) {
+  // On a failure everything received so far is still written (below), and the frames without
+  // an update are named.
+  const bool stream_ok = result.status.ok();
+  if (!stream_ok) {
     std::cerr << "haustra replay: stream ended with " << result.status.error_code() << ": "
               << result.status.error_message() << "\n";
-    return 1;
+    std::cerr << "haustra replay: " << result.updates.size() << " updates received; "
+              << MissingFramesText(result, total) << "\n";
   }
   absl::StatusOr<ReconstructionModel> model = FetchModel(stub->get(), result.session_id);
   if (!model.ok()) {
-    std::cerr << "haustra replay: model: " << model.status().message() << "\n";
-    return 1;
+    std::cerr << "haustra replay: model: " << model.status().message()
+              << "; writing the trajectory from the updates received, without folds\n";
+    model = ModelFromUpdates(result.updates);
   }
   std::sort(result.updates.begin(), result.updates.end(),
             [](const v1::FrameUpdate& a, const v1::FrameUpdate& b) { return a.index() < b.index(); });
@@ -225,10 +283,18 @@ int RunReplay(const ReplayArgs& args) {
     std::string name = v1::FrameStatus_Name(u.status());
     ++statuses[absl::AsciiStrToLower(name.substr(std::string("FRAME_STATUS_").size()))];
   }
+  std::string sessions_text = result.session_id;
+  if (result.sessions.size() > 1) {
+    sessions_text.clear();
+    for (const SessionSpan& span : result.sessions) {
+      absl::StrAppend(&sessions_text, sessions_text.empty() ? "" : ", ", span.session_id,
+                      " from frame ", span.first_index);
+    }
+  }
   std::printf("%s: %zu frames via %s (session %s), %.1f frames/s, latency p50 %.1f ms p95 %.1f "
               "ms p99 %.1f ms, scale %s, %zu poses, %zu folds\n",
               args.source.c_str(), result.updates.size(), args.server.c_str(),
-              result.session_id.c_str(),
+              sessions_text.c_str(),
               result.elapsed_s > 0 ? result.updates.size() / result.elapsed_s : 0.0,
               Percentile(result.latency_ms, 50), Percentile(result.latency_ms, 95),
               Percentile(result.latency_ms, 99), model->metric_scale ? "metric" : "relative",
@@ -237,7 +303,7 @@ int RunReplay(const ReplayArgs& args) {
   for (const auto& [k, v] : statuses) std::printf(" %s %d", k.c_str(), v);
   std::printf("\n");
 
-  int rc = failed > 0 ? 1 : 0;
+  int rc = failed > 0 || !stream_ok ? 1 : 0;
   if (!args.out.empty()) {
     absl::StatusOr<std::unique_ptr<ResultsWriter>> writer = ResultsWriter::Open(args.out);
     if (!writer.ok()) {
@@ -292,8 +358,10 @@ int RunReplay(const ReplayArgs& args) {
       std::printf("%s", tables->c_str());
     }
   }
-  if (absl::Status s = CloseSession(stub->get(), result.session_id); !s.ok()) {
-    std::cerr << "haustra replay: closing the session: " << s.message() << "\n";
+  if (stream_ok) {
+    if (absl::Status s = CloseSession(stub->get(), result.session_id); !s.ok()) {
+      std::cerr << "haustra replay: closing the session: " << s.message() << "\n";
+    }
   }
   if (failed > 0) std::cerr << "haustra replay: " << failed << " frames failed on the server\n";
   return rc;

@@ -29,6 +29,9 @@ void AddReplayCommand(CLI::App& app) {
                   "times (0: fail at once)")
       ->capture_default_str()
       ->check(CLI::NonNegativeNumber);
+  cmd->add_flag("--no-reopen", args->no_reopen,
+                "when a resume finds the session gone (server restarted), stop instead of "
+                "opening a new session for the remaining frames");
   cmd->add_flag("--quiet", args->quiet, "no progress bar");
   client::AddClientSecurityFlags(*cmd, &args->security);
   cmd->callback([args] {

@@ -10,13 +10,13 @@ build_packages=(
   build-essential cmake ninja-build pkg-config git ca-certificates
   libgrpc++-dev protobuf-compiler-grpc libprotobuf-dev protobuf-compiler grpc-proto
   libopencv-dev libeigen3-dev libspdlog-dev libabsl-dev nlohmann-json3-dev libcli11-dev
-  libgtest-dev libgmock-dev libbenchmark-dev
+  libgtest-dev libgmock-dev libbenchmark-dev libjpeg62-turbo-dev zlib1g-dev
   python3 python3-grpcio python3-protobuf python3-yaml openssl
 )
 # Runtime: what the binaries link (tests/deploy checks it against `ldd` of the built binaries);
 # optflow and ximgproc live in Debian's libopencv-contrib406.
 runtime_packages=(
-  libgrpc++1.51 libprotobuf32 libspdlog1.10
+  libgrpc++1.51 libprotobuf32 libspdlog1.10 libjpeg62-turbo zlib1g
   libopencv-core406 libopencv-imgproc406 libopencv-imgcodecs406 libopencv-video406
   libopencv-videoio406 libopencv-calib3d406 libopencv-contrib406 ca-certificates
 )

@@ -12,11 +12,14 @@ target_link_libraries(haustra_security
 
 # --- haustra_server (issue 4: the streaming reconstruction service) -------------------------
 find_package(spdlog REQUIRED)
+find_package(JPEG REQUIRED)  # libjpeg-turbo: the integrity check of JPEG frames
+find_package(ZLIB REQUIRED)  # crc32: the integrity check of PNG frames
 # The service without main(): sessions, worker pool, reactors, limits. Tests link this with a
 # fake Reconstructor factory; the binary adds the real pipelines and security.
 add_library(haustra_server_lib
   config.cc config.h
   image_header.cc image_header.h
+  image_integrity.cc image_integrity.h
   worker_pool.cc worker_pool.h
   session.cc session.h
   session_registry.cc session_registry.h
@@ -30,7 +33,7 @@ target_link_libraries(haustra_server_lib
   PUBLIC haustra::proto haustra::proto_convert haustra::common haustra::security
          gRPC::grpc++ gRPC::grpc++_reflection spdlog::spdlog absl::status absl::statusor
          absl::time absl::strings
-  PRIVATE opencv_imgcodecs opencv_imgproc)
+  PRIVATE opencv_imgcodecs opencv_imgproc JPEG::JPEG ZLIB::ZLIB)
 
 add_executable(haustra-server main.cc)
 haustra_target_defaults(haustra-server)

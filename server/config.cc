@@ -35,6 +35,18 @@ absl::Status Limits::Validate() const {
     return absl::InvalidArgumentError(
         absl::StrCat("resume_window must be in [0, 4096], got ", resume_window));
   }
+  if (!(first_message_timeout_s > 0.0 && first_message_timeout_s <= 3600.0)) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "first_message_timeout_s must be in (0, 3600], got ", first_message_timeout_s));
+  }
+  if (!(keepalive_time_s >= 1.0 && keepalive_time_s <= 7200.0)) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("keepalive_time_s must be in [1, 7200], got ", keepalive_time_s));
+  }
+  if (!(keepalive_timeout_s >= 1.0 && keepalive_timeout_s <= 600.0)) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("keepalive_timeout_s must be in [1, 600], got ", keepalive_timeout_s));
+  }
   return absl::OkStatus();
 }
 

@@ -10,6 +10,10 @@
 
 namespace haustra::server {
 
+// The shortest interval between a client's keepalive pings that the server accepts, seconds
+// (more often, and the server ends the connection with GOAWAY "too_many_pings").
+inline constexpr double kMinClientPingIntervalS = 5.0;
+
 struct Limits {
   // Largest request message gRPC accepts (its receive limit), bytes. A frame message over it
   // ends the stream with RESOURCE_EXHAUSTED. 16 MiB holds a 4K PNG.
@@ -29,6 +33,17 @@ struct Limits {
   // Updates a session keeps after writing them, re-sent on a resume that says it did not
   // receive them (ResumeSession.last_received_index).
   int resume_window = 32;
+  // A stream that has not sent its first request (`open` / `resume`) this many seconds after
+  // it started ends with DEADLINE_EXCEEDED, so idle connections do not hold server state.
+  // Range (0, 3600].
+  double first_message_timeout_s = 10.0;
+  // HTTP/2 keepalive: the server pings each connection after this many seconds without
+  // traffic, and closes it when the ping is not answered within keepalive_timeout_s, so a peer
+  // that vanished (a capsule receiver whose network dropped, a half-open connection) is noticed
+  // and its streams end within keepalive_time_s + keepalive_timeout_s. Clients may ping as often
+  // as every kMinClientPingIntervalS, with or without a call. Ranges [1, 7200], [1, 600].
+  double keepalive_time_s = 5.0;
+  double keepalive_timeout_s = 5.0;
   absl::Status Validate() const;
 };
 

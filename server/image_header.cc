@@ -9,13 +9,6 @@
 namespace haustra::server {
 namespace {
 
-uint32_t Be32(std::string_view b, size_t at) {
-  return (static_cast<uint32_t>(static_cast<uint8_t>(b[at])) << 24) |
-         (static_cast<uint32_t>(static_cast<uint8_t>(b[at + 1])) << 16) |
-         (static_cast<uint32_t>(static_cast<uint8_t>(b[at + 2])) << 8) |
-         static_cast<uint32_t>(static_cast<uint8_t>(b[at + 3]));
-}
-
 uint32_t Be16(std::string_view b, size_t at) {
   return (static_cast<uint32_t>(static_cast<uint8_t>(b[at])) << 8) |
          static_cast<uint32_t>(static_cast<uint8_t>(b[at + 1]));
@@ -26,7 +19,7 @@ absl::StatusOr<ImageHeader> ReadPng(std::string_view b) {
   if (b.size() < 24 || b.substr(12, 4) != "IHDR") {
     return absl::InvalidArgumentError("PNG without an IHDR chunk after its signature");
   }
-  const uint32_t width = Be32(b, 16), height = Be32(b, 20);
+  const uint32_t width = ReadBigEndian32(b, 16), height = ReadBigEndian32(b, 20);
   if (width == 0 || height == 0 || width > (1u << 31) - 1 || height > (1u << 31) - 1) {
     return absl::InvalidArgumentError(absl::StrCat("PNG IHDR with an invalid size ", width,
                                                    " x ", height));
@@ -75,6 +68,13 @@ absl::StatusOr<ImageHeader> ReadJpeg(std::string_view b) {
 }
 
 }  // namespace
+
+uint32_t ReadBigEndian32(std::string_view b, size_t at) {
+  return (static_cast<uint32_t>(static_cast<uint8_t>(b[at])) << 24) |
+         (static_cast<uint32_t>(static_cast<uint8_t>(b[at + 1])) << 16) |
+         (static_cast<uint32_t>(static_cast<uint8_t>(b[at + 2])) << 8) |
+         static_cast<uint32_t>(static_cast<uint8_t>(b[at + 3]));
+}
 
 absl::StatusOr<ImageHeader> ReadImageHeader(std::string_view bytes) {
   static constexpr std::string_view kPngSignature("\x89PNG\r\n\x1a\n", 8);

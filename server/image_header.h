@@ -2,6 +2,8 @@
 // small message cannot expand into a huge image (a decompression bomb) before limits apply.
 #pragma once
 
+#include <cstddef>
+#include <cstdint>
 #include <string_view>
 
 #include "absl/status/statusor.h"
@@ -18,5 +20,9 @@ struct ImageHeader {
 // PNG: the IHDR chunk that must follow the signature. JPEG: the first SOFn marker (baseline,
 // progressive, lossless, arithmetic). INVALID_ARGUMENT for anything else, naming what is wrong.
 absl::StatusOr<ImageHeader> ReadImageHeader(std::string_view bytes);
+
+// The big-endian 32-bit number at bytes[at..at+3] (PNG lengths and CRCs); the caller checks
+// the bounds.
+uint32_t ReadBigEndian32(std::string_view bytes, size_t at);
 
 }  // namespace haustra::server

@@ -81,6 +81,18 @@ void AddLimitFlags(CLI::App& app, haustra::server::Limits& limits) {
                  "updates a session keeps after writing them, re-sent on resume")
       ->envname("HAUSTRA_RESUME_WINDOW")
       ->capture_default_str();
+  app.add_option("--first-message-timeout", limits.first_message_timeout_s,
+                 "seconds a stream may wait before its first request (open / resume)")
+      ->envname("HAUSTRA_FIRST_MESSAGE_TIMEOUT_S")
+      ->capture_default_str();
+  app.add_option("--keepalive-time", limits.keepalive_time_s,
+                 "seconds without traffic before the server pings a connection")
+      ->envname("HAUSTRA_KEEPALIVE_TIME_S")
+      ->capture_default_str();
+  app.add_option("--keepalive-timeout", limits.keepalive_timeout_s,
+                 "seconds a ping may go unanswered before the connection is closed")
+      ->envname("HAUSTRA_KEEPALIVE_TIMEOUT_S")
+      ->capture_default_str();
 }
 
 // Threads, memory, shutdown and logging of the process.

@@ -31,6 +31,17 @@ absl::StatusOr<std::unique_ptr<HaustraServer>> HaustraServer::Start(
   builder.RegisterService(server->service_.get());
   builder.SetMaxReceiveMessageSize(static_cast<int>(config.limits.max_message_bytes));
   builder.SetMaxSendMessageSize(static_cast<int>(config.limits.max_message_bytes));
+  // Keepalive: a peer that vanished without closing its connection is noticed within
+  // keepalive_time_s + keepalive_timeout_s, and its streams end (their sessions go idle, ready
+  // for a resume). Clients may ping every kMinClientPingIntervalS, with or without a call.
+  const int keepalive_ms = static_cast<int>(config.limits.keepalive_time_s * 1000.0);
+  builder.AddChannelArgument(GRPC_ARG_KEEPALIVE_TIME_MS, keepalive_ms);
+  builder.AddChannelArgument(GRPC_ARG_KEEPALIVE_TIMEOUT_MS,
+                             static_cast<int>(config.limits.keepalive_timeout_s * 1000.0));
+  builder.AddChannelArgument(GRPC_ARG_KEEPALIVE_PERMIT_WITHOUT_CALLS, 1);
+  builder.AddChannelArgument(GRPC_ARG_HTTP2_MAX_PINGS_WITHOUT_DATA, 0);
+  builder.AddChannelArgument(GRPC_ARG_HTTP2_MIN_RECV_PING_INTERVAL_WITHOUT_DATA_MS,
+                             static_cast<int>(kMinClientPingIntervalS * 1000.0));
   server->server_ = builder.BuildAndStart();
   if (!server->server_ || server->port_ == 0) {
     return absl::UnavailableError(
@@ -42,9 +53,10 @@ absl::StatusOr<std::unique_ptr<HaustraServer>> HaustraServer::Start(
     health->SetServingStatus("", true);
     health->SetServingStatus(kServiceName, true);
   }
-  const absl::Duration period =
-      std::clamp(absl::Seconds(config.limits.idle_timeout_s) / 4, absl::Milliseconds(100),
-                 absl::Seconds(10));
+  const absl::Duration period = std::clamp(
+      absl::Seconds(std::min(config.limits.idle_timeout_s, config.limits.first_message_timeout_s)) /
+          4,
+      absl::Milliseconds(100), absl::Seconds(10));
   server->reaper_ = std::thread([raw = server.get(), period] { raw->ReaperLoop(period); });
   server->logger_->info("event=server_started listen={} port={} workers={}",
                         config.listen_address, server->port_, server->pool_->size());
@@ -66,6 +78,7 @@ void HaustraServer::ReaperLoop(absl::Duration period) {
     if (stop_reaper_) break;
     lock.unlock();
     service_->ReapIdleSessions();
+    service_->TimeOutUnopenedStreams();
     lock.lock();
   }
 }

@@ -48,6 +48,8 @@ class HaustraServer {
   // Runs the idle reaper once now; returns the sessions it closed (the reaper thread runs it
   // periodically on its own).
   int ReapIdleSessions() { return service_->ReapIdleSessions(); }
+  // What the reaper does too, for tests: streams without a first request in time end.
+  int TimeOutUnopenedStreams() { return service_->TimeOutUnopenedStreams(); }
   int session_count() const { return service_->session_count(); }
 
  private:

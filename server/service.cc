@@ -7,6 +7,8 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
 #include "proto/convert/convert.h"
+#include "server/image_header.h"
+#include "server/image_integrity.h"
 #include "server/stream_reactor.h"
 
 namespace haustra::server {
@@ -179,12 +181,33 @@ absl::StatusOr<std::shared_ptr<Session>> ReconstructionService::OpenSession(
         " px, over this server's image limit of ", limits_.max_image_width_px, " x ",
         limits_.max_image_height_px, " px"));
   }
+  if (const std::string& mask = config.camera().mask_png(); !mask.empty()) {
+    // Checked whole before decoding, as frames are: a corrupt PNG is refused with a reason.
+    absl::StatusOr<ImageHeader> header = ReadImageHeader(mask);
+    absl::Status whole = header.ok() ? CheckImageIntegrity(mask, header->format) : header.status();
+    if (whole.ok() && header->format != ImageHeader::Format::kPng) {
+      whole = absl::InvalidArgumentError("a JPEG, not a PNG");
+    }
+    if (!whole.ok()) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("config.camera.mask_png: ", whole.message()));
+    }
+  }
   absl::StatusOr<Camera> camera = convert::FromProto(config.camera());
   if (!camera.ok()) return camera.status();
   LightCalibration light;  // known = false
-  if (config.has_light()) light = convert::FromProto(config.light());
+  if (config.has_light()) {
+    absl::StatusOr<LightCalibration> known = convert::FromProto(config.light());
+    if (!known.ok()) return known.status();
+    light = *known;
+  }
   absl::StatusOr<PipelineOptions> options = convert::FromProto(config.options());
   if (!options.ok()) return options.status();
+  if (options->dense_depth) {
+    return absl::UnimplementedError(
+        "config.options.dense_depth: this server does not compute dense depth maps yet; open "
+        "the session without it");
+  }
   const std::string pipeline = config.pipeline().empty() ? deps_.default_pipeline : config.pipeline();
   if (std::find(deps_.pipelines.begin(), deps_.pipelines.end(), pipeline) ==
       deps_.pipelines.end()) {
@@ -327,6 +350,9 @@ grpc::ServerUnaryReactor* ReconstructionService::GetServerInfo(
   limits->set_idle_timeout_s(limits_.idle_timeout_s);
   limits->set_model_chunk_bytes(limits_.model_chunk_bytes);
   limits->set_resume_window(limits_.resume_window);
+  limits->set_first_message_timeout_s(limits_.first_message_timeout_s);
+  limits->set_keepalive_time_s(limits_.keepalive_time_s);
+  limits->set_keepalive_timeout_s(limits_.keepalive_timeout_s);
   response->set_authentication_enabled(deps_.authentication_enabled);
   response->set_identity(*identity);
   response->set_session_count(registry_.size());
@@ -357,6 +383,23 @@ int ReconstructionService::ReapIdleSessions() {
                        session->id(), session->owner());
   }
   return static_cast<int>(expired.size());
+}
+
+int ReconstructionService::TimeOutUnopenedStreams() {
+  std::vector<std::shared_ptr<StreamReactor>> live;
+  {
+    std::lock_guard<std::mutex> lock(live_mu_);
+    for (auto& [raw, weak] : live_) {
+      if (std::shared_ptr<StreamReactor> reactor = weak.lock()) live.push_back(std::move(reactor));
+    }
+  }
+  const absl::Time now = deps_.clock();
+  const absl::Duration limit = absl::Seconds(limits_.first_message_timeout_s);
+  int timed_out = 0;
+  for (const std::shared_ptr<StreamReactor>& reactor : live) {
+    if (reactor->TimeOutIfUnopened(now, limit)) ++timed_out;
+  }
+  return timed_out;
 }
 
 void ReconstructionService::CloseAllSessions() {

@@ -95,6 +95,9 @@ class ReconstructionService final : public v1::Reconstruction::CallbackService {
   bool WaitForStreams(absl::Time deadline);
   // Closes and frees the sessions idle for longer than the idle timeout; returns how many.
   int ReapIdleSessions();
+  // Ends the streams that have not sent their first request within first_message_timeout_s
+  // (DEADLINE_EXCEEDED); returns how many.
+  int TimeOutUnopenedStreams();
   // Closes every session (after the gRPC server stopped).
   void CloseAllSessions();
   int session_count() const { return registry_.size(); }

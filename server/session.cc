@@ -1,6 +1,8 @@
 #include "server/session.h"
 
 #include <algorithm>
+#include <cmath>
+#include <limits>
 #include <exception>
 #include <string>
 #include <utility>
@@ -11,6 +13,7 @@
 #include "absl/strings/str_cat.h"
 #include "proto/convert/convert.h"
 #include "server/image_header.h"
+#include "server/image_integrity.h"
 
 namespace haustra::server {
 
@@ -23,6 +26,7 @@ absl::StatusOr<cv::Mat> DecodeFrame(const std::string& bytes, int expected_width
         "image is ", header->width_px, " x ", header->height_px, " px but the camera is ",
         expected_width_px, " x ", expected_height_px));
   }
+  if (absl::Status s = CheckImageIntegrity(bytes, header->format); !s.ok()) return s;
   cv::Mat image;
   try {
     cv::Mat raw(1, static_cast<int>(bytes.size()), CV_8UC1, const_cast<char*>(bytes.data()));
@@ -59,17 +63,27 @@ Session::Session(std::string id, std::string owner, v1::SessionConfig config,
       idle_since_(now),
       resume_window_(static_cast<size_t>(std::max(0, resume_window))) {}
 
-absl::Status Session::Attach(std::weak_ptr<StreamSink> sink, const StreamSink* raw) {
-  std::lock_guard<std::mutex> lock(mu_);
-  if (closed_) return absl::NotFoundError(absl::StrCat("session ", id_, " is closed"));
-  if (sink_raw_ != nullptr) {
-    return absl::FailedPreconditionError(absl::StrCat(
-        "session ", id_,
-        " already has a live stream; end it (or wait for the server to notice it dropped) "
-        "before resuming"));
+absl::Status Session::Attach(std::weak_ptr<StreamSink> sink, const StreamSink* raw,
+                             bool take_over) {
+  std::shared_ptr<StreamSink> previous;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    if (closed_) return absl::NotFoundError(absl::StrCat("session ", id_, " is closed"));
+    if (sink_raw_ != nullptr) {
+      if (!take_over) {
+        return absl::FailedPreconditionError(
+            absl::StrCat("session ", id_, " already has a live stream"));
+      }
+      previous = sink_.lock();
+    }
+    sink_ = std::move(sink);
+    sink_raw_ = raw;
+    front_out_ = false;  // the previous stream's write in flight, if any, is the new one's now
   }
-  sink_ = std::move(sink);
-  sink_raw_ = raw;
+  if (previous) {
+    previous->OnSessionClosed(absl::AbortedError(absl::StrCat(
+        "session ", id_, " was taken over by a newer stream (a resume by its owner)")));
+  }
   return absl::OkStatus();
 }
 
@@ -78,17 +92,31 @@ void Session::Detach(const StreamSink* raw, absl::Time now) {
   if (sink_raw_ != raw) return;
   sink_.reset();
   sink_raw_ = nullptr;
+  front_out_ = false;
   idle_since_ = now;
 }
 
-absl::Status Session::AcceptFrame(v1::Frame frame) {
+absl::Status Session::AcceptFrame(v1::Frame frame, const StreamSink* raw) {
   {
     std::lock_guard<std::mutex> lock(mu_);
     if (closed_) return absl::AbortedError(absl::StrCat("session ", id_, " is closed"));
+    if (raw != sink_raw_) {
+      return absl::AbortedError(
+          absl::StrCat("session ", id_, " was taken over by a newer stream"));
+    }
     if (frame.index() < next_index_) {
       return absl::InvalidArgumentError(absl::StrCat(
-          "frame index ", frame.index(), " but session ", id_, " expects an index >= ",
+          "frame.index is ", frame.index(), " but session ", id_, " expects an index >= ",
           next_index_, " (indices must increase)"));
+    }
+    if (frame.index() == std::numeric_limits<int64_t>::max()) {
+      return absl::InvalidArgumentError(absl::StrCat(
+          "frame.index is ", frame.index(), "; the largest index a session takes is ",
+          std::numeric_limits<int64_t>::max() - 1));
+    }
+    if (!std::isfinite(frame.timestamp_s())) {
+      return absl::InvalidArgumentError(absl::StrCat("frame ", frame.index(),
+                                                     ": frame.timestamp_s is not finite"));
     }
     next_index_ = frame.index() + 1;
     ++accepted_;
@@ -114,7 +142,9 @@ void Session::Process(const v1::Frame& frame) {
   }
   v1::StreamResponse response;
   bool failed = false;
+  const absl::Time decode_start = absl::Now();
   absl::StatusOr<cv::Mat> image = DecodeFrame(frame.image(), camera_width_px(), camera_height_px());
+  const double decode_ms = absl::ToDoubleMilliseconds(absl::Now() - decode_start);
   if (!image.ok()) {
     *response.mutable_update() = convert::ErrorUpdate(
         frame.index(), frame.timestamp_s(),
@@ -133,6 +163,7 @@ void Session::Process(const v1::Frame& frame) {
       result = absl::InternalError(absl::StrCat("the pipeline raised an exception: ", e.what()));
     }
     if (result.ok()) {
+      result->timings.insert(result->timings.begin(), StageTiming{"decode", decode_ms});
       *response.mutable_update() = convert::ToProto(*result);
     } else {
       *response.mutable_update() = convert::ErrorUpdate(
@@ -154,17 +185,20 @@ void Session::Process(const v1::Frame& frame) {
   if (sink) sink->OnUpdateReady();
 }
 
-std::optional<v1::StreamResponse> Session::TakeUpdate() {
+std::optional<v1::StreamResponse> Session::TakeUpdate(const StreamSink* raw) {
   std::lock_guard<std::mutex> lock(mu_);
-  if (outbox_.empty()) return std::nullopt;
-  v1::StreamResponse out = std::move(outbox_.front());
-  outbox_.pop_front();
-  return out;
+  if (raw != sink_raw_ || front_out_ || outbox_.empty()) return std::nullopt;
+  front_out_ = true;
+  return outbox_.front();
 }
 
-void Session::Delivered(v1::StreamResponse update) {
+void Session::Delivered(const StreamSink* raw) {
   std::lock_guard<std::mutex> lock(mu_);
+  if (raw != sink_raw_ || !front_out_) return;
+  front_out_ = false;
   ++delivered_;
+  v1::StreamResponse update = std::move(outbox_.front());
+  outbox_.pop_front();
   if (resume_window_ == 0) return;
   written_.push_back(std::move(update));
   while (written_.size() > resume_window_) written_.pop_front();
@@ -179,9 +213,9 @@ void Session::Resend(int64_t last_received_index) {
   }
 }
 
-void Session::ReturnUpdate(v1::StreamResponse update) {
+void Session::ReturnUpdate(const StreamSink* raw) {
   std::lock_guard<std::mutex> lock(mu_);
-  outbox_.push_front(std::move(update));
+  if (raw == sink_raw_) front_out_ = false;
 }
 
 void Session::PostModel(
@@ -207,6 +241,7 @@ void Session::Close(const absl::Status& reason) {
     if (closed_) return;
     closed_ = true;
     outbox_.clear();
+    front_out_ = false;
     sink = sink_.lock();
   }
   if (sink) sink->OnSessionClosed(reason);

@@ -28,7 +28,8 @@ class StreamSink {
   virtual ~StreamSink() = default;
   // An update was added to the outbox.
   virtual void OnUpdateReady() = 0;
-  // The session was closed (CloseSession, idle expiry, shutdown): finish with this status.
+  // The stream lost the session: it was closed (CloseSession, idle expiry, shutdown) or taken
+  // over by a newer stream (a resume). Finish with this status.
   virtual void OnSessionClosed(const absl::Status& status) = 0;
 };
 
@@ -45,24 +46,29 @@ class Session : public std::enable_shared_from_this<Session> {
   int camera_width_px() const { return config_.camera().width_px(); }
   int camera_height_px() const { return config_.camera().height_px(); }
 
-  // Attaches a stream. FAILED_PRECONDITION when another stream is live, NOT_FOUND when closed.
-  absl::Status Attach(std::weak_ptr<StreamSink> sink, const StreamSink* raw);
+  // Attaches a stream. NOT_FOUND when closed. When another stream is attached: with take_over
+  // that stream is told it lost the session (ABORTED) and the new one has it from now on, the
+  // update the old one was writing included; without, FAILED_PRECONDITION.
+  absl::Status Attach(std::weak_ptr<StreamSink> sink, const StreamSink* raw, bool take_over);
   // Detaches that stream (no-op if another is attached); the idle clock starts at now.
   void Detach(const StreamSink* raw, absl::Time now);
 
-  // Accepts a frame (index must be >= next_frame_index()) and queues it for processing.
-  absl::Status AcceptFrame(v1::Frame frame);
+  // Accepts a frame from the attached stream `raw` (index must be >= next_frame_index()) and
+  // queues it for processing. ABORTED when `raw` is no longer the attached stream.
+  absl::Status AcceptFrame(v1::Frame frame, const StreamSink* raw);
   int64_t next_frame_index() const;
   // Frames accepted whose update has not been delivered yet.
   int64_t undelivered() const;
 
-  // Outbox: the next update to write (moved out), and what became of it.
-  std::optional<v1::StreamResponse> TakeUpdate();
-  void Delivered(v1::StreamResponse update);     // written successfully
+  // Outbox, for the attached stream `raw` only (others get nothing, and what they report is
+  // ignored): a copy of the next update to write, which stays first in the outbox until
+  // Delivered; at most one is out at a time.
+  std::optional<v1::StreamResponse> TakeUpdate(const StreamSink* raw);
+  void Delivered(const StreamSink* raw);  // written successfully
   // On resume: queues the kept updates with an index above last_received_index again, ahead
   // of the ones not yet written.
   void Resend(int64_t last_received_index);
-  void ReturnUpdate(v1::StreamResponse update);  // write failed: back to the front
+  void ReturnUpdate(const StreamSink* raw);  // write failed: to be written again
 
   // Runs `task` on the session's queue after every frame accepted so far, with the model.
   void PostModel(std::function<void(const ReconstructionModel& model, int64_t next_index)> task);
@@ -96,6 +102,7 @@ class Session : public std::enable_shared_from_this<Session> {
   int64_t failed_ ABSL_GUARDED_BY(mu_) = 0;
   int64_t delivered_ ABSL_GUARDED_BY(mu_) = 0;
   std::deque<v1::StreamResponse> outbox_ ABSL_GUARDED_BY(mu_);
+  bool front_out_ ABSL_GUARDED_BY(mu_) = false;  // outbox_.front() is being written
   const size_t resume_window_;
   std::deque<v1::StreamResponse> written_ ABSL_GUARDED_BY(mu_);  // last resume_window_ written
 };

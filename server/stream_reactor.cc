@@ -10,6 +10,7 @@ namespace haustra::server {
 
 void StreamReactor::Start() {
   self_ = shared_from_this();
+  started_ = service_->deps_.clock();
   service_->AddLive(this, self_);
   absl::StatusOr<std::string> identity = service_->deps_.identify(*context_);
   bool start_read = false;
@@ -45,7 +46,13 @@ void StreamReactor::OnReadDone(bool ok) {
     absl::Status status = HandleRequest();
     std::lock_guard<std::mutex> lock(mu_);
     reading_ = false;
-    if (!status.ok() && !finish_status_) finish_status_ = status;
+    if (!status.ok() && !finish_status_ && !request_error_) {
+      if (session_) {
+        request_error_ = status;  // the accepted frames' updates go out first
+      } else {
+        finish_status_ = status;
+      }
+    }
   }
   Pump();
 }
@@ -56,9 +63,9 @@ void StreamReactor::OnWriteDone(bool ok) {
     write_in_flight_ = false;
     if (current_is_update_) {
       if (ok) {
-        session_->Delivered(std::move(current_));
+        session_->Delivered(this);
       } else {
-        session_->ReturnUpdate(std::move(current_));
+        session_->ReturnUpdate(this);
       }
     }
     if (!ok) cancelled_ = true;
@@ -105,6 +112,18 @@ void StreamReactor::OnSessionClosed(const absl::Status& status) {
   Pump();
 }
 
+bool StreamReactor::TimeOutIfUnopened(absl::Time now, absl::Duration limit) {
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    if (session_ || finish_status_ || finished_ || now - started_ <= limit) return false;
+    finish_status_ = absl::DeadlineExceededError(absl::StrCat(
+        "no first request (`open` or `resume`) within ", absl::FormatDuration(limit),
+        " of the stream's start"));
+  }
+  Pump();
+  return true;
+}
+
 void StreamReactor::Drain() {
   {
     std::lock_guard<std::mutex> lock(mu_);
@@ -143,7 +162,7 @@ absl::Status StreamReactor::HandleRequest() {
         " px exceeds this server's limit of ", limits.max_image_width_px, " x ",
         limits.max_image_height_px, " px (see GetServerInfo)"));
   }
-  return session->AcceptFrame(std::move(*request_.mutable_frame()));
+  return session->AcceptFrame(std::move(*request_.mutable_frame()), this);
 }
 
 absl::Status StreamReactor::HandleFirst() {
@@ -164,7 +183,7 @@ absl::Status StreamReactor::OpenNewSession() {
       service_->OpenSession(*context_, identity_, request_.open().config());
   if (!opened.ok()) return opened.status();
   std::shared_ptr<Session> session = *std::move(opened);
-  if (absl::Status s = session->Attach(weak_from_this(), this); !s.ok()) {
+  if (absl::Status s = session->Attach(weak_from_this(), this, /*take_over=*/false); !s.ok()) {
     service_->registry_.Remove(session->id(), identity_).IgnoreError();
     return s;
   }
@@ -177,9 +196,12 @@ absl::Status StreamReactor::ResumeSession() {
   absl::StatusOr<std::shared_ptr<Session>> found = service_->FindSession(*context_, identity_);
   if (!found.ok()) return found.status();
   std::shared_ptr<Session> session = *std::move(found);
-  // Attached first (FAILED_PRECONDITION while another stream is live), so that only the
-  // attached stream makes the session resend.
-  if (absl::Status s = session->Attach(weak_from_this(), this); !s.ok()) return s;
+  // Attached first, taking the session over from a stream the server still believes live (a
+  // dropped connection not noticed yet; that stream ends ABORTED), so that only the attached
+  // stream makes the session resend.
+  if (absl::Status s = session->Attach(weak_from_this(), this, /*take_over=*/true); !s.ok()) {
+    return s;
+  }
   if (request_.resume().has_last_received_index()) {
     session->Resend(request_.resume().last_received_index());
   }
@@ -225,7 +247,10 @@ void StreamReactor::Pump() {
   if (do_finish) {
     // The session is free for a resume before the client can learn that this stream ended
     // (OnDone, which detaches too, may run after the client already has the status).
-    if (detach) detach->Detach(this, service_->deps_.clock());
+    if (detach) {
+      detach->Detach(this, service_->deps_.clock());
+      context_->AddTrailingMetadata(kSessionIdMetadataKey, detach->id());
+    }
     Finish(*do_finish);
   }
 }
@@ -240,7 +265,7 @@ bool StreamReactor::TakeNextWriteLocked() {
     current_is_update_ = false;
   } else {
     std::optional<v1::StreamResponse> update;
-    if (session_) update = session_->TakeUpdate();
+    if (session_) update = session_->TakeUpdate(this);
     if (!update) return false;
     current_ = std::move(*update);
     current_is_update_ = true;
@@ -251,7 +276,7 @@ bool StreamReactor::TakeNextWriteLocked() {
 
 bool StreamReactor::ShouldReadLocked() const {
   return session_ && !reading_ && !reads_done_ && !StoppingLocked() && !draining_ &&
-         session_->undelivered() < service_->limits_.max_frames_in_flight;
+         !request_error_ && session_->undelivered() < service_->limits_.max_frames_in_flight;
 }
 
 std::optional<grpc::Status> StreamReactor::FinishStatusLocked() const {
@@ -261,9 +286,11 @@ std::optional<grpc::Status> StreamReactor::FinishStatusLocked() const {
     if (draining_) return ToGrpcStatus(DrainingStatus());
     return std::nullopt;
   }
-  if (pending_opened_ || !(reads_done_ || draining_) || session_->undelivered() != 0) {
+  if (pending_opened_ || !(reads_done_ || draining_ || request_error_) ||
+      session_->undelivered() != 0) {
     return std::nullopt;
   }
+  if (request_error_) return ToGrpcStatus(*request_error_);
   if (reads_done_) return grpc::Status::OK;
   return ToGrpcStatus(absl::UnavailableError(
       absl::StrCat("the server is shutting down; every accepted frame was processed and its "

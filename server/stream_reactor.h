@@ -14,6 +14,7 @@
 
 #include "absl/base/thread_annotations.h"
 #include "absl/status/status.h"
+#include "absl/time/time.h"
 #include "haustra/v1/haustra.grpc.pb.h"
 #include "server/session.h"
 
@@ -46,6 +47,9 @@ class StreamReactor final : public grpc::ServerBidiReactor<v1::StreamRequest, v1
 
   // Shutdown: stop reading; finish UNAVAILABLE once the accepted frames' updates are written.
   void Drain();
+  // Finishes DEADLINE_EXCEEDED when no first request has opened or resumed a session within
+  // `limit` of the stream's start; true when it did.
+  bool TimeOutIfUnopened(absl::Time now, absl::Duration limit);
 
  private:
   // Handles request_ (the read just completed). Returns the error that ends the stream.
@@ -75,6 +79,7 @@ class StreamReactor final : public grpc::ServerBidiReactor<v1::StreamRequest, v1
   grpc::CallbackServerContext* const context_;
   std::shared_ptr<StreamReactor> self_;
   std::string identity_;  // set in Start, read-only after
+  absl::Time started_;    // set in Start, read-only after
 
   v1::StreamRequest request_;  // owned by the one outstanding read
 
@@ -89,7 +94,11 @@ class StreamReactor final : public grpc::ServerBidiReactor<v1::StreamRequest, v1
   bool cancelled_ ABSL_GUARDED_BY(mu_) = false;
   bool draining_ ABSL_GUARDED_BY(mu_) = false;
   bool finished_ ABSL_GUARDED_BY(mu_) = false;
+  // Ends the stream at once (session closed or taken over, timeout, a failed first request).
   std::optional<absl::Status> finish_status_ ABSL_GUARDED_BY(mu_);
+  // A bad request after the session was opened: nothing more is read, and the stream ends with
+  // it once every accepted frame's update has been written.
+  std::optional<absl::Status> request_error_ ABSL_GUARDED_BY(mu_);
   grpc::Status final_status_ ABSL_GUARDED_BY(mu_);
 };
 

@@ -13,6 +13,8 @@ documented in proto/haustra/v1/haustra.proto.
 import csv
 import os
 import re
+import threading
+import time
 import uuid
 
 import grpc
@@ -22,6 +24,12 @@ from haustra.v1 import haustra_pb2 as pb
 from haustra.v1 import haustra_pb2_grpc as pb_grpc
 
 SESSION_ID_KEY = "haustra-session-id"
+
+# Keepalive during calls: a server that vanished without closing the connection is noticed
+# within 15 s and the stream fails UNAVAILABLE, ready for a resume (the server accepts pings
+# every 5 s at most often; haustra.proto, Sessions).
+KEEPALIVE_OPTIONS = [("grpc.keepalive_time_ms", 10000), ("grpc.keepalive_timeout_ms", 5000),
+                     ("grpc.http2.max_pings_without_data", 0)]
 
 
 def _matrix(text, key):
@@ -99,6 +107,25 @@ def read_sequence(folder):
     return Sequence(folder)
 
 
+class StreamResult:
+    """What Client.stream_with_recovery got: `updates` (frame index -> the last FrameUpdate
+    received for it), `missing` (indices of frames taken from the source that have no update),
+    `sessions` ([(session_id, first frame index sent to it)], more than one after a session was
+    lost and reopened), `reconnects`, and `error` (the grpc.RpcError that ended the stream, or
+    None when every frame was sent and answered)."""
+
+    def __init__(self):
+        self.updates = {}
+        self.missing = []
+        self.sessions = []
+        self.reconnects = 0
+        self.error = None
+
+    @property
+    def ok(self):
+        return self.error is None
+
+
 class Client:
     """A channel to a Haustra server. Plain text is for loopback only: pass
     security=haustra_security.SecurityOptions(tls_ca=..., tls_cert=..., tls_key=..., token=...)
@@ -106,7 +133,7 @@ class Client:
     anything else. A token is never sent in plain text to a non-loopback target (ValueError)."""
 
     def __init__(self, target, credentials=None, token=None, security=None):
-        options = [("grpc.max_receive_message_length", -1)]
+        options = [("grpc.max_receive_message_length", -1)] + KEEPALIVE_OPTIONS
         self._auth = []
         if security is not None:
             self.channel = haustra_security.secure_channel(target, security, options)
@@ -154,6 +181,109 @@ class Client:
                 self.last_opened = response.opened
                 continue
             yield response.update
+
+    def stream_with_recovery(self, config, frames, session_id=None, max_reconnects=5,
+                             reopen_lost_session=True, backoff_s=0.5, on_update=None,
+                             on_event=None):
+        """Streams `frames` (haustra.v1.Frame, any iterable) through a session and survives
+        what a hospital network does, as `haustra replay` does: a stream that fails UNAVAILABLE
+        (connection lost, server draining) is resumed with the last update received and the
+        frames without an update are sent again; when the resume finds the session gone
+        (NOT_FOUND: the server restarted) a new session is opened for the remaining frames
+        (unless reopen_lost_session is False). At most max_reconnects such steps, backoff_s
+        doubling up to 8 s between them. Never raises for a failed stream: returns a
+        StreamResult with every update received (also when it failed), the frames that have
+        none, the sessions used and the error, if any. on_update(update) is called once per
+        frame index; on_event(text) for each resume or new session."""
+        result = StreamResult()
+        session_id = session_id or str(uuid.uuid4())
+        result.sessions.append((session_id, 0))
+        lock = threading.Lock()
+        source = iter(frames)
+        unacknowledged = {}  # index -> Frame, sent or taken, no update yet
+        state = {"exists": False, "last": None}
+        attempt = 0
+        while True:
+            opened = threading.Event()
+            call_state = {"next": None, "ended": False}
+            resuming = state["exists"]
+
+            def requests(resuming=resuming, opened=opened, call_state=call_state):
+                if resuming:
+                    resume = pb.ResumeSession()
+                    if state["last"] is not None:
+                        resume.last_received_index = state["last"]
+                    yield pb.StreamRequest(resume=resume)
+                else:
+                    yield pb.StreamRequest(open=pb.OpenSession(config=config))
+                opened.wait()  # frames only once the server said which index it expects
+                if call_state["ended"]:
+                    return
+                with lock:
+                    resend = [unacknowledged[i] for i in sorted(unacknowledged)
+                              if i >= call_state["next"]]
+                for frame in resend:
+                    yield pb.StreamRequest(frame=frame)
+                for frame in source:
+                    with lock:
+                        unacknowledged[frame.index] = frame
+                    yield pb.StreamRequest(frame=frame)
+
+            error = None
+            try:
+                for response in self.stub.Stream(requests(),
+                                                 metadata=self._metadata(session_id)):
+                    if response.HasField("opened"):
+                        call_state["next"] = response.opened.next_frame_index
+                        state["exists"] = True
+                        opened.set()
+                        continue
+                    update = response.update
+                    with lock:
+                        unacknowledged.pop(update.index, None)
+                    first = update.index not in result.updates
+                    result.updates[update.index] = update  # a resend replaces: keep the last
+                    state["last"] = max(update.index, state["last"] if state["last"] is not None
+                                        else update.index)
+                    if first and on_update:
+                        on_update(update)
+            except grpc.RpcError as e:
+                error = e
+            finally:
+                call_state["ended"] = True
+                opened.set()
+            result.error = error
+            if error is None or attempt >= max_reconnects:
+                break
+            code = error.code()
+            if resuming and code == grpc.StatusCode.NOT_FOUND:
+                if not reopen_lost_session:
+                    break
+                lost = session_id
+                session_id = str(uuid.uuid4())
+                state["exists"] = False
+                with lock:
+                    first_index = min(unacknowledged) if unacknowledged else None
+                result.sessions.append((session_id, first_index))
+                if on_event:
+                    on_event("session %s is gone from the server; opened session %s" %
+                             (lost, session_id))
+            elif code == grpc.StatusCode.UNAVAILABLE or (
+                    attempt > 0 and code in (grpc.StatusCode.FAILED_PRECONDITION,
+                                             grpc.StatusCode.ALREADY_EXISTS)):
+                if code == grpc.StatusCode.ALREADY_EXISTS:
+                    state["exists"] = True  # an earlier open reached the server
+                if on_event:
+                    on_event("stream ended with %s; resuming session %s" % (code.name, session_id))
+            else:
+                break
+            attempt += 1
+            result.reconnects += 1
+            time.sleep(backoff_s)
+            backoff_s = min(2 * backoff_s, 8.0)
+        result.missing = sorted(unacknowledged)
+        self.last_session_id = session_id
+        return result
 
     def server_info(self):
         return self.stub.GetServerInfo(pb.GetServerInfoRequest(), metadata=self._metadata())

@@ -3,6 +3,8 @@
 
 #include <Eigen/Core>
 
+#include "absl/status/status.h"
+
 namespace haustra {
 
 struct LightCalibration {
@@ -18,6 +20,11 @@ struct LightCalibration {
   Eigen::Vector3d light_offset_mm = Eigen::Vector3d::Zero();
   // Surface albedo of the tissue the constant was fitted on (1 when folded into c).
   double albedo = 1.0;
+
+  // OK when c, gamma and albedo are finite and > 0 and the light offset is finite; otherwise
+  // INVALID_ARGUMENT whose message starts with the
+  // field's name ("c must be ..."). (A NaN or negative constant would make every depth NaN.)
+  absl::Status Validate() const;
 };
 
 }  // namespace haustra

@@ -44,6 +44,9 @@ absl::StatusOr<LightCalibration> ReadLightNodes(const cv::FileStorage& fs,
     light.light_offset_mm = Eigen::Vector3d((*o)[0], (*o)[1], (*o)[2]);
   }
   if (absl::Status s = ReadOptionalPositive(fs, path, "albedo", &light.albedo); !s.ok()) return s;
+  if (absl::Status s = light.Validate(); !s.ok()) {
+    return absl::InvalidArgumentError(absl::StrCat(path, ": ", s.message()));
+  }
   return light;
 }
 

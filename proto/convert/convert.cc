@@ -107,6 +107,11 @@ absl::StatusOr<Camera> FromProto(const v1::Camera& camera) {
       return absl::InvalidArgumentError(
           "camera.model must be MODEL_KANNALA_BRANDT or MODEL_PINHOLE");
   }
+  if (model == CameraModel::kKannalaBrandt && camera.distortion_size() != 4) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "camera.distortion: MODEL_KANNALA_BRANDT needs exactly 4 values k1..k4 (all zeros for "
+        "the equidistant projection), got ", camera.distortion_size()));
+  }
   cv::Mat mask;
   if (!camera.mask_png().empty()) {
     const std::string& bytes = camera.mask_png();
@@ -142,13 +147,16 @@ v1::LightCalibration ToProto(const LightCalibration& light) {
   return out;
 }
 
-LightCalibration FromProto(const v1::LightCalibration& light) {
+absl::StatusOr<LightCalibration> FromProto(const v1::LightCalibration& light) {
   LightCalibration out;
   out.known = true;
   out.c = light.c();
   out.gamma = light.gamma() == 0.0 ? 1.0 : light.gamma();
   out.light_offset_mm = FromVec3(light.light_offset_mm());
   out.albedo = light.albedo() == 0.0 ? 1.0 : light.albedo();
+  if (absl::Status s = out.Validate(); !s.ok()) {
+    return absl::InvalidArgumentError(absl::StrCat("config.light.", s.message()));
+  }
   return out;
 }
 
@@ -326,6 +334,10 @@ v1::FrameUpdate ErrorUpdate(int64_t index, double timestamp_s, const absl::Statu
   out.mutable_error()->set_code(static_cast<int32_t>(error.code()));
   out.mutable_error()->set_message(std::string(error.message()));
   out.set_best_omega_index(-1);
+  // No pose: identities, so that every Transform has its 16 values.
+  *out.mutable_ref_from_frame() = ToProto(Eigen::Isometry3d::Identity());
+  *out.mutable_world_from_frame() = ToProto(Eigen::Isometry3d::Identity());
+  *out.mutable_best_ref_from_frame() = ToProto(Eigen::Isometry3d::Identity());
   return out;
 }
 

@@ -28,8 +28,9 @@ absl::StatusOr<v1::Camera> ToProto(const Camera& camera);
 absl::StatusOr<Camera> FromProto(const v1::Camera& camera);
 
 v1::LightCalibration ToProto(const LightCalibration& light);
-// Always known = true (absence of the message means unknown).
-LightCalibration FromProto(const v1::LightCalibration& light);
+// Always known = true (absence of the message means unknown); gamma and albedo 0 mean 1.
+// INVALID_ARGUMENT naming the field when the calibration is unusable (LightCalibration::Validate).
+absl::StatusOr<LightCalibration> FromProto(const v1::LightCalibration& light);
 
 v1::PipelineOptions ToProto(const PipelineOptions& options);
 // Unset fields take PipelineOptions' defaults; validated.

@@ -8,6 +8,13 @@
                  summary line says so, and a sequence it cannot read is an error
   --case reconnect  `haustra replay` through a TCP relay that cuts every connection once, mid
                  stream: the replay resumes the session and gives the same files as without
+  --case keepalive  a connection that goes silent (a relay that stops forwarding, neither side
+                 told): the server's keepalive notices within seconds and the session goes idle,
+                 and a resume by its owner takes it over at once even before that
+  --case restart  kill -9 of the server mid stream and a new server on the same port: `haustra
+                 replay` and the SDK's stream_with_recovery open a new session and every frame
+                 gets its update; with --no-reopen the replay fails but writes every update it
+                 had received and names the frames without one
 Each case renders a small phantom with `haustra synth` and stops the server with SIGTERM
 (which must exit 0 after draining)."""
 import argparse
@@ -29,8 +36,8 @@ def fail(message):
 
 
 class Server:
-    def __init__(self, binary, extra=()):
-        self.proc = subprocess.Popen([binary, "--listen", "127.0.0.1:0", *extra],
+    def __init__(self, binary, extra=(), listen="127.0.0.1:0"):
+        self.proc = subprocess.Popen([binary, "--listen", listen, *extra],
                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         line = self.proc.stdout.readline()
         m = re.search(r"listening on (\S+)", line)
@@ -65,6 +72,14 @@ def synth(haustra, folder, frames):
     out = run([haustra, "synth", "--out", folder, "--frames", str(frames), "--no-depth"])
     if out.returncode != 0:
         fail(f"haustra synth failed: {out.stdout}\n{out.stderr}")
+
+
+def replay_ok(args, seq, address, out):
+    """Replays seq through the server at address into out; the replay must succeed."""
+    rp = run([args.haustra, "replay", seq, "--server", address, "--out", out, "--quiet"])
+    if rp.returncode != 0:
+        fail(f"haustra replay failed:\n{rp.stdout}\n{rp.stderr}")
+    return rp
 
 
 def case_sdk(args, tmp):
@@ -167,10 +182,7 @@ def case_replay(args, tmp):
     if health.returncode != 0 or "SERVING" not in health.stdout:
         fail(f"haustra health: {health.returncode} {health.stdout} {health.stderr}")
     replay_out = os.path.join(tmp, "replay")
-    rp = run([args.haustra, "replay", seq, "--server", server.address, "--out", replay_out,
-              "--quiet"])
-    if rp.returncode != 0:
-        fail(f"haustra replay failed:\n{rp.stdout}\n{rp.stderr}")
+    replay_ok(args, seq, server.address, replay_out)
     server.stop()
     down = run([args.haustra, "health", "--server", server.address, "--timeout", "1"])
     if down.returncode == 0:
@@ -197,9 +209,12 @@ def case_replay(args, tmp):
 
 class CuttingRelay:
     """A TCP relay to `target` that closes every open connection once, `cut_after_s` after the
-    first one arrived (a dropped network path), and then relays new connections normally."""
+    first one arrived (a dropped network path), and then relays new connections normally.
+    Setting `frozen` makes it stop forwarding without closing anything instead: a half-open
+    path (a Wi-Fi drop that neither end is told about)."""
 
     def __init__(self, target, cut_after_s):
+        self.frozen = threading.Event()
         host, port = target.rsplit(":", 1)
         self.target = (host, int(port))
         self.listener = socket.create_server(("127.0.0.1", 0))
@@ -230,11 +245,14 @@ class CuttingRelay:
         try:
             while True:
                 data = src.recv(65536)
-                if not data:
+                if not data or self.frozen.is_set():
                     break
                 dst.sendall(data)
         except OSError:
             pass
+        if self.frozen.is_set():
+            self.frozen.wait()  # silent: never close, never forward
+            return
         for s in (src, dst):
             try:
                 s.shutdown(socket.SHUT_RDWR)
@@ -261,10 +279,7 @@ def case_reconnect(args, tmp):
     synth(args.haustra, seq, 12)
     server = Server(args.server)
     direct_out = os.path.join(tmp, "direct")
-    rp = run([args.haustra, "replay", seq, "--server", server.address, "--out", direct_out,
-              "--quiet"])
-    if rp.returncode != 0:
-        fail(f"haustra replay failed:\n{rp.stdout}\n{rp.stderr}")
+    replay_ok(args, seq, server.address, direct_out)
     # 12 frames at 6 fps take 2 s: the cut at 0.8 s lands in the middle of the stream.
     relay = CuttingRelay(server.address, 0.8)
     cut_out = os.path.join(tmp, "cut")
@@ -284,6 +299,153 @@ def case_reconnect(args, tmp):
         fail("with --reconnects 0 a cut stream must fail")
     server.stop()
     expect_same_outputs(direct_out, cut_out, 12, "the direct replay and the one across the cut")
+
+
+def case_keepalive(args, tmp):
+    seq = os.path.join(tmp, "phantom")
+    synth(args.haustra, seq, 6)
+    server = Server(args.server, extra=["--keepalive-time", "1", "--keepalive-timeout", "1"])
+    sys.path[:0] = [args.stubs, args.sdk]
+    import grpc
+    from haustra.v1 import haustra_pb2 as pb
+    from haustra_client import Client, read_sequence
+    s = read_sequence(seq)
+    frames = list(s.frames())
+
+    def half_open_stream(session_id):
+        """Opens `session_id` through a relay, gets 2 updates, then the path goes silent."""
+        relay = CuttingRelay(server.address, cut_after_s=1e9)
+        hold = threading.Event()
+
+        def requests():
+            yield pb.StreamRequest(open=pb.OpenSession(config=s.session_config()))
+            for frame in frames[:2]:
+                yield pb.StreamRequest(frame=frame)
+            hold.wait()
+
+        client = Client(relay.address)
+        call = client.stub.Stream(requests(), metadata=[("haustra-session-id", session_id)])
+        got = 0
+        for response in call:
+            got += response.HasField("update")
+            if got == 2:
+                break
+        relay.frozen.set()
+        return relay, hold, call, client
+
+    direct = Client(server.address)
+    # 1. Nobody resumes: the server notices the silent peer within keepalive time + timeout.
+    relay, hold, call, client = half_open_stream("silent-peer")
+    start = time.monotonic()
+    while direct.get_session("silent-peer").state != pb.SessionInfo.STATE_IDLE:
+        if time.monotonic() - start > 10:
+            fail("the server did not notice a silent peer within 10 s (keepalive 1 s + 1 s)")
+        time.sleep(0.1)
+    noticed_s = time.monotonic() - start
+    call.cancel()
+    hold.set()
+    client.close()
+    # 2. The owner resumes at once from a new connection: it takes the session over.
+    relay, hold, call, client = half_open_stream("takeover")
+    start = time.monotonic()
+    updates = list(direct.stream(None, frames[2:], session_id="takeover", resume=True))
+    took_s = time.monotonic() - start
+    if [u.index for u in updates] != [2, 3, 4, 5]:
+        fail(f"resume after a half-open stream: got updates {[u.index for u in updates]}")
+    call.cancel()
+    hold.set()
+    client.close()
+    direct.close()
+    print(f"silent peer noticed after {noticed_s:.1f} s; takeover resume took {took_s:.2f} s")
+    if took_s > 5:
+        fail(f"a resume over a half-open stream took {took_s:.1f} s")
+    server.stop()
+
+
+def jsonl_lines(folder):
+    with open(os.path.join(folder, "frames.jsonl")) as f:
+        return [strip_timings(l) for l in f if l.strip()]
+
+
+def kill_and_restart(args, server, after_s):
+    """kill -9 of `server` after `after_s`, then a new server on the same address."""
+    time.sleep(after_s)
+    server.proc.kill()
+    server.proc.wait()
+    for _ in range(50):  # the port is free again at once (SO_REUSEADDR); retry anyway
+        try:
+            return Server(args.server, listen=server.address)
+        except SystemExit:
+            time.sleep(0.1)
+    fail("could not restart the server on " + server.address)
+
+
+def case_restart(args, tmp):
+    frames = 16
+    seq = os.path.join(tmp, "phantom")
+    synth(args.haustra, seq, frames)
+    server = Server(args.server)
+    direct_out = os.path.join(tmp, "direct")
+    replay_ok(args, seq, server.address, direct_out)
+    direct = jsonl_lines(direct_out)
+
+    # 16 frames at 8 fps take 2 s; the server dies after 0.9 s.
+    for reopen in (True, False):
+        out = os.path.join(tmp, "reopen" if reopen else "no-reopen")
+        cmd = [args.haustra, "replay", seq, "--server", server.address, "--out", out, "--quiet",
+               "--fps", "8"] + ([] if reopen else ["--no-reopen"])
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        server = kill_and_restart(args, server, 0.9)
+        stdout, stderr = proc.communicate(timeout=300)
+        lines = jsonl_lines(out)
+        if reopen:
+            if proc.returncode != 0:
+                fail(f"replay across a restart failed ({proc.returncode}):\n{stdout}\n{stderr}")
+            if "opened session" not in stderr:
+                fail("replay did not say that it opened a new session:\n" + stderr)
+            if sorted(int(l["index"]) for l in lines) != list(range(frames)):
+                fail(f"after the restart every frame needs its update: {[l['index'] for l in lines]}")
+            first_new = min(i for i, l in enumerate(lines) if l != direct[i]) if lines != direct \
+                else frames
+            if first_new == 0:
+                fail("the updates received before the kill must equal the direct run's")
+        else:
+            if proc.returncode == 0:
+                fail("with --no-reopen a lost session must fail the replay")
+            if not lines or lines != direct[:len(lines)]:
+                fail(f"--no-reopen: frames.jsonl must keep the {len(lines)} updates received "
+                     f"before the kill, equal to the direct run's:\n{stderr}")
+            if "have no update" not in stderr and "never sent" not in stderr:
+                fail("--no-reopen: the replay must name the frames without an update:\n" + stderr)
+            if len(lines) >= frames:
+                fail("--no-reopen: the kill came too late to test anything")
+
+    # The SDK does the same.
+    sys.path[:0] = [args.stubs, args.sdk]
+    from haustra_client import Client, read_sequence
+    s = read_sequence(seq)
+
+    def paced(frames_iter, fps):
+        start = time.monotonic()
+        for i, frame in enumerate(frames_iter):
+            time.sleep(max(0.0, start + i / fps - time.monotonic()))
+            yield frame
+
+    events = []
+    result_box = {}
+    with Client(server.address) as client:
+        t = threading.Thread(target=lambda: result_box.update(r=client.stream_with_recovery(
+            s.session_config(), paced(s.frames(), 8), on_event=events.append)))
+        t.start()
+        server = kill_and_restart(args, server, 0.9)
+        t.join(timeout=300)
+    result = result_box["r"]
+    if not result.ok or sorted(result.updates) != list(range(frames)) or result.missing:
+        fail(f"SDK across a restart: ok={result.ok} updates={sorted(result.updates)} "
+             f"missing={result.missing} events={events} error={result.error}")
+    if len(result.sessions) != 2:
+        fail(f"SDK across a restart: expected 2 sessions, got {result.sessions} ({events})")
+    server.stop()
 
 
 def case_reflection(args, tmp):
@@ -352,7 +514,9 @@ def case_bench(args, tmp):
 
 def main():
     parser = argparse.ArgumentParser()
-    parser.add_argument("--case", choices=["sdk", "replay", "reconnect", "reflection", "bench"], required=True)
+    parser.add_argument("--case", choices=["sdk", "replay", "reconnect", "restart", "keepalive",
+                                           "reflection",
+                                           "bench"], required=True)
     parser.add_argument("--server", required=True)
     parser.add_argument("--haustra", required=True)
     parser.add_argument("--stubs", required=True)
@@ -360,6 +524,7 @@ def main():
     args = parser.parse_args()
     with tempfile.TemporaryDirectory(prefix="haustra-cli-test-") as tmp:
         {"sdk": case_sdk, "replay": case_replay, "reconnect": case_reconnect,
+         "restart": case_restart, "keepalive": case_keepalive,
          "reflection": case_reflection, "bench": case_bench}[args.case](args, tmp)
     print("PASS")
 

@@ -1,8 +1,12 @@
 // The Reconstruction service end to end, with a deterministic fake pipeline, over both an
 // in-process channel and a loopback port (127.0.0.1:0): every RPC, every error status, identity
 // isolation, concurrency, resume after a dropped stream, idle expiry, graceful drain.
+#include <atomic>
 #include <condition_variable>
+#include <limits>
 #include <cstdlib>
+#include <fstream>
+#include <iterator>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -17,6 +21,7 @@
 #include <grpcpp/grpcpp.h>
 #include <gtest/gtest.h>
 #include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 #include <spdlog/sinks/null_sink.h>
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
@@ -26,6 +31,7 @@
 #include "haustra/v1/haustra.grpc.pb.h"
 #include "proto/convert/convert.h"
 #include "server/image_header.h"
+#include "server/image_integrity.h"
 #include "server/server.h"
 #include "server/session.h"
 #include "server/session_registry.h"
@@ -119,10 +125,18 @@ std::vector<v1::FrameUpdate> Expected(int seq, int n, uint64_t seed = 1,
   return out;
 }
 
+// Equal but for the stage timings (the server adds its measured "decode" time; the test
+// EveryUpdateReportsItsDecodeTimeFirst checks it).
+bool SameUpdate(const v1::FrameUpdate& a, const v1::FrameUpdate& b) {
+  google::protobuf::util::MessageDifferencer differencer;
+  differencer.IgnoreField(v1::FrameUpdate::descriptor()->FindFieldByName("timings"));
+  return differencer.Compare(a, b);
+}
+
 bool SameUpdates(const std::vector<v1::FrameUpdate>& a, const std::vector<v1::FrameUpdate>& b) {
   if (a.size() != b.size()) return false;
   for (size_t i = 0; i < a.size(); ++i) {
-    if (!google::protobuf::util::MessageDifferencer::Equals(a[i], b[i])) return false;
+    if (!SameUpdate(a[i], b[i])) return false;
   }
   return true;
 }
@@ -132,6 +146,7 @@ struct StreamOutcome {
   std::optional<v1::SessionOpened> opened;
   std::vector<v1::FrameUpdate> updates;
   std::string metadata_session_id;
+  std::string trailing_session_id;
 };
 
 // Sends `first` then every request of `rest` from a writer thread, half-closes, and reads
@@ -162,7 +177,26 @@ StreamOutcome RunStream(v1::Reconstruction::Stub* stub, grpc::ClientContext* con
   if (it != context->GetServerInitialMetadata().end()) {
     outcome.metadata_session_id = std::string(it->second.data(), it->second.size());
   }
+  it = context->GetServerTrailingMetadata().find(kSessionIdMetadataKey);
+  if (it != context->GetServerTrailingMetadata().end()) {
+    outcome.trailing_session_id = std::string(it->second.data(), it->second.size());
+  }
   return outcome;
+}
+
+using ClientStream = grpc::ClientReaderWriter<v1::StreamRequest, v1::StreamResponse>;
+
+// Resumes on `stream` saying that updates up to last_received_index arrived; returns the
+// server's next_frame_index (-1 when no `opened` with resumed = true came back).
+int64_t SendResume(ClientStream* stream, int64_t last_received_index) {
+  v1::StreamRequest resume = ResumeRequest();
+  resume.mutable_resume()->set_last_received_index(last_received_index);
+  v1::StreamResponse response;
+  if (!stream->Write(resume) || !stream->Read(&response) || !response.has_opened() ||
+      !response.opened().resumed()) {
+    return -1;
+  }
+  return response.opened().next_frame_index();
 }
 
 std::vector<v1::StreamRequest> Frames(int seq, int from, int to) {
@@ -309,6 +343,9 @@ TEST_P(ServerTest, ServerInfoReportsPipelinesLimitsAndIdentity) {
   EXPECT_EQ(info.default_pipeline(), "fake");
   EXPECT_EQ(info.limits().max_sessions(), 7);
   EXPECT_EQ(info.limits().max_message_bytes(), config.limits.max_message_bytes);
+  EXPECT_EQ(info.limits().first_message_timeout_s(), config.limits.first_message_timeout_s);
+  EXPECT_EQ(info.limits().keepalive_time_s(), config.limits.keepalive_time_s);
+  EXPECT_EQ(info.limits().keepalive_timeout_s(), config.limits.keepalive_timeout_s);
   EXPECT_EQ(info.identity(), "alice");
   EXPECT_EQ(info.session_count(), 0);
 }
@@ -320,6 +357,7 @@ TEST_P(ServerTest, StreamReturnsOneUpdatePerFrameInOrderEqualToThePipeline) {
   ASSERT_TRUE(out.opened.has_value());
   EXPECT_EQ(out.opened->session_id().size(), 32u);  // 128 random bits in hex
   EXPECT_EQ(out.opened->session_id(), out.metadata_session_id);
+  EXPECT_EQ(out.opened->session_id(), out.trailing_session_id);
   EXPECT_EQ(out.opened->next_frame_index(), 0);
   EXPECT_FALSE(out.opened->resumed());
   EXPECT_TRUE(SameUpdates(out.updates, Expected(0, 12)));
@@ -464,11 +502,23 @@ TEST_P(ServerTest, EmptyStreamIsInvalid) {
   EXPECT_THAT(status.error_message(), HasSubstr("open"));
 }
 
-TEST_P(ServerTest, SecondOpenOnAStreamIsInvalid) {
+// A request error after the session opened ends the stream only after the updates of the
+// frames accepted before it (the proto's "exactly one update per accepted frame").
+TEST_P(ServerTest, SecondOpenOnAStreamIsInvalidAfterTheAcceptedFramesUpdates) {
   StartServer();
-  StreamOutcome out = Open("anonymous", TestConfig(), {OpenRequest(TestConfig())});
+  std::vector<v1::StreamRequest> requests = Frames(0, 0, 3);
+  requests.push_back(OpenRequest(TestConfig()));
+  StreamOutcome out = Open("anonymous", TestConfig(), requests, "second-open");
   EXPECT_EQ(out.status.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
   EXPECT_TRUE(out.opened.has_value());
+  EXPECT_TRUE(SameUpdates(out.updates, Expected(0, 3)));
+  EXPECT_EQ(out.trailing_session_id, "second-open");
+  // The session lives on: a resume continues it.
+  grpc::ClientContext context;
+  SetCaller(&context, "anonymous", "second-open");
+  StreamOutcome resumed = RunStream(stub_.get(), &context, ResumeRequest(), Frames(0, 3, 4));
+  ASSERT_TRUE(resumed.status.ok()) << resumed.status.error_message();
+  EXPECT_TRUE(SameUpdates(resumed.updates, {Expected(0, 4)[3]}));
 }
 
 TEST_P(ServerTest, InvalidConfigurationsAreRejected) {
@@ -490,9 +540,62 @@ TEST_P(ServerTest, InvalidConfigurationsAreRejected) {
   out = Open("anonymous", bad_option, {});
   EXPECT_EQ(out.status.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
 
+  // Light calibrations that would make every depth NaN or negative, each field named.
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  const double inf = std::numeric_limits<double>::infinity();
+  struct BadLight {
+    double c, gamma, offset_x;
+    const char* field;
+  };
+  for (const BadLight& bad : {BadLight{-1.0, 0.0, 0.0, "config.light.c"},
+                              BadLight{nan, 0.0, 0.0, "config.light.c"},
+                              BadLight{0.0, 0.0, 0.0, "config.light.c"},
+                              BadLight{500.0, nan, 0.0, "config.light.gamma"},
+                              BadLight{500.0, -2.2, 0.0, "config.light.gamma"},
+                              BadLight{500.0, 2.2, inf, "config.light.light_offset_mm"}}) {
+    v1::SessionConfig config = TestConfig();
+    config.mutable_light()->set_c(bad.c);
+    config.mutable_light()->set_gamma(bad.gamma);
+    config.mutable_light()->mutable_light_offset_mm()->set_x(bad.offset_x);
+    out = Open("anonymous", config, {});
+    EXPECT_EQ(out.status.error_code(), grpc::StatusCode::INVALID_ARGUMENT) << bad.field;
+    EXPECT_THAT(out.status.error_message(), HasSubstr(bad.field));
+  }
+
+  // Kannala-Brandt takes exactly 4 distortion values: none is as wrong as three.
+  for (int n : {0, 3, 5}) {
+    v1::SessionConfig config = TestConfig();
+    config.mutable_camera()->set_model(v1::Camera::MODEL_KANNALA_BRANDT);
+    for (int i = 0; i < n; ++i) config.mutable_camera()->add_distortion(0.0);
+    out = Open("anonymous", config, {});
+    EXPECT_EQ(out.status.error_code(), grpc::StatusCode::INVALID_ARGUMENT) << n << " values";
+    EXPECT_THAT(out.status.error_message(), HasSubstr("camera.distortion"));
+  }
+
+  // A camera mask must be a whole PNG.
+  std::vector<uchar> mask;
+  cv::imencode(".png", cv::Mat(kSize, kSize, CV_8UC1, cv::Scalar(255)), mask);
+  v1::SessionConfig cut_mask = TestConfig();
+  cut_mask.mutable_camera()->set_mask_png(std::string(mask.begin(), mask.end() - 10));
+  out = Open("anonymous", cut_mask, {});
+  EXPECT_EQ(out.status.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_THAT(out.status.error_message(), HasSubstr("config.camera.mask_png: PNG is truncated"));
+
+  // Dense depth is not provided yet: refused, not silently ignored.
+  v1::SessionConfig dense = TestConfig();
+  dense.mutable_options()->set_dense_depth(true);
+  out = Open("anonymous", dense, {});
+  EXPECT_EQ(out.status.error_code(), grpc::StatusCode::UNIMPLEMENTED);
+  EXPECT_THAT(out.status.error_message(), HasSubstr("dense_depth"));
+
   out = Open("anonymous", TestConfig(), {}, "bad id with spaces");
   EXPECT_EQ(out.status.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
   EXPECT_EQ(server_->session_count(), 0);
+
+  // A usable light calibration opens (gamma and albedo 0 mean 1).
+  v1::SessionConfig good_light = TestConfig();
+  good_light.mutable_light()->set_c(500.0);
+  EXPECT_TRUE(Open("anonymous", good_light, {}).status.ok());
 }
 
 TEST_P(ServerTest, MissingSessionIdIsInvalid) {
@@ -524,27 +627,91 @@ TEST_P(ServerTest, DuplicateIdAlreadyExists) {
   EXPECT_EQ(out.status.error_code(), grpc::StatusCode::ALREADY_EXISTS);
 }
 
-TEST_P(ServerTest, SecondLiveStreamIsFailedPrecondition) {
+// A resume takes the session over from a stream the server still believes live (a dropped
+// connection not noticed yet): the old stream ends ABORTED, the new one gets every update the
+// old one had not delivered, and carries on.
+TEST_P(ServerTest, ResumeTakesOverALiveStream) {
+  constexpr int kFrames = 5;
   StartServer();
   grpc::ClientContext first;
   SetCaller(&first, "anonymous", "busy");
-  auto stream = stub_->Stream(&first);
-  ASSERT_TRUE(stream->Write(OpenRequest(TestConfig())));
+  auto old_stream = stub_->Stream(&first);
+  ASSERT_TRUE(old_stream->Write(OpenRequest(TestConfig())));
   v1::StreamResponse response;
-  ASSERT_TRUE(stream->Read(&response));  // opened: the stream is attached now
-  ASSERT_TRUE(response.has_opened());
+  ASSERT_TRUE(old_stream->Read(&response));  // opened: the stream is attached now
+  ASSERT_TRUE(old_stream->Write(FrameRequest(MakeFrame(0, 0))));
+  ASSERT_TRUE(old_stream->Read(&response));
+  ASSERT_EQ(response.update().index(), 0);
+  // Two more frames whose updates this client never reads: its network "dropped".
+  old_stream->Write(FrameRequest(MakeFrame(0, 1)));
+  old_stream->Write(FrameRequest(MakeFrame(0, 2)));
 
   grpc::ClientContext second;
   SetCaller(&second, "anonymous", "busy");
-  StreamOutcome out = RunStream(stub_.get(), &second, ResumeRequest(), {});
-  EXPECT_EQ(out.status.error_code(), grpc::StatusCode::FAILED_PRECONDITION);
-  EXPECT_THAT(out.status.error_message(), HasSubstr("live stream"));
+  auto stream = stub_->Stream(&second);
+  const int64_t next = SendResume(stream.get(), 0);
+  EXPECT_GE(next, 1);
+  EXPECT_LE(next, 3);
 
-  // The first stream is untouched.
+  // The old stream ends ABORTED, saying why.
+  while (old_stream->Read(&response)) {
+  }
+  grpc::Status old_status = old_stream->Finish();
+  EXPECT_EQ(old_status.error_code(), grpc::StatusCode::ABORTED);
+  EXPECT_THAT(old_status.error_message(), HasSubstr("taken over"));
+
+  std::thread writer([&] {
+    for (int i = static_cast<int>(next); i < kFrames; ++i) {
+      stream->Write(FrameRequest(MakeFrame(0, i)));
+    }
+    stream->WritesDone();
+  });
+  std::vector<v1::FrameUpdate> updates;
+  while (stream->Read(&response)) updates.push_back(response.update());
+  writer.join();
+  ASSERT_TRUE(stream->Finish().ok());
+  const std::vector<v1::FrameUpdate> all = Expected(0, kFrames);
+  EXPECT_TRUE(SameUpdates(updates, {all.begin() + 1, all.end()}));
+}
+
+TEST_P(ServerTest, StreamWithoutAFirstRequestTimesOut) {
+  ServerConfig config;
+  config.limits.first_message_timeout_s = 5;
+  StartServer(config);
+  grpc::ClientContext context;
+  auto stream = stub_->Stream(&context);
+  std::atomic<bool> finished{false};
+  std::thread reaper([&] {
+    // The clock runs on (the server may see the call after a first Advance).
+    while (!finished) {
+      clock_.Advance(absl::Seconds(1));
+      server_->TimeOutUnopenedStreams();
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    }
+  });
+  v1::StreamResponse response;
+  EXPECT_FALSE(stream->Read(&response));
+  grpc::Status status = stream->Finish();
+  finished = true;
+  reaper.join();
+  EXPECT_EQ(status.error_code(), grpc::StatusCode::DEADLINE_EXCEEDED);
+  EXPECT_THAT(status.error_message(), HasSubstr("first request"));
+}
+
+TEST_P(ServerTest, OpenedStreamsDoNotTimeOut) {
+  ServerConfig config;
+  config.limits.first_message_timeout_s = 5;
+  StartServer(config);
+  grpc::ClientContext context;
+  auto stream = stub_->Stream(&context);
+  ASSERT_TRUE(stream->Write(OpenRequest(TestConfig())));
+  v1::StreamResponse response;
+  ASSERT_TRUE(stream->Read(&response));
+  clock_.Advance(absl::Seconds(60));
+  EXPECT_EQ(server_->TimeOutUnopenedStreams(), 0);
   ASSERT_TRUE(stream->Write(FrameRequest(MakeFrame(0, 0))));
   ASSERT_TRUE(stream->Read(&response));
-  EXPECT_TRUE(google::protobuf::util::MessageDifferencer::Equals(response.update(),
-                                                                 Expected(0, 1)[0]));
+  EXPECT_TRUE(SameUpdate(response.update(), Expected(0, 1)[0]));
   stream->WritesDone();
   EXPECT_TRUE(stream->Finish().ok());
 }
@@ -559,6 +726,7 @@ TEST_P(ServerTest, ImageOverTheLimitsIsResourceExhaustedBeforeDecoding) {
   StreamOutcome out = Open("anonymous", TestConfig(), {FrameRequest(MakeFrame(0, 0)),
                                                        FrameRequest(big)});
   EXPECT_EQ(out.status.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED);
+  EXPECT_TRUE(SameUpdates(out.updates, Expected(0, 1)));  // frame 0 was accepted
   EXPECT_THAT(out.status.error_message(), HasSubstr("80 x 80"));
   EXPECT_THAT(out.status.error_message(), HasSubstr("64 x 64"));
 }
@@ -588,35 +756,87 @@ TEST_P(ServerTest, BadFramesGetErrorUpdatesAndTheSessionContinues) {
   v1::Frame wrong_size;
   wrong_size.set_image(Png(cv::Mat(16, 16, CV_8UC1, cv::Scalar(9))));
   wrong_size.set_index(3);
+  std::vector<uchar> jpeg;
+  cv::imencode(".jpg", FrameImage(0, 4), jpeg);
+  v1::Frame cut_jpeg;
+  cut_jpeg.set_image(std::string(jpeg.begin(), jpeg.begin() + jpeg.size() / 2));
+  cut_jpeg.set_index(4);
+  const std::string png = Png(FrameImage(0, 5));
+  v1::Frame cut_png;
+  cut_png.set_image(png.substr(0, png.size() - 20));
+  cut_png.set_index(5);
   std::vector<v1::StreamRequest> frames = {FrameRequest(MakeFrame(0, 0)), FrameRequest(garbage),
-                                           FrameRequest(white), FrameRequest(wrong_size)};
-  for (int i = 4; i < 6; ++i) frames.push_back(FrameRequest(MakeFrame(0, i)));
+                                           FrameRequest(white), FrameRequest(wrong_size),
+                                           FrameRequest(cut_jpeg), FrameRequest(cut_png)};
+  for (int i = 6; i < 8; ++i) frames.push_back(FrameRequest(MakeFrame(0, i)));
   StreamOutcome out = Open("anonymous", TestConfig(), frames, "bad-frames");
   ASSERT_TRUE(out.status.ok()) << out.status.error_message();
-  ASSERT_EQ(out.updates.size(), 6u);
-  for (int i = 1; i <= 3; ++i) {
+  ASSERT_EQ(out.updates.size(), 8u);
+  for (int i = 1; i <= 5; ++i) {
     EXPECT_EQ(out.updates[i].index(), i);
     EXPECT_EQ(out.updates[i].status(), v1::FRAME_STATUS_ERROR);
     EXPECT_EQ(out.updates[i].error().code(), static_cast<int>(grpc::StatusCode::INVALID_ARGUMENT));
+    // Every Transform has its 16 values, the identity where there is no pose.
+    EXPECT_FALSE(out.updates[i].has_pose());
+    EXPECT_EQ(out.updates[i].ref_from_frame().m_size(), 16);
+    EXPECT_EQ(out.updates[i].world_from_frame().m_size(), 16);
+    EXPECT_EQ(out.updates[i].best_ref_from_frame().m_size(), 16);
   }
   EXPECT_THAT(out.updates[1].error().message(), HasSubstr("neither PNG nor JPEG"));
   EXPECT_THAT(out.updates[2].error().message(), HasSubstr("rejects white"));
   EXPECT_THAT(out.updates[3].error().message(), HasSubstr("16 x 16"));
-  EXPECT_EQ(out.updates[4].status(), v1::FRAME_STATUS_OK);
-  EXPECT_EQ(out.updates[5].status(), v1::FRAME_STATUS_OK);
+  EXPECT_THAT(out.updates[4].error().message(), HasSubstr("JPEG is truncated or corrupt"));
+  EXPECT_THAT(out.updates[5].error().message(), HasSubstr("PNG is truncated"));
+  EXPECT_EQ(out.updates[6].status(), v1::FRAME_STATUS_OK);
+  EXPECT_EQ(out.updates[7].status(), v1::FRAME_STATUS_OK);
   v1::SessionInfo info;
   ASSERT_TRUE(Get("anonymous", "bad-frames", &info).ok());
-  EXPECT_EQ(info.frames_processed(), 6);
-  EXPECT_EQ(info.frames_failed(), 3);
+  EXPECT_EQ(info.frames_processed(), 8);
+  EXPECT_EQ(info.frames_failed(), 5);
 }
 
-TEST_P(ServerTest, DecreasingFrameIndexIsInvalid) {
+TEST_P(ServerTest, DecreasingFrameIndexIsInvalidAfterTheAcceptedFramesUpdates) {
   StartServer();
   StreamOutcome out = Open("anonymous", TestConfig(),
                            {FrameRequest(MakeFrame(0, 0)), FrameRequest(MakeFrame(0, 5)),
                             FrameRequest(MakeFrame(0, 3))});
   EXPECT_EQ(out.status.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
   EXPECT_THAT(out.status.error_message(), HasSubstr("expects an index >= 6"));
+  ASSERT_EQ(out.updates.size(), 2u);
+  EXPECT_EQ(out.updates[0].index(), 0);
+  EXPECT_EQ(out.updates[1].index(), 5);
+}
+
+TEST_P(ServerTest, FrameIndexAndTimestampAreValidated) {
+  StartServer();
+  v1::Frame last = MakeFrame(0, 1);
+  last.set_index(std::numeric_limits<int64_t>::max());
+  StreamOutcome out = Open("anonymous", TestConfig(), {FrameRequest(MakeFrame(0, 0)),
+                                                       FrameRequest(last)}, "huge-index");
+  EXPECT_EQ(out.status.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_THAT(out.status.error_message(), HasSubstr("frame.index"));
+  EXPECT_EQ(out.updates.size(), 1u);
+  v1::SessionInfo info;
+  ASSERT_TRUE(Get("anonymous", "huge-index", &info).ok());
+  EXPECT_EQ(info.next_frame_index(), 1);  // no wrap to a negative index
+
+  v1::Frame no_time = MakeFrame(0, 0);
+  no_time.set_timestamp_s(std::numeric_limits<double>::quiet_NaN());
+  out = Open("anonymous", TestConfig(), {FrameRequest(no_time)});
+  EXPECT_EQ(out.status.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_THAT(out.status.error_message(), HasSubstr("frame.timestamp_s"));
+}
+
+TEST_P(ServerTest, EveryUpdateReportsItsDecodeTimeFirst) {
+  StartServer();
+  StreamOutcome out = Open("anonymous", TestConfig(), Frames(0, 0, 3));
+  ASSERT_TRUE(out.status.ok()) << out.status.error_message();
+  ASSERT_EQ(out.updates.size(), 3u);
+  for (const v1::FrameUpdate& update : out.updates) {
+    ASSERT_GE(update.timings_size(), 1);
+    EXPECT_EQ(update.timings(0).stage(), "decode");
+    EXPECT_GE(update.timings(0).ms(), 0.0);
+  }
 }
 
 TEST_P(ServerTest, SessionLimitIsResourceExhausted) {
@@ -747,14 +967,8 @@ TEST_P(ServerTest, ResumeAfterADroppedStreamContinuesWithoutLosingUpdates) {
   grpc::ClientContext context;
   SetCaller(&context, "anonymous", "resumable");
   auto stream = stub_->Stream(&context);
-  v1::StreamRequest resume = ResumeRequest();
-  resume.mutable_resume()->set_last_received_index(received.rbegin()->first);
-  ASSERT_TRUE(stream->Write(resume));
+  const int64_t next = SendResume(stream.get(), received.rbegin()->first);
   v1::StreamResponse response;
-  ASSERT_TRUE(stream->Read(&response));
-  ASSERT_TRUE(response.has_opened());
-  EXPECT_TRUE(response.opened().resumed());
-  const int64_t next = response.opened().next_frame_index();
   EXPECT_GE(next, 3);
   EXPECT_LE(next, 5);
   EXPECT_EQ(next, info.next_frame_index());
@@ -789,42 +1003,6 @@ TEST_P(ServerTest, ResumeWithoutLastReceivedIndexSendsOnlyNewUpdates) {
   EXPECT_EQ(second.metadata_session_id, "plain-resume");
   const std::vector<v1::FrameUpdate> all = Expected(0, 5);
   EXPECT_TRUE(SameUpdates(second.updates, {all.begin() + 3, all.end()}));
-}
-
-// A resume refused because another stream is live changes nothing for that stream: the
-// updates it already has are not queued again for it.
-TEST_P(ServerTest, RefusedResumeResendsNothingToTheLiveStream) {
-  StartServer();
-  grpc::ClientContext live;
-  SetCaller(&live, "anonymous", "busy-resend");
-  auto stream = stub_->Stream(&live);
-  ASSERT_TRUE(stream->Write(OpenRequest(TestConfig())));
-  v1::StreamResponse response;
-  ASSERT_TRUE(stream->Read(&response));
-  ASSERT_TRUE(response.has_opened());
-  // Two updates read: the first one's write has completed (one write in flight), so the
-  // session keeps it for a resume.
-  for (int i = 0; i < 2; ++i) {
-    ASSERT_TRUE(stream->Write(FrameRequest(MakeFrame(0, i))));
-    ASSERT_TRUE(stream->Read(&response));
-    ASSERT_EQ(response.update().index(), i);
-  }
-
-  grpc::ClientContext second;
-  SetCaller(&second, "anonymous", "busy-resend");
-  v1::StreamRequest resume = ResumeRequest();
-  resume.mutable_resume()->set_last_received_index(-1);  // "re-send every update you kept"
-  StreamOutcome refused = RunStream(stub_.get(), &second, resume, {});
-  EXPECT_EQ(refused.status.error_code(), grpc::StatusCode::FAILED_PRECONDITION);
-  EXPECT_FALSE(refused.opened.has_value());
-
-  // The rest of the live stream: the next frame's update alone.
-  ASSERT_TRUE(stream->Write(FrameRequest(MakeFrame(0, 2))));
-  stream->WritesDone();
-  std::vector<v1::FrameUpdate> rest;
-  while (stream->Read(&response)) rest.push_back(response.update());
-  EXPECT_TRUE(stream->Finish().ok());
-  EXPECT_TRUE(SameUpdates(rest, {Expected(0, 3)[2]}));
 }
 
 TEST_P(ServerTest, IdleSessionsExpireAndAreFreed) {
@@ -916,6 +1094,69 @@ TEST(ImageHeaderTest, ReadsPngAndJpegSizesWithoutDecoding) {
   EXPECT_FALSE(ReadImageHeader("GIF89a....").ok());
   EXPECT_FALSE(ReadImageHeader(std::string(png.begin(), png.begin() + 20)).ok());
   EXPECT_FALSE(ReadImageHeader(std::string(jpg.begin(), jpg.begin() + 30)).ok());
+}
+
+std::string Encoded(const cv::Mat& image, const std::string& ext) {
+  std::vector<uchar> bytes;
+  cv::imencode(ext, image, bytes);
+  return std::string(bytes.begin(), bytes.end());
+}
+
+// A truncated or corrupt PNG / JPEG is refused with a reason before decoding, and no codec
+// writes to stderr on the way.
+TEST(ImageIntegrityTest, TruncatedAndCorruptImagesAreRefusedSilently) {
+  cv::Mat image(96, 128, CV_8UC3);
+  cv::randu(image, 0, 255);
+  cv::GaussianBlur(image, image, cv::Size(5, 5), 2.0);
+  for (const std::string ext : {".png", ".jpg"}) {
+    for (const cv::Mat& version : {image, cv::Mat(image.rowRange(0, 48))}) {
+      SCOPED_TRACE(ext);
+      const std::string bytes = Encoded(version, ext);
+      const ImageHeader::Format format =
+          ext == ".png" ? ImageHeader::Format::kPng : ImageHeader::Format::kJpeg;
+      EXPECT_TRUE(CheckImageIntegrity(bytes, format).ok());
+      ::testing::internal::CaptureStderr();
+      for (double keep : {0.1, 0.5, 0.99}) {
+        const std::string cut = bytes.substr(0, static_cast<size_t>(bytes.size() * keep));
+        absl::Status status = CheckImageIntegrity(cut, format);
+        EXPECT_EQ(status.code(), absl::StatusCode::kInvalidArgument) << keep;
+        EXPECT_THAT(std::string(status.message()), HasSubstr("truncated")) << keep;
+        absl::StatusOr<cv::Mat> decoded = DecodeFrame(cut, version.cols, version.rows);
+        EXPECT_FALSE(decoded.ok()) << keep;
+      }
+      std::string flipped = bytes;
+      flipped[bytes.size() / 2] = static_cast<char>(~flipped[bytes.size() / 2]);
+      flipped[bytes.size() / 2 + 1] = static_cast<char>(0xFF);  // a marker where data was
+      flipped[bytes.size() / 2 + 2] = static_cast<char>(0xD9);
+      EXPECT_FALSE(DecodeFrame(flipped, version.cols, version.rows).ok());
+      EXPECT_EQ(::testing::internal::GetCapturedStderr(), "");
+    }
+  }
+}
+
+// Every frame of the shared sets (PNG and JPEG, from cameras and renderers) passes the check
+// and decodes as cv::imread reads it.
+TEST(ImageIntegrityTest, RealFramesPass) {
+  int checked = 0;
+  for (const std::string set : {"real/c3vd-desc-19", "real/sinus-endoscopy-35",
+                                "real/simcol3d-10", "blender-dev/dev-960"}) {
+    const std::string dir = std::string(HAUSTRA_SHARED_DATA_DIR) + "/" + set + "/frames";
+    std::vector<cv::String> files;
+    cv::glob(dir, files);
+    for (const cv::String& file : files) {
+      std::ifstream in(file, std::ios::binary);
+      const std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+      absl::StatusOr<ImageHeader> header = ReadImageHeader(bytes);
+      ASSERT_TRUE(header.ok()) << file;
+      EXPECT_TRUE(CheckImageIntegrity(bytes, header->format).ok()) << file;
+      absl::StatusOr<cv::Mat> decoded = DecodeFrame(bytes, header->width_px, header->height_px);
+      ASSERT_TRUE(decoded.ok()) << file << ": " << decoded.status();
+      const cv::Mat read = cv::imread(file, cv::IMREAD_UNCHANGED | cv::IMREAD_IGNORE_ORIENTATION);
+      EXPECT_EQ(cv::norm(*decoded, read, cv::NORM_INF), 0.0) << file;
+      ++checked;
+    }
+  }
+  EXPECT_GE(checked, 70);
 }
 
 TEST(SessionIdTest, ValidatesAndGeneratesIds) {

@@ -29,8 +29,8 @@ def main():
     with Client(args.server, security=haustra_security.options_from_arguments(args)) as client:
         info = client.server_info()
         print(f"server {info.version}, pipelines {', '.join(info.pipelines)}")
-        count = 0
-        for update in client.stream(seq.session_config(pipeline=args.pipeline), seq.frames()):
+
+        def show(update):
             status = pb.FrameStatus.Name(update.status)
             pose = ""
             if update.has_pose:
@@ -47,7 +47,18 @@ def main():
                 pose += f" reference {pb.ReferenceReason.Name(update.reference_reason)}"
             lumen = (f" lumen {update.lumen.confidence:.2f}" if update.lumen.found else " no lumen")
             print(f"frame {update.index}: {status}{lumen} contours={len(update.contours)}{pose}")
-            count += 1
+
+        # Resumes after a dropped connection, reopens when the server lost the session, and
+        # keeps every update it received whatever happens.
+        result = client.stream_with_recovery(
+            seq.session_config(pipeline=args.pipeline), seq.frames(), on_update=show,
+            on_event=lambda text: print("stream: " + text, file=sys.stderr))
+        count = len(result.updates)
+        if not result.ok:
+            print(f"stream failed: {result.error.code().name}: {result.error.details()}; "
+                  f"{count} updates received, frames without one: {result.missing}",
+                  file=sys.stderr)
+            return 1
         session_id = client.last_session_id
         header, folds, trajectory = client.model(session_id)
         print(f"session {session_id}: {count} updates, {len(folds)} folds, "
