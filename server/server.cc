@@ -10,6 +10,9 @@
 
 namespace haustra::server {
 
+// After the shutdown grace: how long streams get to send their final status.
+constexpr absl::Duration kFinishAfterGrace = absl::Seconds(1);
+
 absl::StatusOr<std::unique_ptr<HaustraServer>> HaustraServer::Start(
     const ServerConfig& config, std::shared_ptr<grpc::ServerCredentials> credentials,
     ServiceDeps deps) {
@@ -99,10 +102,14 @@ void HaustraServer::Shutdown(absl::Duration grace) {
   }
   const absl::Time deadline = absl::Now() + grace;
   service_->StartDrain();
-  // Streams finish once their accepted frames' updates are out; then gRPC waits for the other
-  // calls and, after the deadline, cancels what is left.
-  service_->WaitForStreams(deadline);
-  server_->Shutdown(absl::ToChronoTime(deadline));
+  // Streams finish once their accepted frames' updates are out. Those still waiting at the
+  // deadline are told so (UNAVAILABLE, naming the frames without an update) and given a moment
+  // to send that status before gRPC cancels what is left.
+  if (!service_->WaitForStreams(deadline)) {
+    service_->CloseAllSessions();
+    service_->WaitForStreams(absl::Now() + kFinishAfterGrace);
+  }
+  server_->Shutdown(absl::ToChronoTime(deadline));  // other calls: until the deadline
   server_->Wait();
   service_->CloseAllSessions();
   pool_.reset();  // runs what is queued (closed sessions skip their frames), joins the workers

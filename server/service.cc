@@ -404,7 +404,10 @@ int ReconstructionService::TimeOutUnopenedStreams() {
 
 void ReconstructionService::CloseAllSessions() {
   for (const std::shared_ptr<Session>& session : registry_.RemoveAll()) {
-    session->Close(absl::UnavailableError("the server shut down"));
+    session->Close(absl::UnavailableError(absl::StrCat(
+        "the server is shutting down and its shutdown grace ran out: ", session->undelivered(),
+        " accepted frames got no update; send the frames after the last update received to a "
+        "new session")));
   }
 }
 

@@ -98,7 +98,8 @@ class ReconstructionService final : public v1::Reconstruction::CallbackService {
   // Ends the streams that have not sent their first request within first_message_timeout_s
   // (DEADLINE_EXCEEDED); returns how many.
   int TimeOutUnopenedStreams();
-  // Closes every session (after the gRPC server stopped).
+  // Closes every session; a stream still attached ends UNAVAILABLE with a message naming how
+  // many of its session's accepted frames got no update (the shutdown grace ran out).
   void CloseAllSessions();
   int session_count() const { return registry_.size(); }
 

@@ -221,6 +221,47 @@ class FakeClock {
   absl::Time now_ = absl::FromUnixSeconds(1'700'000'000);
 };
 
+// Holds the frames from a given index on in the pipeline until opened: frames in flight on
+// demand, not by timing.
+class FrameGate {
+ public:
+  explicit FrameGate(int64_t from_index) : from_index_(from_index) {}
+  void WaitIfGated(int64_t index) {
+    if (index < from_index_) return;
+    std::unique_lock<std::mutex> lock(mu_);
+    cv_.wait(lock, [&] { return open_; });
+  }
+  void Open() {
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      open_ = true;
+    }
+    cv_.notify_all();
+  }
+
+ private:
+  const int64_t from_index_;
+  std::mutex mu_;
+  std::condition_variable cv_;
+  bool open_ = false;
+};
+
+class GatedReconstructor final : public Reconstructor {
+ public:
+  GatedReconstructor(std::unique_ptr<Reconstructor> inner, FrameGate* gate)
+      : inner_(std::move(inner)), gate_(gate) {}
+  absl::StatusOr<FrameResult> ProcessFrame(const FrameInput& frame) override {
+    gate_->WaitIfGated(frame.index);
+    return inner_->ProcessFrame(frame);
+  }
+  ReconstructionModel Model() const override { return inner_->Model(); }
+  std::string_view pipeline_name() const override { return inner_->pipeline_name(); }
+
+ private:
+  std::unique_ptr<Reconstructor> inner_;
+  FrameGate* gate_;
+};
+
 // Signals when a session's stream has detached (the server's on_stream_done hook).
 class StreamDoneWaiter {
  public:
@@ -252,6 +293,17 @@ class ServerTest : public ::testing::TestWithParam<Transport> {
     config.worker_threads = 2;
     ServiceDeps deps;
     deps.factory = testing::MakeFakeReconstructor;
+    if (gate_) {
+      deps.factory = [gate = gate_.get()](std::string_view pipeline, const Camera& camera,
+                                          const LightCalibration& light,
+                                          const PipelineOptions& options)
+          -> absl::StatusOr<std::unique_ptr<Reconstructor>> {
+        absl::StatusOr<std::unique_ptr<Reconstructor>> inner =
+            testing::MakeFakeReconstructor(pipeline, camera, light, options);
+        if (!inner.ok()) return inner.status();
+        return std::make_unique<GatedReconstructor>(*std::move(inner), gate);
+      };
+    }
     deps.pipelines = {"fake", "fake2"};
     deps.default_pipeline = "fake";
     deps.identify = [](const grpc::ServerContextBase& context) -> absl::StatusOr<std::string> {
@@ -317,6 +369,7 @@ class ServerTest : public ::testing::TestWithParam<Transport> {
 
   FakeClock clock_;
   StreamDoneWaiter done_;
+  std::unique_ptr<FrameGate> gate_;  // set before StartServer to hold frames in the pipeline
   std::unique_ptr<HaustraServer> server_;
   std::shared_ptr<grpc::Channel> channel_;
   std::unique_ptr<v1::Reconstruction::Stub> stub_;
@@ -1072,6 +1125,34 @@ TEST_P(ServerTest, ShutdownFinishesTheFramesInFlight) {
                 HasSubstr(absl::StrCat("next_frame_index ", updates.size())));
   }
   EXPECT_TRUE(SameUpdates(updates, Expected(0, static_cast<int>(updates.size()))));
+}
+
+TEST_P(ServerTest, ShutdownGraceRunningOutEndsStreamsUnavailableNamingTheFramesLeft) {
+  // gRPC's in-process transport closes at Server::Shutdown and may drop the final status.
+  if (GetParam() != Transport::kLoopback) GTEST_SKIP() << "needs a real connection";
+  gate_ = std::make_unique<FrameGate>(2);
+  StartServer();
+  grpc::ClientContext context;
+  auto stream = stub_->Stream(&context);
+  ASSERT_TRUE(stream->Write(OpenRequest(TestConfig())));
+  v1::StreamResponse response;
+  ASSERT_TRUE(stream->Read(&response));
+  for (int i = 0; i < 3; ++i) ASSERT_TRUE(stream->Write(FrameRequest(MakeFrame(0, i))));
+  std::vector<v1::FrameUpdate> updates;
+  for (int i = 0; i < 2; ++i) {
+    ASSERT_TRUE(stream->Read(&response));
+    updates.push_back(response.update());
+  }
+  // Frame 2 is held in the pipeline; a shutdown without grace cannot wait for it.
+  std::thread shutdown([&] { server_->Shutdown(absl::ZeroDuration()); });
+  while (stream->Read(&response)) updates.push_back(response.update());
+  grpc::Status status = stream->Finish();
+  gate_->Open();
+  shutdown.join();
+  server_.reset();
+  EXPECT_EQ(status.error_code(), grpc::StatusCode::UNAVAILABLE);
+  EXPECT_THAT(status.error_message(), HasSubstr("grace ran out: 1 accepted frames got no update"));
+  EXPECT_TRUE(SameUpdates(updates, Expected(0, 2)));
 }
 
 // ---- units ----------------------------------------------------------------------------------
