@@ -273,6 +273,13 @@ int RunReplay(const ReplayArgs& args) {
     std::cerr << "haustra replay: model: " << model.status().message()
               << "; writing the trajectory from the updates received, without folds\n";
     model = ModelFromUpdates(result.updates);
+  } else if (result.sessions.size() <= 1) {
+    // A long session's model carries every k-th pose (ModelHeader.trajectory_stride); the
+    // updates carry them all.
+    ReconstructionModel from_updates = ModelFromUpdates(result.updates);
+    if (from_updates.trajectory.size() > model->trajectory.size()) {
+      model->trajectory = std::move(from_updates.trajectory);
+    }
   }
   std::sort(result.updates.begin(), result.updates.end(),
             [](const v1::FrameUpdate& a, const v1::FrameUpdate& b) { return a.index() < b.index(); });

@@ -43,6 +43,10 @@ absl::Status Limits::Validate() const {
     return absl::InvalidArgumentError(
         absl::StrCat("keepalive_time_s must be in [1, 7200], got ", keepalive_time_s));
   }
+  if (max_model_trajectory_points < 2 || max_model_trajectory_points > 10'000'000) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "max_model_trajectory_points must be in [2, 10000000], got ", max_model_trajectory_points));
+  }
   if (!(keepalive_timeout_s >= 1.0 && keepalive_timeout_s <= 600.0)) {
     return absl::InvalidArgumentError(
         absl::StrCat("keepalive_timeout_s must be in [1, 600], got ", keepalive_timeout_s));

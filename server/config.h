@@ -44,6 +44,10 @@ struct Limits {
   // as every kMinClientPingIntervalS, with or without a call. Ranges [1, 7200], [1, 600].
   double keepalive_time_s = 5.0;
   double keepalive_timeout_s = 5.0;
+  // GetModel sends at most this many trajectory points: beyond, every k-th pose (k the least
+  // stride that fits) and the last, so a model stays small however long the session (20,000
+  // points: ~3 MB; every pose is in the FrameUpdates). Range [2, 10,000,000].
+  int64_t max_model_trajectory_points = 20000;
   absl::Status Validate() const;
 };
 

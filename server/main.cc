@@ -77,6 +77,10 @@ void AddLimitFlags(CLI::App& app, haustra::server::Limits& limits) {
   app.add_option("--model-chunk-bytes", limits.model_chunk_bytes, "largest GetModel chunk")
       ->envname("HAUSTRA_MODEL_CHUNK_BYTES")
       ->capture_default_str();
+  app.add_option("--model-max-trajectory-points", limits.max_model_trajectory_points,
+                 "most trajectory points GetModel sends (beyond: every k-th pose and the last)")
+      ->envname("HAUSTRA_MODEL_MAX_TRAJECTORY_POINTS")
+      ->capture_default_str();
   app.add_option("--resume-window", limits.resume_window,
                  "updates a session keeps after writing them, re-sent on resume")
       ->envname("HAUSTRA_RESUME_WINDOW")

@@ -55,7 +55,8 @@ absl::Status DrainingStatus() {
 class ModelReactor final : public grpc::ServerWriteReactor<v1::ModelChunk>,
                            public std::enable_shared_from_this<ModelReactor> {
  public:
-  void Start(absl::StatusOr<std::shared_ptr<Session>> session, int64_t chunk_bytes) {
+  void Start(absl::StatusOr<std::shared_ptr<Session>> session, int64_t chunk_bytes,
+             int64_t max_trajectory_points) {
     self_ = shared_from_this();
     if (!session.ok()) {
       {
@@ -67,11 +68,12 @@ class ModelReactor final : public grpc::ServerWriteReactor<v1::ModelChunk>,
     }
     std::weak_ptr<ModelReactor> weak = self_;
     const std::string id = (*session)->id();
-    (*session)->PostModel([weak, id, chunk_bytes](const ReconstructionModel& model,
-                                                  int64_t next_index) {
+    (*session)->PostModel([weak, id, chunk_bytes, max_trajectory_points](
+                              const ReconstructionModel& model, int64_t next_index) {
       std::shared_ptr<ModelReactor> reactor = weak.lock();
       if (!reactor) return;
-      reactor->Deliver(convert::ToChunks(model, id, next_index, chunk_bytes));
+      reactor->Deliver(
+          convert::ToChunks(model, id, next_index, chunk_bytes, max_trajectory_points));
     });
   }
 
@@ -325,7 +327,8 @@ grpc::ServerWriteReactor<v1::ModelChunk>* ReconstructionService::GetModel(
     if (!identity.ok()) return identity.status();
     return FindSession(*context, *identity);
   }();
-  reactor->Start(std::move(session), limits_.model_chunk_bytes);
+  reactor->Start(std::move(session), limits_.model_chunk_bytes,
+                 limits_.max_model_trajectory_points);
   return reactor.get();
 }
 
@@ -349,6 +352,7 @@ grpc::ServerUnaryReactor* ReconstructionService::GetServerInfo(
   limits->set_max_frames_in_flight(limits_.max_frames_in_flight);
   limits->set_idle_timeout_s(limits_.idle_timeout_s);
   limits->set_model_chunk_bytes(limits_.model_chunk_bytes);
+  limits->set_max_model_trajectory_points(limits_.max_model_trajectory_points);
   limits->set_resume_window(limits_.resume_window);
   limits->set_first_message_timeout_s(limits_.first_message_timeout_s);
   limits->set_keepalive_time_s(limits_.keepalive_time_s);

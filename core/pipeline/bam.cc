@@ -215,8 +215,9 @@ class BamReconstructor : public Reconstructor {
   FlowWorkspace flow_workspace_;
   PoseSmoother pose_smoother_;
 
-  // The model: every observation per label, and the trajectory.
-  std::map<int, std::vector<FoldObservation>> observations_;
+  // The model: the session's folds (a bounded sample per live label, retired rings) and the
+  // trajectory.
+  FoldMap folds_{options_.fusion};
   std::vector<TrajectoryPoint> trajectory_;
   // From the session's first reference on (its fold distances set the step).
   std::optional<TravelMeter> travel_;
@@ -666,8 +667,9 @@ void BamReconstructor::Record(const FrameResult& r, const Eigen::Vector3d& lumen
     o.lumen_axis_world = r.world_from_frame.linear() * lumen_ray;
     o.camera_centre_world = r.world_from_frame.translation();
     o.closed = c.closed;
-    observations_[c.label].push_back(std::move(o));
+    folds_.Add(c.label, std::move(o));
   }
+  folds_.EndFrame(trajectory_.size());
 }
 
 ReconstructionModel BamReconstructor::Model() const {
@@ -678,7 +680,7 @@ ReconstructionModel BamReconstructor::Model() const {
     m.travel_distance_mm = travel_->travel();
     m.distance_from_start_mm = travel_->distance_from_start();
   }
-  m.folds = FuseModelRings(observations_, trajectory_.size(), options_.fusion);
+  m.folds = folds_.Rings(trajectory_.size());
   return m;
 }
 

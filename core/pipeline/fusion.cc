@@ -178,6 +178,32 @@ double RelativeDistance(const Points3d& a, const Points3d& b) {
   return Median(std::move(dist)) / radius;
 }
 
+// Whether ring a doubles ring b: RelativeDistance(a, b) < max_fraction (0: never). Rings whose
+// bounding spheres are too far apart for it are skipped without the point-to-point search.
+bool Doubles(const Points3d& a, const Points3d& b, double max_fraction) {
+  if (!(max_fraction > 0.0) || a.empty() || b.size() < 3) return false;
+  auto sphere = [](const Points3d& ring, double* mean_radius) {
+    Eigen::Vector3d centre = Eigen::Vector3d::Zero();
+    for (const auto& p : ring) centre += p;
+    centre /= static_cast<double>(ring.size());
+    double max_radius = 0.0, sum = 0.0;
+    for (const auto& p : ring) {
+      const double r = (p - centre).norm();
+      max_radius = std::max(max_radius, r);
+      sum += r;
+    }
+    *mean_radius = sum / static_cast<double>(ring.size());
+    return std::make_pair(centre, max_radius);
+  };
+  double mean_a = 0.0, mean_b = 0.0;
+  const auto [centre_a, max_a] = sphere(a, &mean_a);
+  const auto [centre_b, max_b] = sphere(b, &mean_b);
+  // Every point of a is at least this far from every point of b.
+  const double gap = (centre_a - centre_b).norm() - max_a - max_b;
+  if (gap >= max_fraction * mean_b) return false;
+  return RelativeDistance(a, b) < max_fraction;
+}
+
 }  // namespace
 
 absl::Status FusionOptions::Validate() const {
@@ -196,6 +222,8 @@ absl::Status FusionOptions::Validate() const {
   if (!(max_radial_spread > 0.0)) return absl::InvalidArgumentError("max_radial_spread must be > 0");
   if (!(max_duplicate_distance_fraction >= 0.0))
     return absl::InvalidArgumentError("max_duplicate_distance_fraction must be >= 0");
+  if (max_kept_observations < 8) return absl::InvalidArgumentError("max_kept_observations must be >= 8");
+  if (retire_after_frames < 1) return absl::InvalidArgumentError("retire_after_frames must be >= 1");
   return absl::OkStatus();
 }
 
@@ -312,8 +340,7 @@ std::vector<RegisteredFold> DropDoubledRings(std::vector<RegisteredFold> folds,
   for (size_t i : order) {
     bool doubled = false;
     for (const auto& kept : out) {
-      if (max_distance_fraction > 0.0 &&
-          RelativeDistance(folds[i].points_world_mm, kept.points_world_mm) < max_distance_fraction) {
+      if (Doubles(folds[i].points_world_mm, kept.points_world_mm, max_distance_fraction)) {
         doubled = true;
         break;
       }
@@ -324,30 +351,142 @@ std::vector<RegisteredFold> DropDoubledRings(std::vector<RegisteredFold> folds,
   return out;
 }
 
-std::vector<RegisteredFold> FuseModelRings(const std::map<int, std::vector<FoldObservation>>& observations,
-                                           size_t registered_frames, const FusionOptions& options) {
-  const size_t min_observations = std::max<size_t>(
+namespace {
+
+// FuseModelRings' count rule: observations a label needs to enter the model.
+size_t MinModelObservations(size_t registered_frames, const FusionOptions& options) {
+  const size_t needed = std::max<size_t>(
       options.min_observations,
       static_cast<size_t>(std::ceil(options.min_observation_fraction *
                                     std::min<size_t>(registered_frames, options.observation_window_frames))));
+  return std::min(needed, registered_frames);
+}
+
+// One label's ring and its fusion residual, when its shape passes the model's tests.
+std::optional<std::pair<RegisteredFold, double>> FuseModelRing(
+    int label, const std::vector<FoldObservation>& observations, const FusionOptions& options) {
+  // The shape tests compare the observations with their fusion as observed (the planar ring
+  // moves the points along their rays).
+  RegisteredFold observed;
+  RegisteredFold fold = FuseFold(label, observations, options, &observed);
+  if (fold.points_world_mm.size() < 3) return std::nullopt;
+  // Trustworthy rings only: the observations agree on one curve in the world, and the ring
+  // lies at a roughly constant distance from the lumen axis.
+  const RingShape shape = MeasureRing(observed, observations);
+  if (shape.residual > options.max_fusion_residual) return std::nullopt;
+  if (shape.radial_spread > options.max_radial_spread) return std::nullopt;
+  return std::make_pair(std::move(fold), shape.residual);
+}
+
+}  // namespace
+
+std::vector<RegisteredFold> FuseModelRings(const std::map<int, std::vector<FoldObservation>>& observations,
+                                           size_t registered_frames, const FusionOptions& options) {
+  const size_t min_observations = MinModelObservations(registered_frames, options);
   std::vector<RegisteredFold> kept;
   std::vector<double> residuals;
   for (const auto& [label, fold_observations] : observations) {
-    if (fold_observations.size() < std::min(min_observations, registered_frames)) continue;
-    // The shape tests compare the observations with their fusion as observed (the planar ring
-    // moves the points along their rays).
-    RegisteredFold observed;
-    RegisteredFold fold = FuseFold(label, fold_observations, options, &observed);
-    if (fold.points_world_mm.size() < 3) continue;
-    // Trustworthy rings only: the observations agree on one curve in the world, and the ring
-    // lies at a roughly constant distance from the lumen axis.
-    const RingShape shape = MeasureRing(observed, fold_observations);
-    if (shape.residual > options.max_fusion_residual) continue;
-    if (shape.radial_spread > options.max_radial_spread) continue;
-    kept.push_back(std::move(fold));
-    residuals.push_back(shape.residual);
+    if (fold_observations.size() < min_observations) continue;
+    auto ring = FuseModelRing(label, fold_observations, options);
+    if (!ring) continue;
+    kept.push_back(std::move(ring->first));
+    residuals.push_back(ring->second);
   }
   return DropDoubledRings(std::move(kept), residuals, options.max_duplicate_distance_fraction);
+}
+
+void FoldMap::Add(int label, FoldObservation observation) {
+  auto [it, inserted] = live_.try_emplace(label);
+  History& h = it->second;
+  if (inserted) h.first_frame = observation.frame_index;
+  h.last_frame = observation.frame_index;
+  h.last_registered = registered_;
+  ++h.observations;
+  h.kept.push_back(std::move(observation));
+  const size_t cap = static_cast<size_t>(options_.max_kept_observations);
+  if (h.kept.size() <= cap) return;
+  // Thin the older half to every second observation; the newer half stays whole.
+  const size_t older = h.kept.size() / 2;
+  std::vector<FoldObservation> thinned;
+  thinned.reserve(cap);
+  for (size_t i = 0; i < older; i += 2) thinned.push_back(std::move(h.kept[i]));
+  for (size_t i = older; i < h.kept.size(); ++i) thinned.push_back(std::move(h.kept[i]));
+  h.kept = std::move(thinned);
+}
+
+std::optional<FoldMap::Ring> FoldMap::Fuse(int label, const History& history,
+                                           size_t registered_frames) const {
+  if (static_cast<size_t>(history.observations) < MinModelObservations(registered_frames, options_)) {
+    return std::nullopt;
+  }
+  auto ring = FuseModelRing(label, history.kept, options_);
+  if (!ring) return std::nullopt;
+  ring->first.first_frame = history.first_frame;
+  ring->first.last_frame = history.last_frame;
+  ring->first.observations = history.observations;
+  return Ring{std::move(ring->first), ring->second};
+}
+
+void FoldMap::EndFrame(size_t registered_frames) {
+  registered_ = registered_frames;
+  for (auto it = live_.begin(); it != live_.end();) {
+    if (registered_frames - it->second.last_registered <=
+        static_cast<size_t>(options_.retire_after_frames)) {
+      ++it;
+      continue;
+    }
+    if (std::optional<Ring> ring = Fuse(it->first, it->second, registered_frames)) Retire(*std::move(ring));
+    it = live_.erase(it);
+  }
+}
+
+void FoldMap::Retire(Ring ring) {
+  for (Ring& kept : retired_) {
+    if (!Doubles(ring.fold.points_world_mm, kept.fold.points_world_mm,
+                 options_.max_duplicate_distance_fraction)) {
+      continue;
+    }
+    // One fold seen twice: the stronger ring's geometry (as DropDoubledRings orders them), the
+    // first label, and the counts of both.
+    const bool stronger = ring.fold.closed != kept.fold.closed
+                              ? ring.fold.closed
+                              : ring.fold.observations != kept.fold.observations
+                                    ? ring.fold.observations > kept.fold.observations
+                                    : ring.residual < kept.residual;
+    const int label = std::min(ring.fold.label, kept.fold.label);
+    const int64_t first = std::min(ring.fold.first_frame, kept.fold.first_frame);
+    const int64_t last = std::max(ring.fold.last_frame, kept.fold.last_frame);
+    const int observations = ring.fold.observations + kept.fold.observations;
+    if (stronger) kept = std::move(ring);
+    kept.fold.label = label;
+    kept.fold.first_frame = first;
+    kept.fold.last_frame = last;
+    kept.fold.observations = observations;
+    return;
+  }
+  retired_.push_back(std::move(ring));
+}
+
+std::vector<RegisteredFold> FoldMap::Rings(size_t registered_frames) const {
+  std::vector<RegisteredFold> folds;
+  std::vector<double> residuals;
+  for (const Ring& ring : retired_) {
+    folds.push_back(ring.fold);
+    residuals.push_back(ring.residual);
+  }
+  for (const auto& [label, history] : live_) {
+    if (std::optional<Ring> ring = Fuse(label, history, registered_frames)) {
+      folds.push_back(std::move(ring->fold));
+      residuals.push_back(ring->residual);
+    }
+  }
+  return DropDoubledRings(std::move(folds), residuals, options_.max_duplicate_distance_fraction);
+}
+
+size_t FoldMap::kept_observations() const {
+  size_t n = 0;
+  for (const auto& [label, history] : live_) n += history.kept.size();
+  return n;
 }
 
 }  // namespace haustra

@@ -8,6 +8,8 @@
 
 #include <cstdint>
 #include <map>
+#include <optional>
+#include <utility>
 #include <vector>
 
 #include <Eigen/Core>
@@ -73,6 +75,14 @@ struct FusionOptions {
   // radius of it are one fold seen twice; the weaker is dropped (folds stand over half a lumen
   // radius apart). >= 0; 0 keeps every ring.
   double max_duplicate_distance_fraction = 0.4;
+  // FoldMap (a session's folds): observations kept per label for its fusion, >= 8; beyond,
+  // the older half is thinned to every second one, so the sample spans the fold's whole life
+  // with the recent views densest (a fold seen for 10,000 frames fuses at most this many).
+  int max_kept_observations = 64;
+  // FoldMap: a label not observed for this many registered frames is retired, >= 1: fused once
+  // with the model's tests, its ring kept (merged into a kept ring it doubles: one fold, one
+  // label) and its observations freed. 50 frames: 10-25 s at 2-6 frames/s.
+  int retire_after_frames = 50;
   absl::Status Validate() const;
 };
 
@@ -105,5 +115,49 @@ std::vector<RegisteredFold> DropDoubledRings(std::vector<RegisteredFold> folds,
 // spread tests, then one ring per fold (DropDoubledRings).
 std::vector<RegisteredFold> FuseModelRings(const std::map<int, std::vector<FoldObservation>>& observations,
                                            size_t registered_frames, const FusionOptions& options);
+
+// A session's folds, in memory that grows with the colon seen, not with the frames: each live
+// label keeps a bounded sample of its observations (FusionOptions::max_kept_observations) and
+// the counts over all of them; a label not seen for retire_after_frames is fused once and kept
+// as its ring alone (merged into a retired ring it doubles, by geometry). Rings() gives what
+// FuseModelRings would give on every observation, up to the thinning.
+class FoldMap {
+ public:
+  explicit FoldMap(FusionOptions options) : options_(std::move(options)) {}
+  // Adds a frame's observation of a label; frames in order.
+  void Add(int label, FoldObservation observation);
+  // After each registered frame (registered_frames so far, this one included): retires the
+  // labels not observed for more than retire_after_frames of them.
+  void EndFrame(size_t registered_frames);
+  // The model's rings: the retired rings and the live labels' fusions, one ring per fold.
+  std::vector<RegisteredFold> Rings(size_t registered_frames) const;
+
+  size_t live_labels() const { return live_.size(); }
+  size_t retired_rings() const { return retired_.size(); }
+  // Observations held for fusion, over every live label.
+  size_t kept_observations() const;
+
+ private:
+  struct History {
+    std::vector<FoldObservation> kept;  // by frame index
+    int64_t first_frame = 0;
+    int64_t last_frame = 0;
+    int observations = 0;  // all of them, kept or thinned
+    size_t last_registered = 0;  // registered frames before its last observation's frame
+  };
+  struct Ring {
+    RegisteredFold fold;
+    double residual = 0.0;
+  };
+  // The label's ring when it passes the model's tests.
+  std::optional<Ring> Fuse(int label, const History& history, size_t registered_frames) const;
+  // Keeps a retired label's ring, merged into a retired ring it doubles.
+  void Retire(Ring ring);
+
+  FusionOptions options_;
+  size_t registered_ = 0;
+  std::map<int, History> live_;
+  std::vector<Ring> retired_;
+};
 
 }  // namespace haustra

@@ -59,9 +59,12 @@ std::string ToJsonLine(const v1::FrameUpdate& update);
 inline std::string ToJsonLine(const FrameResult& result) { return ToJsonLine(ToProto(result)); }
 
 // The accumulated model in chunks of about max_chunk_bytes each (at least one fold or
-// trajectory point per chunk); the first chunk carries the header.
+// trajectory point per chunk); the first chunk carries the header. At most
+// max_trajectory_points poses (0: all): beyond, every k-th and the last
+// (ModelHeader.trajectory_stride = k).
 std::vector<v1::ModelChunk> ToChunks(const ReconstructionModel& model, const std::string& session_id,
-                                     int64_t next_frame_index, int64_t max_chunk_bytes);
+                                     int64_t next_frame_index, int64_t max_chunk_bytes,
+                                     int64_t max_trajectory_points = 0);
 // Concatenates chunks back into a model; checks the header's totals.
 absl::StatusOr<ReconstructionModel> FromChunks(const std::vector<v1::ModelChunk>& chunks);
 

@@ -46,7 +46,7 @@ std::string ScoreColumns(const haustra::ReconstructionModel& model,
                          const haustra::eval::GroundTruth& truth, std::string* detail) {
   using namespace haustra;
   const eval::Reconstruction rec{client::TrajectoryOf(model), client::FoldSetOf(model),
-                                 model.metric_scale, {}};
+                                 model.metric_scale, {}, {}};
   const absl::StatusOr<eval::EvalReport> report = eval::Evaluate(truth, rec);
   if (!report.ok()) {
     return absl::StrFormat("%5s %5s %5d  not scored: %s", "-", "-", 0, report.status().message());

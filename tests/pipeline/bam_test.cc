@@ -192,9 +192,15 @@ TEST_F(FastPhantomTest, LostEpipolarMotionRetreatsToTheLastPosedFrame) {  // and
     EXPECT_LE(r.pose_confidence, 1.0) << "frame " << r.index;
     EXPECT_GE(r.pose_rotation_sigma_deg, 0.0);
     EXPECT_GE(r.pose_direction_sigma_deg, 0.0);
-    if (r.index == 0) EXPECT_EQ(r.pose_confidence, 1.0);
-    if (r.reference_reason == ReferenceReason::kRelocalised) EXPECT_EQ(r.pose_confidence, 0.0);
-    if (r.motion_source == MotionSource::kEpipolar) EXPECT_GT(r.pose_confidence, 0.0) << "frame " << r.index;
+    if (r.index == 0) {
+      EXPECT_EQ(r.pose_confidence, 1.0);
+    }
+    if (r.reference_reason == ReferenceReason::kRelocalised) {
+      EXPECT_EQ(r.pose_confidence, 0.0);
+    }
+    if (r.motion_source == MotionSource::kEpipolar) {
+      EXPECT_GT(r.pose_confidence, 0.0) << "frame " << r.index;
+    }
     if (r.motion_source == MotionSource::kEpipolar) tracked = true;
     if (r.index > 0 && r.reference_reason != ReferenceReason::kNone) {
       ++switches;

@@ -173,6 +173,98 @@ TEST(FuseModelRingsTest, AFoldPassedLongAgoStaysInTheModel) {
   EXPECT_EQ(rings[0].observations, 10);
 }
 
+// A closed ring of radius 20 mm at z_mm, as frame `frame` sees it, points shifted by noise_mm.
+FoldObservation RingAt(int64_t frame, double z_mm, double noise_mm = 0.0, uint32_t seed = 0) {
+  std::mt19937 rng(seed + static_cast<uint32_t>(frame));
+  std::normal_distribution<double> noise(0.0, noise_mm > 0.0 ? noise_mm : 1e-12);
+  FoldObservation o;
+  o.frame_index = frame;
+  o.closed = true;
+  o.camera_centre_world = Eigen::Vector3d(0.0, 0.0, z_mm - 60.0);
+  for (int i = 0; i < 180; ++i) {
+    const double az = 2 * kPi * i / 180;
+    o.points_world_mm.push_back(Eigen::Vector3d(20.0 * std::cos(az) + noise(rng),
+                                                20.0 * std::sin(az) + noise(rng), z_mm + noise(rng)));
+  }
+  return o;
+}
+
+// A fold seen in every one of 10,000 frames is one ring fused from at most
+// max_kept_observations of them, with the counts of all.
+TEST(FoldMapTest, AFoldSeenForTenThousandFramesIsOneBoundedRing) {
+  FusionOptions options;
+  FoldMap map(options);
+  for (int64_t k = 0; k < 10000; ++k) {
+    map.Add(7, RingAt(k, 80.0, 0.3, 1));
+    map.EndFrame(static_cast<size_t>(k + 1));
+    ASSERT_LE(map.kept_observations(), static_cast<size_t>(options.max_kept_observations));
+  }
+  const std::vector<RegisteredFold> rings = map.Rings(10000);
+  ASSERT_EQ(rings.size(), 1u);
+  EXPECT_EQ(rings[0].label, 7);
+  EXPECT_EQ(rings[0].observations, 10000);
+  EXPECT_EQ(rings[0].first_frame, 0);
+  EXPECT_EQ(rings[0].last_frame, 9999);
+  EXPECT_TRUE(rings[0].closed);
+  EXPECT_NEAR(rings[0].circumference_mm, 2 * kPi * 20.0, 0.02 * 2 * kPi * 20.0);
+}
+
+// While nothing is thinned or retired, the map's rings are FuseModelRings' on every observation.
+TEST(FoldMapTest, ShortSessionsGiveFuseModelRingsRings) {
+  FoldMap map(FusionOptions{});
+  std::map<int, std::vector<FoldObservation>> all;
+  for (int64_t k = 0; k < 30; ++k) {
+    for (int label : {0, 1}) {
+      FoldObservation o = RingAt(k, label == 0 ? 80.0 : 130.0, 0.5, 10 * label);
+      all[label].push_back(o);
+      map.Add(label, std::move(o));
+    }
+    map.EndFrame(static_cast<size_t>(k + 1));
+  }
+  const std::vector<RegisteredFold> expected = FuseModelRings(all, 30, FusionOptions{});
+  const std::vector<RegisteredFold> rings = map.Rings(30);
+  ASSERT_EQ(rings.size(), expected.size());
+  ASSERT_EQ(rings.size(), 2u);
+  for (size_t i = 0; i < rings.size(); ++i) {
+    EXPECT_EQ(rings[i].label, expected[i].label);
+    EXPECT_EQ(rings[i].observations, expected[i].observations);
+    ASSERT_EQ(rings[i].points_world_mm.size(), expected[i].points_world_mm.size());
+    for (size_t j = 0; j < rings[i].points_world_mm.size(); ++j) {
+      EXPECT_LT((rings[i].points_world_mm[j] - expected[i].points_world_mm[j]).norm(), 1e-9);
+    }
+  }
+}
+
+// A pass forward and back: fold A (label 0) is passed, retired, and seen again on the way back
+// under a new label (5): one ring, the first label, the counts of both passes; fold B, elsewhere,
+// stays a ring of its own; a label seen too rarely is freed without a ring.
+TEST(FoldMapTest, AFoldSeenAgainUnderANewLabelIsMergedByGeometry) {
+  FusionOptions options;
+  options.retire_after_frames = 20;
+  FoldMap map(options);
+  size_t registered = 0;
+  auto frame = [&](int64_t k, const std::vector<std::pair<int, double>>& seen) {
+    for (const auto& [label, z] : seen) map.Add(label, RingAt(k, z, 0.4, label));
+    map.EndFrame(++registered);
+  };
+  for (int64_t k = 0; k < 40; ++k) frame(k, {{0, 80.0}, {1, 140.0}});
+  frame(40, {{2, 300.0}});                                  // once: never a ring
+  for (int64_t k = 41; k < 100; ++k) frame(k, {{1, 140.0}});  // A retires, B stays live
+  EXPECT_EQ(map.retired_rings(), 1u);
+  for (int64_t k = 100; k < 130; ++k) frame(k, {{5, 80.5}});  // A again, B retires
+  for (int64_t k = 130; k < 160; ++k) frame(k, {});           // everything retires
+  EXPECT_EQ(map.live_labels(), 0u);
+  EXPECT_EQ(map.retired_rings(), 2u);
+  const std::vector<RegisteredFold> rings = map.Rings(registered);
+  ASSERT_EQ(rings.size(), 2u);
+  EXPECT_EQ(rings[0].label, 0);
+  EXPECT_EQ(rings[0].observations, 40 + 30);
+  EXPECT_EQ(rings[0].first_frame, 0);
+  EXPECT_EQ(rings[0].last_frame, 129);
+  EXPECT_EQ(rings[1].label, 1);
+  EXPECT_EQ(rings[1].observations, 40 + 59);  // not in frame 40
+}
+
 // A far fold whose brightness depth errs by up to 30 % from frame to frame, each point on its
 // ray from the camera: the observations disagree along the rays (as much as 0.4 of the ring's
 // radius in 3D) but not across them, so the ring stays; an edge that moves across the rays as

@@ -399,6 +399,7 @@ TEST_P(ServerTest, ServerInfoReportsPipelinesLimitsAndIdentity) {
   EXPECT_EQ(info.limits().first_message_timeout_s(), config.limits.first_message_timeout_s);
   EXPECT_EQ(info.limits().keepalive_time_s(), config.limits.keepalive_time_s);
   EXPECT_EQ(info.limits().keepalive_timeout_s(), config.limits.keepalive_timeout_s);
+  EXPECT_EQ(info.limits().max_model_trajectory_points(), config.limits.max_model_trajectory_points);
   EXPECT_EQ(info.identity(), "alice");
   EXPECT_EQ(info.session_count(), 0);
 }
@@ -517,6 +518,40 @@ TEST_P(ServerTest, ModelComesInChunksAndEqualsThePipelineModel) {
   EXPECT_GT(model->travel_distance_mm, 0.0);
   EXPECT_EQ(model->travel_distance_mm, expected.travel_distance_mm);
   EXPECT_EQ(model->distance_from_start_mm, expected.distance_from_start_mm);
+}
+
+// A session longer than max_model_trajectory_points: every k-th pose and the last, k the
+// least stride that fits (10 poses, at most 4: k = 3, frames 0, 3, 6, 9).
+TEST_P(ServerTest, ModelTrajectoryOfALongSessionIsStrided) {
+  ServerConfig config;
+  config.limits.max_model_trajectory_points = 4;
+  StartServer(config);
+  ASSERT_TRUE(Open("anonymous", TestConfig(), Frames(0, 0, 10), "model-2").status.ok());
+  std::vector<v1::ModelChunk> chunks;
+  ASSERT_TRUE(Model("anonymous", "model-2", &chunks).ok());
+  absl::StatusOr<ReconstructionModel> model = convert::FromChunks(chunks);
+  ASSERT_TRUE(model.ok()) << model.status();
+  ReconstructionModel expected;
+  Expected(0, 10, 1, &expected);
+  EXPECT_EQ(chunks[0].header().trajectory_stride(), 3);
+  EXPECT_EQ(chunks[0].header().session_pose_count(), 10);
+  ASSERT_EQ(model->trajectory.size(), 4u);
+  const std::vector<size_t> frames = {0, 3, 6, 9};
+  for (size_t i = 0; i < frames.size(); ++i) {
+    EXPECT_EQ(model->trajectory[i].index, expected.trajectory[frames[i]].index);
+    EXPECT_TRUE(model->trajectory[i].world_from_frame.isApprox(
+        expected.trajectory[frames[i]].world_from_frame, 0.0));
+  }
+  EXPECT_EQ(model->folds.size(), expected.folds.size());
+  // Within the limit: every pose, stride 1.
+  config.limits.max_model_trajectory_points = 10;
+  server_->Shutdown(absl::Seconds(5));
+  StartServer(config);
+  ASSERT_TRUE(Open("anonymous", TestConfig(), Frames(0, 0, 10), "model-3").status.ok());
+  chunks.clear();
+  ASSERT_TRUE(Model("anonymous", "model-3", &chunks).ok());
+  EXPECT_EQ(chunks[0].header().trajectory_stride(), 1);
+  EXPECT_EQ(chunks[0].header().trajectory_count(), 10);
 }
 
 TEST_P(ServerTest, HealthReportsServing) {
