@@ -4,9 +4,11 @@
 #include <malloc.h>
 #include <pthread.h>
 #include <signal.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <cstdio>
+#include <fstream>
 #include <iostream>
 #include <memory>
 #include <string>
@@ -149,6 +151,15 @@ void ApplyProcessSettings(const ServerConfig& config) {
   }
 }
 
+// The process's resident set, MiB (/proc/self/statm), for the log; 0 when unreadable.
+double ResidentMib() {
+  std::ifstream statm("/proc/self/statm");
+  long long pages_total = 0, pages_resident = 0;
+  if (!(statm >> pages_total >> pages_resident)) return 0.0;
+  return static_cast<double>(pages_resident) * static_cast<double>(sysconf(_SC_PAGESIZE)) /
+         (1024.0 * 1024.0);
+}
+
 // Blocks SIGTERM and SIGINT in the calling thread, for WaitForStopSignal to take them. Call
 // before any thread exists: every later thread inherits the blocked mask.
 sigset_t BlockStopSignals() {
@@ -199,6 +210,14 @@ haustra::server::ServiceDeps MakeServiceDeps(Authenticator* authenticator,
   deps.authentication_enabled = authenticator->authentication_enabled();
   deps.logger = std::move(logger);
   deps.version = HAUSTRA_VERSION;
+  deps.release_memory = [logger = deps.logger] {
+    const double before_mib = ResidentMib();
+    malloc_trim(0);
+    const struct mallinfo2 heap = mallinfo2();
+    logger->info(
+        "event=memory_released rss_before_mib={:.1f} rss_after_mib={:.1f} heap_in_use_mib={:.1f}",
+        before_mib, ResidentMib(), static_cast<double>(heap.uordblks + heap.hblkhd) / (1 << 20));
+  };
   return deps;
 }
 

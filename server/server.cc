@@ -76,12 +76,23 @@ std::shared_ptr<grpc::Channel> HaustraServer::InProcessChannel() {
 
 void HaustraServer::ReaperLoop(absl::Duration period) {
   std::unique_lock<std::mutex> lock(mu_);
+  int sessions_before = service_->session_count();
+  int trims_due = 0;
   while (!stop_reaper_) {
     cv_.wait_for(lock, absl::ToChronoMilliseconds(period), [this] { return stop_reaper_; });
     if (stop_reaper_) break;
     lock.unlock();
     service_->ReapIdleSessions();
     service_->TimeOutUnopenedStreams();
+    // A closed session's memory is freed when its last stream or queued task lets go of it,
+    // which may be after the tick that saw it go: trim on this tick and the next.
+    const int sessions = service_->session_count();
+    if (sessions < sessions_before) trims_due = 2;
+    sessions_before = sessions;
+    if (trims_due > 0) {
+      --trims_due;
+      service_->ReleaseMemory();
+    }
     lock.lock();
   }
 }

@@ -50,6 +50,10 @@ struct ServiceDeps {
   // Called after a stream has detached from its session (its session may be resumed from then
   // on). For tests and metrics; may be empty.
   std::function<void(const std::string& session_id)> on_stream_done;
+  // Hands freed heap memory back to the operating system (production: glibc's malloc_trim,
+  // which every worker thread's arena needs: the trim threshold covers only the main heap).
+  // Called by the reaper on its two ticks after the session count fell; may be empty.
+  std::function<void()> release_memory;
   std::string version = "0.0.0";
 };
 
@@ -102,6 +106,9 @@ class ReconstructionService final : public v1::Reconstruction::CallbackService {
   // many of its session's accepted frames got no update (the shutdown grace ran out).
   void CloseAllSessions();
   int session_count() const { return registry_.size(); }
+  void ReleaseMemory() const {
+    if (deps_.release_memory) deps_.release_memory();
+  }
 
  private:
   friend class StreamReactor;  // the Stream call's reactor: sessions, limits, live streams

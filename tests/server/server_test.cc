@@ -322,6 +322,7 @@ class ServerTest : public ::testing::TestWithParam<Transport> {
     deps.clock = [this] { return clock_.Now(); };
     deps.on_stream_done = [this](const std::string& id) { done_.Notify(id); };
     deps.version = "test";
+    deps.release_memory = [this] { ++memory_releases_; };
     absl::StatusOr<std::unique_ptr<HaustraServer>> server =
         HaustraServer::Start(config, grpc::InsecureServerCredentials(), std::move(deps));
     ASSERT_TRUE(server.ok()) << server.status();
@@ -370,6 +371,7 @@ class ServerTest : public ::testing::TestWithParam<Transport> {
   FakeClock clock_;
   StreamDoneWaiter done_;
   std::unique_ptr<FrameGate> gate_;  // set before StartServer to hold frames in the pipeline
+  std::atomic<int> memory_releases_{0};  // calls of ServiceDeps::release_memory
   std::unique_ptr<HaustraServer> server_;
   std::shared_ptr<grpc::Channel> channel_;
   std::unique_ptr<v1::Reconstruction::Stub> stub_;
@@ -486,6 +488,26 @@ TEST_P(ServerTest, CreateGetListCloseSessions) {
   EXPECT_EQ(closed.session().state(), v1::SessionInfo::STATE_CLOSED);
   EXPECT_EQ(Get("alice", "alice-1", &info).error_code(), grpc::StatusCode::NOT_FOUND);
   EXPECT_EQ(server_->session_count(), 1);
+}
+
+// Freed sessions' memory goes back to the system: the reaper trims after the session count
+// falls (twice: the session may be freed after the tick that saw it go), and not otherwise.
+TEST_P(ServerTest, MemoryIsReleasedAfterASessionCloses) {
+  ServerConfig config;
+  config.limits.first_message_timeout_s = 0.4;  // the reaper's period: 0.1 s
+  StartServer(config);
+  ASSERT_TRUE(Open("alice", TestConfig(), Frames(0, 0, 3), "alice-1").status.ok());
+  std::this_thread::sleep_for(std::chrono::milliseconds(500));
+  EXPECT_EQ(memory_releases_, 0);
+  v1::CloseSessionResponse closed;
+  grpc::ClientContext context;
+  SetCaller(&context, "alice", "alice-1");
+  ASSERT_TRUE(stub_->CloseSession(&context, v1::CloseSessionRequest(), &closed).ok());
+  for (int i = 0; i < 100 && memory_releases_ < 2; ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  EXPECT_EQ(memory_releases_, 2);
 }
 
 TEST_P(ServerTest, ModelComesInChunksAndEqualsThePipelineModel) {
