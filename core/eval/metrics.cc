@@ -617,6 +617,54 @@ bool HasFoldScale(const FoldMetrics& fo) {
 
 // ---- trajectory ----
 
+ModelPassMetrics ScoreModelPass(const AlignedFrames& frames, const EvalOptions& options) {
+  ModelPassMetrics mp;
+  const GroundTruth& truth = *frames.truth;
+  if (!truth.folds || !frames.has_gt()) return mp;
+  mp.available = true;
+  const std::vector<FoldRing>& gt = truth.folds->folds;
+  const std::vector<Eigen::Isometry3d>& gt_world_from_cam = *truth.world_from_cam;
+  std::vector<bool> seen(gt.size(), false);
+  for (size_t g = 0; g < gt.size(); ++g) {
+    for (int i : frames.lined) {
+      const Points3d in_cam = Transform(gt_world_from_cam[i].inverse(), gt[g].points_world_mm);
+      if (IsRingVisible(truth.camera, in_cam, options.visible_min_fraction) &&
+          FoldDepthMm(in_cam, gt[g].closed, options.centroid_samples) <= options.recall_max_depth_mm) {
+        seen[g] = true;
+        ++mp.gt_seen;
+        break;
+      }
+    }
+  }
+  std::vector<int> holders(gt.size(), 0);
+  const int frame_count = static_cast<int>(frames.line_of_frame.size());
+  for (const FoldRing& r : frames.rec->folds.folds) {
+    const int64_t f = r.first_frame;
+    if (f < 0 || f >= frame_count || frames.line_of_frame[f] < 0) {
+      ++mp.rings_not_scored;
+      continue;
+    }
+    ++mp.rings;
+    const Eigen::Isometry3d rec_cam_from_world =
+        frames.rec->trajectory[frames.line_of_frame[f]].world_from_cam.inverse();
+    const std::vector<RingMatch> match =
+        MatchRings(RingsInCamera(gt, gt_world_from_cam[f].inverse()),
+                   RingsInCamera({r}, rec_cam_from_world), options);
+    if (match.empty()) {
+      ++mp.rings_unmatched;
+    } else {
+      ++holders[match.front().gt];
+    }
+  }
+  for (size_t g = 0; g < gt.size(); ++g) {
+    if (!seen[g]) continue;
+    if (holders[g] == 0) ++mp.not_held;
+    if (holders[g] == 1) ++mp.held_once;
+    if (holders[g] >= 2) ++mp.held_more;
+  }
+  return mp;
+}
+
 // ATE: Sim(3) always; SE(3) when metric, or SE(3) after the fold scale when there is one.
 void ScoreAte(const AlignedFrames& frames, const FoldMetrics& fo, TrajectoryMetrics* tm) {
   if (!frames.has_gt()) return;
@@ -1006,6 +1054,7 @@ absl::StatusOr<EvalReport> Evaluate(const GroundTruth& truth, const Reconstructi
   absl::StatusOr<AlignedFrames> frames = AlignFrames(truth, rec, options, &report.trajectory);
   if (!frames.ok()) return frames.status();
   report.folds = ScoreFolds(*frames, options);
+  report.model_pass = ScoreModelPass(*frames, options);
   ScoreAte(*frames, report.folds, &report.trajectory);
   const MotionScale scale = ChooseMotionScale(rec.metric_scale, report.folds, report.trajectory);
   report.motion = ScoreMotion(*frames, scale, options);

@@ -399,6 +399,23 @@ struct ReferenceScaleMetrics {
   std::optional<double> last_to_first_ratio;  // s_last / s_first
 };
 
+// The session's model over a whole pass (forward and back through the same folds): does it hold
+// every fold the capsule came near, each once? A GT fold is seen when it is visible (as for
+// the fold table) and at most recall_max_depth_mm deep from some posed frame's true camera.
+// Each model ring with a known first frame is matched (MatchRings: ray angles, no scale) in
+// that frame's camera, the estimated ring in the estimated camera and the GT rings in the true
+// one, so the trajectory's drift elsewhere does not matter.
+struct ModelPassMetrics {
+  bool available = false;  // GT poses and folds
+  int gt_seen = 0;         // GT folds seen from some posed frame
+  int held_once = 0;       // of those, matched by exactly one model ring
+  int held_more = 0;       // ... by two or more (a fold doubled)
+  int not_held = 0;        // ... by none
+  int rings = 0;           // model rings scored (first frame known and posed)
+  int rings_unmatched = 0;  // of those, matching no GT fold at their first frame
+  int rings_not_scored = 0;  // first frame unknown or without a pose
+};
+
 struct EvalReport {
   std::string sequence;
   EvalOptions options;
@@ -409,6 +426,7 @@ struct EvalReport {
   FrontEndMetrics front_end;
   PoseConfidenceMetrics pose_confidence;
   ReferenceScaleMetrics reference_scale;
+  ModelPassMetrics model_pass;
 };
 
 // Scores a reconstruction against the truth: the named steps of evaluation.md in order (frame

@@ -321,6 +321,22 @@ std::string ReferenceScaleSection(const EvalReport& r) {
   return out;
 }
 
+// The model over the whole pass: every fold the capsule came near, each once.
+std::string ModelPassSection(const EvalReport& r) {
+  const ModelPassMetrics& mp = r.model_pass;
+  std::string out = "\nModel over the pass (each model ring matched in the camera of its first frame)\n";
+  if (!mp.available) {
+    absl::StrAppend(&out, "  not available (no gt/poses.txt or gt/folds.json)\n");
+    return out;
+  }
+  absl::StrAppend(&out, absl::StrFormat(
+      "  GT folds seen within %.0f mm of some posed frame: %d; held once %d, more than once %d, not "
+      "held %d\n  model rings %d, matching no GT fold %d (%d without a posed first frame)\n",
+      r.options.recall_max_depth_mm, mp.gt_seen, mp.held_once, mp.held_more, mp.not_held, mp.rings,
+      mp.rings_unmatched, mp.rings_not_scored));
+  return out;
+}
+
 nlohmann::json OptionsJson(const EvalOptions& o) {
   return {{"timestamp_tolerance_s", o.timestamp_tolerance_s},
           {"visible_min_fraction", o.visible_min_fraction},
@@ -499,7 +515,7 @@ nlohmann::json ReferenceScaleJson(const ReferenceScaleMetrics& rs) {
 std::string FormatPaperTables(const EvalReport& r) {
   return absl::StrCat(HeaderLines(r), FoldTable(r), MotionTable(r), TrajectorySection(r),
                       DenseDepthSection(r), FrontEndSection(r),
-                      PoseConfidenceSection(r), ReferenceScaleSection(r));
+                      PoseConfidenceSection(r), ReferenceScaleSection(r), ModelPassSection(r));
 }
 
 std::string ReportToJson(const EvalReport& r) {
@@ -513,6 +529,12 @@ std::string ReportToJson(const EvalReport& r) {
   j["front_end"] = FrontEndJson(r.front_end);
   j["pose_confidence"] = PoseConfidenceJson(r.pose_confidence);
   j["reference_scale"] = ReferenceScaleJson(r.reference_scale);
+  const ModelPassMetrics& mp = r.model_pass;
+  j["model_pass"] = {{"available", mp.available},     {"gt_seen", mp.gt_seen},
+                     {"held_once", mp.held_once},     {"held_more", mp.held_more},
+                     {"not_held", mp.not_held},       {"rings", mp.rings},
+                     {"rings_unmatched", mp.rings_unmatched},
+                     {"rings_not_scored", mp.rings_not_scored}};
   return j.dump(2);
 }
 

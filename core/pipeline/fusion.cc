@@ -178,32 +178,33 @@ double RelativeDistance(const Points3d& a, const Points3d& b) {
   return Median(std::move(dist)) / radius;
 }
 
-// Whether ring a doubles ring b: RelativeDistance(a, b) < max_fraction (0: never). Rings whose
-// bounding spheres are too far apart for it are skipped without the point-to-point search.
-bool Doubles(const Points3d& a, const Points3d& b, double max_fraction) {
+}  // namespace
+
+RingSphere RingSphere::Of(const Points3d& ring) {
+  RingSphere out;
+  if (ring.empty()) return out;
+  for (const auto& p : ring) out.centre += p;
+  out.centre /= static_cast<double>(ring.size());
+  double sum = 0.0;
+  for (const auto& p : ring) {
+    const double r = (p - out.centre).norm();
+    out.max_radius = std::max(out.max_radius, r);
+    sum += r;
+  }
+  out.mean_radius = sum / static_cast<double>(ring.size());
+  return out;
+}
+
+bool Doubles(const Points3d& a, const RingSphere& sphere_a, const Points3d& b,
+             const RingSphere& sphere_b, double max_fraction) {
   if (!(max_fraction > 0.0) || a.empty() || b.size() < 3) return false;
-  auto sphere = [](const Points3d& ring, double* mean_radius) {
-    Eigen::Vector3d centre = Eigen::Vector3d::Zero();
-    for (const auto& p : ring) centre += p;
-    centre /= static_cast<double>(ring.size());
-    double max_radius = 0.0, sum = 0.0;
-    for (const auto& p : ring) {
-      const double r = (p - centre).norm();
-      max_radius = std::max(max_radius, r);
-      sum += r;
-    }
-    *mean_radius = sum / static_cast<double>(ring.size());
-    return std::make_pair(centre, max_radius);
-  };
-  double mean_a = 0.0, mean_b = 0.0;
-  const auto [centre_a, max_a] = sphere(a, &mean_a);
-  const auto [centre_b, max_b] = sphere(b, &mean_b);
   // Every point of a is at least this far from every point of b.
-  const double gap = (centre_a - centre_b).norm() - max_a - max_b;
-  if (gap >= max_fraction * mean_b) return false;
+  const double gap = (sphere_a.centre - sphere_b.centre).norm() - sphere_a.max_radius - sphere_b.max_radius;
+  if (gap >= max_fraction * sphere_b.mean_radius) return false;
   return RelativeDistance(a, b) < max_fraction;
 }
 
+namespace {
 }  // namespace
 
 absl::Status FusionOptions::Validate() const {
@@ -336,17 +337,24 @@ std::vector<RegisteredFold> DropDoubledRings(std::vector<RegisteredFold> folds,
     if (folds[a].observations != folds[b].observations) return folds[a].observations > folds[b].observations;
     return residual(a) < residual(b);
   });
-  std::vector<RegisteredFold> out;
+  std::vector<RingSphere> spheres;
+  spheres.reserve(folds.size());
+  for (const RegisteredFold& f : folds) spheres.push_back(RingSphere::Of(f.points_world_mm));
+  std::vector<size_t> kept;
   for (size_t i : order) {
     bool doubled = false;
-    for (const auto& kept : out) {
-      if (Doubles(folds[i].points_world_mm, kept.points_world_mm, max_distance_fraction)) {
+    for (size_t k : kept) {
+      if (Doubles(folds[i].points_world_mm, spheres[i], folds[k].points_world_mm, spheres[k],
+                  max_distance_fraction)) {
         doubled = true;
         break;
       }
     }
-    if (!doubled) out.push_back(std::move(folds[i]));
+    if (!doubled) kept.push_back(i);
   }
+  std::vector<RegisteredFold> out;
+  out.reserve(kept.size());
+  for (size_t k : kept) out.push_back(std::move(folds[k]));
   std::sort(out.begin(), out.end(), [](const RegisteredFold& a, const RegisteredFold& b) { return a.label < b.label; });
   return out;
 }
@@ -424,7 +432,8 @@ std::optional<FoldMap::Ring> FoldMap::Fuse(int label, const History& history,
   ring->first.first_frame = history.first_frame;
   ring->first.last_frame = history.last_frame;
   ring->first.observations = history.observations;
-  return Ring{std::move(ring->first), ring->second};
+  const RingSphere sphere = RingSphere::Of(ring->first.points_world_mm);
+  return Ring{std::move(ring->first), ring->second, sphere};
 }
 
 void FoldMap::EndFrame(size_t registered_frames) {
@@ -442,7 +451,7 @@ void FoldMap::EndFrame(size_t registered_frames) {
 
 void FoldMap::Retire(Ring ring) {
   for (Ring& kept : retired_) {
-    if (!Doubles(ring.fold.points_world_mm, kept.fold.points_world_mm,
+    if (!Doubles(ring.fold.points_world_mm, ring.sphere, kept.fold.points_world_mm, kept.sphere,
                  options_.max_duplicate_distance_fraction)) {
       continue;
     }

@@ -102,6 +102,19 @@ struct RingShape {
 };
 RingShape MeasureRing(const RegisteredFold& fold, const std::vector<FoldObservation>& observations);
 
+// A ring's centroid, largest and mean distance from it: the doubled-ring test's cheap bound.
+struct RingSphere {
+  Eigen::Vector3d centre = Eigen::Vector3d::Zero();
+  double max_radius = 0.0;
+  double mean_radius = 0.0;
+  static RingSphere Of(const Points3d& ring);
+};
+// Whether ring a doubles ring b: the median distance of a's points to b's nearest is below
+// max_fraction of b's mean radius (0: never). Rings whose spheres are too far apart for it are
+// skipped without the point-to-point search.
+bool Doubles(const Points3d& a, const RingSphere& sphere_a, const Points3d& b,
+             const RingSphere& sphere_b, double max_fraction);
+
 // The doubled-ring test of the model (FusionOptions::max_duplicate_distance_fraction): strongest
 // first (closed before open, then the least fusion residual, residuals[i] of folds[i]), a ring
 // whose points lie, in the median, within max_distance_fraction of a kept ring's mean radius
@@ -148,6 +161,7 @@ class FoldMap {
   struct Ring {
     RegisteredFold fold;
     double residual = 0.0;
+    RingSphere sphere;  // of fold.points_world_mm
   };
   // The label's ring when it passes the model's tests.
   std::optional<Ring> Fuse(int label, const History& history, size_t registered_frames) const;

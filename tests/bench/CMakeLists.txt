@@ -20,3 +20,8 @@ target_link_libraries(flow_probe PRIVATE haustra::pipeline haustra::io absl::str
 add_executable(lumen_probe lumen_probe.cc)
 haustra_target_defaults(lumen_probe)
 target_link_libraries(lumen_probe PRIVATE haustra::pipeline haustra::io)
+
+# model_bench: the session model's cost over long sessions (FoldMap, GetModel's chunks).
+add_executable(model_bench model_bench.cc)
+haustra_target_defaults(model_bench)
+target_link_libraries(model_bench PRIVATE haustra::pipeline haustra::proto_convert benchmark::benchmark)

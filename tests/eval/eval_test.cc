@@ -1150,6 +1150,35 @@ TEST(ReferenceScale, LeastSquaresScalePerReferenceAndItsDrift) {
   EXPECT_NEAR(*report->reference_scale.drift_max_pct, 0.0, 1e-6);
 }
 
+// The model over a pass (ModelPassMetrics): five GT folds 50 mm apart passed at 5 mm a frame;
+// the model holds fold 0, 2 and 4 once, fold 1 twice (first seen again from frame 8, 1 mm off),
+// fold 3 not at all, a ring between two folds that is none of them (24 deg off the axis from
+// frame 10; the folds 14 and 34 deg), and a ring whose first frame is unknown.
+TEST(ModelPass, CountsFoldsHeldOnceTwiceOrNot) {
+  const std::vector<Eigen::Isometry3d> gt = Forward(41, 5.0);
+  const std::vector<Points3d> rings = {Circle(20, 30), Circle(20, 80), Circle(20, 130),
+                                       Circle(20, 180), Circle(20, 230)};
+  const GroundTruth truth = MakeTruth(gt, rings);
+  Reconstruction rec;
+  rec.trajectory = Trajectory(gt, 1.0);
+  Points3d moved = rings[1];
+  for (Eigen::Vector3d& p : moved) p.z() += 1.0;
+  rec.folds = RecFolds({rings[0], rings[1], moved, rings[2], rings[4], Circle(24.5, 105), rings[3]});
+  const std::vector<int64_t> first = {0, 0, 8, 10, 30, 10, -1};
+  for (size_t k = 0; k < first.size(); ++k) rec.folds.folds[k].first_frame = first[k];
+  absl::StatusOr<EvalReport> report = Evaluate(truth, rec);
+  ASSERT_TRUE(report.ok()) << report.status();
+  const ModelPassMetrics& mp = report->model_pass;
+  ASSERT_TRUE(mp.available);
+  EXPECT_EQ(mp.gt_seen, 5);
+  EXPECT_EQ(mp.held_once, 3);
+  EXPECT_EQ(mp.held_more, 1);
+  EXPECT_EQ(mp.not_held, 1);
+  EXPECT_EQ(mp.rings, 6);
+  EXPECT_EQ(mp.rings_unmatched, 1);
+  EXPECT_EQ(mp.rings_not_scored, 1);
+}
+
 // The travel and the distance from the start that the session reported at its last frame,
 // against the truth's: 10 mm forward in 2 mm steps; the session says 11 and 9 mm.
 TEST(ReportedTravel, LastRecordAgainstTheTruth) {

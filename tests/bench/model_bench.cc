@@ -1,0 +1,104 @@
+// The session model's cost over a long session (issues 15 and 17): a capsule passing down
+// 1.5 m of straight tube with a fold every 25 mm, however many frames the session has, going
+// to and fro by 30 mm every 400 frames on its way; each frame observes the folds 20-150 mm
+// ahead under labels that change every 40 frames (a reference switch gives the same folds new
+// labels: the worst case for the map), and the GetModel chunks of the model (the trajectory
+// strided to Limits::max_model_trajectory_points' default). The model should grow with the
+// colon seen: the same for 1,000 frames as for 100,000.
+//   model_bench [--benchmark_min_time=0.01]   (a build target; run by hand)
+// Counters: live labels, retired rings, kept observations, model rings, chunk bytes.
+#include <algorithm>
+#include <cmath>
+#include <vector>
+
+#include <benchmark/benchmark.h>
+
+#include "core/pipeline/fusion.h"
+#include "proto/convert/convert.h"
+
+namespace haustra {
+namespace {
+
+constexpr double kPi = 3.14159265358979323846;
+constexpr double kColonMm = 1500.0;
+constexpr double kToAndFroMm = 30.0;
+constexpr double kToAndFroFrames = 400.0;
+constexpr double kFoldSpacingMm = 25.0;
+constexpr double kFoldRadiusMm = 18.0;
+constexpr int kFramesPerReference = 40;
+constexpr int64_t kMaxTrajectoryPoints = 20000;  // server::Limits' default
+
+FoldObservation Observe(int64_t frame, double camera_z_mm, double fold_z_mm) {
+  FoldObservation o;
+  o.frame_index = frame;
+  o.closed = true;
+  o.camera_centre_world = Eigen::Vector3d(0.0, 0.0, camera_z_mm);
+  // A little noise that differs per frame and azimuth, as the brightness depth's.
+  for (int i = 0; i < 120; ++i) {
+    const double az = 2 * kPi * i / 120;
+    const double wobble = 0.2 * std::sin(7.0 * az + 0.37 * frame);
+    o.points_world_mm.emplace_back((kFoldRadiusMm + wobble) * std::cos(az),
+                                   (kFoldRadiusMm + wobble) * std::sin(az), fold_z_mm + wobble);
+  }
+  return o;
+}
+
+struct Session {
+  FoldMap folds{FusionOptions{}};
+  ReconstructionModel model;
+};
+
+void Run(int64_t frames, Session* s) {
+  for (int64_t k = 0; k < frames; ++k) {
+    const double z = kColonMm * static_cast<double>(k) / static_cast<double>(frames) +
+                     kToAndFroMm * std::sin(2 * kPi * static_cast<double>(k) / kToAndFroFrames);
+    const int reference = static_cast<int>(k / kFramesPerReference);
+    for (int f = std::max(0, static_cast<int>(std::ceil((z + 20.0) / kFoldSpacingMm)));
+         f * kFoldSpacingMm <= z + 150.0; ++f) {
+      s->folds.Add(reference * 1000 + f, Observe(k, z, f * kFoldSpacingMm));
+    }
+    s->model.trajectory.push_back(
+        {k, k * 0.2, Eigen::Isometry3d(Eigen::Translation3d(0.0, 0.0, z))});
+    s->folds.EndFrame(static_cast<size_t>(k + 1));
+  }
+}
+
+// The session's frames, then Rings() and ToChunks timed: what GetModel costs.
+void BM_GetModel(benchmark::State& state) {
+  const int64_t frames = state.range(0);
+  Session s;
+  Run(frames, &s);
+  size_t bytes = 0, rings = 0;
+  for (auto _ : state) {
+    s.model.folds = s.folds.Rings(static_cast<size_t>(frames));
+    const std::vector<v1::ModelChunk> chunks =
+        convert::ToChunks(s.model, "bench", frames, 1 << 20, kMaxTrajectoryPoints);
+    bytes = 0;
+    for (const v1::ModelChunk& c : chunks) bytes += c.ByteSizeLong();
+    rings = s.model.folds.size();
+    benchmark::DoNotOptimize(bytes);
+  }
+  state.counters["live_labels"] = static_cast<double>(s.folds.live_labels());
+  state.counters["retired_rings"] = static_cast<double>(s.folds.retired_rings());
+  state.counters["kept_observations"] = static_cast<double>(s.folds.kept_observations());
+  state.counters["model_rings"] = static_cast<double>(rings);
+  state.counters["chunk_bytes"] = static_cast<double>(bytes);
+}
+
+// The per-frame cost of the map (Add and EndFrame, retirements included) over a session.
+void BM_FoldMapFrames(benchmark::State& state) {
+  for (auto _ : state) {
+    Session s;
+    Run(state.range(0), &s);
+    benchmark::DoNotOptimize(s.folds.retired_rings());
+  }
+  state.SetItemsProcessed(state.iterations() * state.range(0));
+}
+
+BENCHMARK(BM_GetModel)->Arg(1000)->Arg(100000)->Unit(benchmark::kMillisecond)->Iterations(3);
+BENCHMARK(BM_FoldMapFrames)->Arg(1000)->Arg(10000)->Unit(benchmark::kMillisecond)->Iterations(1);
+
+}  // namespace
+}  // namespace haustra
+
+BENCHMARK_MAIN();
