@@ -43,6 +43,14 @@ absl::Status Limits::Validate() const {
     return absl::InvalidArgumentError(
         absl::StrCat("keepalive_time_s must be in [1, 7200], got ", keepalive_time_s));
   }
+  if (!(admission_target_utilization >= 0.0 && admission_target_utilization <= 1.0)) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "admission_target_utilization must be in [0, 1], got ", admission_target_utilization));
+  }
+  if (!(admission_assumed_fps > 0.0 && admission_assumed_fps <= 120.0)) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("admission_assumed_fps must be in (0, 120], got ", admission_assumed_fps));
+  }
   if (max_model_trajectory_points < 2 || max_model_trajectory_points > 10'000'000) {
     return absl::InvalidArgumentError(absl::StrCat(
         "max_model_trajectory_points must be in [2, 10000000], got ", max_model_trajectory_points));

@@ -48,6 +48,14 @@ struct Limits {
   // stride that fits) and the last, so a model stays small however long the session (20,000
   // points: ~3 MB; every pose is in the FrameUpdates). Range [2, 10,000,000].
   int64_t max_model_trajectory_points = 20000;
+  // Admission control (server/load.h): a new session is refused with RESOURCE_EXHAUSTED when
+  // the admitted sessions' measured demand (frame rate x worker time per frame) plus its own at
+  // admission_assumed_fps would pass this share of the workers' time. Range [0, 1]; 0 = off.
+  // The rest of the workers' time absorbs bursts and the estimates' error.
+  double admission_target_utilization = 0.75;
+  // A new session's frame rate before its own is measured, frames / s, (0, 120]: a capsule
+  // sends 2-6.
+  double admission_assumed_fps = 5.0;
   absl::Status Validate() const;
 };
 

@@ -79,6 +79,14 @@ void AddLimitFlags(CLI::App& app, haustra::server::Limits& limits) {
   app.add_option("--model-chunk-bytes", limits.model_chunk_bytes, "largest GetModel chunk")
       ->envname("HAUSTRA_MODEL_CHUNK_BYTES")
       ->capture_default_str();
+  app.add_option("--admission-utilization", limits.admission_target_utilization,
+                 "share of the workers' time admitted sessions may fill (0: no admission control)")
+      ->envname("HAUSTRA_ADMISSION_UTILIZATION")
+      ->capture_default_str();
+  app.add_option("--admission-fps", limits.admission_assumed_fps,
+                 "a new session's frame rate before its own is measured")
+      ->envname("HAUSTRA_ADMISSION_FPS")
+      ->capture_default_str();
   app.add_option("--model-max-trajectory-points", limits.max_model_trajectory_points,
                  "most trajectory points GetModel sends (beyond: every k-th pose and the last)")
       ->envname("HAUSTRA_MODEL_MAX_TRAJECTORY_POINTS")

@@ -55,11 +55,13 @@ absl::StatusOr<std::unique_ptr<HaustraServer>> HaustraServer::Start(
   if (health != nullptr) {
     health->SetServingStatus("", true);
     health->SetServingStatus(kServiceName, true);
+    health->SetServingStatus(kCapacityServiceName, true);
   }
   const absl::Duration period = std::clamp(
       absl::Seconds(std::min(config.limits.idle_timeout_s, config.limits.first_message_timeout_s)) /
           4,
       absl::Milliseconds(100), absl::Seconds(10));
+  server->admission_ = config.limits.admission_target_utilization > 0.0;
   server->reaper_ = std::thread([raw = server.get(), period] { raw->ReaperLoop(period); });
   server->logger_->info("event=server_started listen={} port={} workers={}",
                         config.listen_address, server->port_, server->pool_->size());
@@ -93,6 +95,11 @@ void HaustraServer::ReaperLoop(absl::Duration period) {
       --trims_due;
       service_->ReleaseMemory();
     }
+    if (grpc::HealthCheckServiceInterface* health = server_->GetHealthCheckService()) {
+      const LoadSnapshot load = service_->Load();
+      health->SetServingStatus(kCapacityServiceName, !admission_ || !load.measured ||
+                                                         load.spare_sessions > 0);
+    }
     lock.lock();
   }
 }
@@ -110,6 +117,7 @@ void HaustraServer::Shutdown(absl::Duration grace) {
   if (grpc::HealthCheckServiceInterface* health = server_->GetHealthCheckService()) {
     health->SetServingStatus("", false);
     health->SetServingStatus(kServiceName, false);
+    health->SetServingStatus(kCapacityServiceName, false);
   }
   const absl::Time deadline = absl::Now() + grace;
   service_->StartDrain();

@@ -21,6 +21,8 @@ namespace haustra::server {
 
 // Name under which the service reports its health (besides the server-wide "").
 inline constexpr char kServiceName[] = "haustra.v1.Reconstruction";
+// The health service name that is SERVING while a new session would be admitted.
+inline constexpr char kCapacityServiceName[] = "haustra.v1.Reconstruction/capacity";
 
 class HaustraServer {
  public:
@@ -67,6 +69,7 @@ class HaustraServer {
   bool stop_reaper_ ABSL_GUARDED_BY(mu_) = false;
   bool shut_down_ ABSL_GUARDED_BY(mu_) = false;
   bool shutdown_started_ ABSL_GUARDED_BY(mu_) = false;
+  bool admission_ = false;  // admission control on (Limits::admission_target_utilization > 0)
   std::thread reaper_;
 };
 

@@ -139,7 +139,13 @@ class ModelReactor final : public grpc::ServerWriteReactor<v1::ModelChunk>,
 
 ReconstructionService::ReconstructionService(const Limits& limits, ServiceDeps deps,
                                              WorkerPool* pool)
-    : limits_(limits), deps_(std::move(deps)), pool_(pool), registry_(limits.max_sessions) {}
+    : limits_(limits),
+      deps_(std::move(deps)),
+      pool_(pool),
+      registry_(limits.max_sessions),
+      load_(LoadOptions{.workers = static_cast<int>(pool->size()),
+                        .target_utilization = limits.admission_target_utilization,
+                        .assumed_fps = limits.admission_assumed_fps}) {}
 
 ReconstructionService::~ReconstructionService() { CloseAllSessions(); }
 
@@ -231,9 +237,17 @@ absl::StatusOr<std::shared_ptr<Session>> ReconstructionService::OpenSession(
   }
   v1::SessionConfig stored = config;
   stored.set_pipeline(pipeline);
-  auto session =
-      std::make_shared<Session>(id, identity, std::move(stored), *std::move(reconstructor), pool_,
-                                deps_.clock(), limits_.resume_window);
+  const int64_t pixels = static_cast<int64_t>(camera->width_px()) * camera->height_px();
+  if (limits_.admission_target_utilization > 0.0) {
+    if (absl::Status s = load_.Admit(pixels, absl::Now()); !s.ok()) {
+      deps_.logger->info("event=session_refused identity={} reason=capacity sessions={}", identity,
+                         registry_.size());
+      return s;
+    }
+  }
+  auto session = std::make_shared<Session>(id, identity, std::move(stored),
+                                           *std::move(reconstructor), pool_, deps_.clock(),
+                                           limits_.resume_window, &load_, load_.AddSession(pixels));
   if (absl::Status s = registry_.Add(session); !s.ok()) return s;
   // The label may identify a patient: never logged.
   deps_.logger->info(
@@ -353,6 +367,18 @@ grpc::ServerUnaryReactor* ReconstructionService::GetServerInfo(
   limits->set_idle_timeout_s(limits_.idle_timeout_s);
   limits->set_model_chunk_bytes(limits_.model_chunk_bytes);
   limits->set_max_model_trajectory_points(limits_.max_model_trajectory_points);
+  limits->set_admission_target_utilization(limits_.admission_target_utilization);
+  limits->set_admission_assumed_fps(limits_.admission_assumed_fps);
+  const LoadSnapshot load = load_.Snapshot(absl::Now());
+  v1::Load* l = response->mutable_load();
+  l->set_sessions(load.sessions);
+  l->set_frames_per_s(load.frames_per_s);
+  l->set_worker_ms_per_frame(load.worker_ms_per_frame);
+  l->set_latency_p99_ms(load.latency_p99_ms);
+  l->set_demand(load.demand);
+  l->set_capacity(load.capacity);
+  l->set_spare_sessions(load.spare_sessions);
+  l->set_measured(load.measured);
   limits->set_resume_window(limits_.resume_window);
   limits->set_first_message_timeout_s(limits_.first_message_timeout_s);
   limits->set_keepalive_time_s(limits_.keepalive_time_s);

@@ -25,6 +25,7 @@
 #include "core/pipeline/reconstructor.h"
 #include "haustra/v1/haustra.grpc.pb.h"
 #include "server/config.h"
+#include "server/load.h"
 #include "server/session_registry.h"
 #include "server/worker_pool.h"
 
@@ -106,6 +107,7 @@ class ReconstructionService final : public v1::Reconstruction::CallbackService {
   // many of its session's accepted frames got no update (the shutdown grace ran out).
   void CloseAllSessions();
   int session_count() const { return registry_.size(); }
+  LoadSnapshot Load() const { return load_.Snapshot(absl::Now()); }
   void ReleaseMemory() const {
     if (deps_.release_memory) deps_.release_memory();
   }
@@ -127,6 +129,7 @@ class ReconstructionService final : public v1::Reconstruction::CallbackService {
   const ServiceDeps deps_;
   WorkerPool* const pool_;
   SessionRegistry registry_;
+  LoadMeter load_;
   std::atomic<bool> draining_{false};
 
   std::mutex live_mu_;

@@ -53,7 +53,7 @@ absl::StatusOr<cv::Mat> DecodeFrame(const std::string& bytes, int expected_width
 
 Session::Session(std::string id, std::string owner, v1::SessionConfig config,
                  std::unique_ptr<Reconstructor> reconstructor, WorkerPool* pool, absl::Time now,
-                 int resume_window)
+                 int resume_window, LoadMeter* meter, std::shared_ptr<SessionLoad> load)
     : id_(std::move(id)),
       owner_(std::move(owner)),
       config_(std::move(config)),
@@ -61,7 +61,9 @@ Session::Session(std::string id, std::string owner, v1::SessionConfig config,
       reconstructor_(std::move(reconstructor)),
       queue_(std::make_shared<SerialQueue>(pool)),
       idle_since_(now),
-      resume_window_(static_cast<size_t>(std::max(0, resume_window))) {}
+      resume_window_(static_cast<size_t>(std::max(0, resume_window))),
+      meter_(meter),
+      load_(std::move(load)) {}
 
 absl::Status Session::Attach(std::weak_ptr<StreamSink> sink, const StreamSink* raw,
                              bool take_over) {
@@ -121,7 +123,11 @@ absl::Status Session::AcceptFrame(v1::Frame frame, const StreamSink* raw) {
     next_index_ = frame.index() + 1;
     ++accepted_;
   }
-  queue_->Post([self = shared_from_this(), frame = std::move(frame)] { self->Process(frame); });
+  const absl::Time accepted_at = absl::Now();  // real time, as the worker time
+  if (load_) load_->FrameAccepted(accepted_at);
+  queue_->Post([self = shared_from_this(), frame = std::move(frame), accepted_at] {
+    self->Process(frame, accepted_at);
+  });
   return absl::OkStatus();
 }
 
@@ -135,11 +141,12 @@ int64_t Session::undelivered() const {
   return accepted_ - delivered_;
 }
 
-void Session::Process(const v1::Frame& frame) {
+void Session::Process(const v1::Frame& frame, absl::Time accepted_at) {
   {
     std::lock_guard<std::mutex> lock(mu_);
     if (closed_) return;
   }
+  const absl::Time start = absl::Now();
   v1::StreamResponse response;
   bool failed = false;
   const absl::Time decode_start = absl::Now();
@@ -172,6 +179,12 @@ void Session::Process(const v1::Frame& frame) {
                        absl::StrCat("frame ", frame.index(), ": ", result.status().message())));
       failed = true;
     }
+  }
+  const absl::Time end = absl::Now();
+  if (load_) load_->FrameProcessed(end - start);
+  if (meter_) {
+    meter_->FrameDone(static_cast<int64_t>(camera_width_px()) * camera_height_px(), end - start,
+                      end - accepted_at);
   }
   std::shared_ptr<StreamSink> sink;
   {

@@ -18,6 +18,7 @@
 #include "absl/time/time.h"
 #include "core/pipeline/reconstructor.h"
 #include "haustra/v1/haustra.pb.h"
+#include "server/load.h"
 #include "server/worker_pool.h"
 
 namespace haustra::server {
@@ -36,9 +37,11 @@ class StreamSink {
 class Session : public std::enable_shared_from_this<Session> {
  public:
   // resume_window: updates kept after writing, to re-send on resume.
+  // meter / load (optional): where the session's frames' rates, worker times and latencies go.
   Session(std::string id, std::string owner, v1::SessionConfig config,
           std::unique_ptr<Reconstructor> reconstructor, WorkerPool* pool, absl::Time now,
-          int resume_window);
+          int resume_window, LoadMeter* meter = nullptr,
+          std::shared_ptr<SessionLoad> load = nullptr);
 
   const std::string& id() const { return id_; }
   const std::string& owner() const { return owner_; }
@@ -82,7 +85,7 @@ class Session : public std::enable_shared_from_this<Session> {
   bool IdleLongerThan(absl::Time now, absl::Duration idle) const;
 
  private:
-  void Process(const v1::Frame& frame);
+  void Process(const v1::Frame& frame, absl::Time accepted_at);
 
   const std::string id_;
   const std::string owner_;
@@ -105,6 +108,8 @@ class Session : public std::enable_shared_from_this<Session> {
   bool front_out_ ABSL_GUARDED_BY(mu_) = false;  // outbox_.front() is being written
   const size_t resume_window_;
   std::deque<v1::StreamResponse> written_ ABSL_GUARDED_BY(mu_);  // last resume_window_ written
+  LoadMeter* const meter_;                   // may be null
+  const std::shared_ptr<SessionLoad> load_;  // may be null
 };
 
 // Decodes one frame's bytes (after the header check) into an 8-bit gray or BGR image, as

@@ -6,6 +6,7 @@
 #include <limits>
 #include <cstdlib>
 #include <fstream>
+#include <functional>
 #include <iterator>
 #include <map>
 #include <memory>
@@ -246,12 +247,13 @@ class FrameGate {
   bool open_ = false;
 };
 
-class GatedReconstructor final : public Reconstructor {
+// The fake pipeline with a hook run before each frame (a gate, a delay).
+class HookedReconstructor final : public Reconstructor {
  public:
-  GatedReconstructor(std::unique_ptr<Reconstructor> inner, FrameGate* gate)
-      : inner_(std::move(inner)), gate_(gate) {}
+  HookedReconstructor(std::unique_ptr<Reconstructor> inner, std::function<void(int64_t)> hook)
+      : inner_(std::move(inner)), hook_(std::move(hook)) {}
   absl::StatusOr<FrameResult> ProcessFrame(const FrameInput& frame) override {
-    gate_->WaitIfGated(frame.index);
+    hook_(frame.index);
     return inner_->ProcessFrame(frame);
   }
   ReconstructionModel Model() const override { return inner_->Model(); }
@@ -259,7 +261,7 @@ class GatedReconstructor final : public Reconstructor {
 
  private:
   std::unique_ptr<Reconstructor> inner_;
-  FrameGate* gate_;
+  std::function<void(int64_t)> hook_;
 };
 
 // Signals when a session's stream has detached (the server's on_stream_done hook).
@@ -293,15 +295,16 @@ class ServerTest : public ::testing::TestWithParam<Transport> {
     config.worker_threads = 2;
     ServiceDeps deps;
     deps.factory = testing::MakeFakeReconstructor;
-    if (gate_) {
-      deps.factory = [gate = gate_.get()](std::string_view pipeline, const Camera& camera,
-                                          const LightCalibration& light,
-                                          const PipelineOptions& options)
+    if (gate_) before_frame_ = [gate = gate_.get()](int64_t index) { gate->WaitIfGated(index); };
+    if (before_frame_) {
+      deps.factory = [hook = before_frame_](std::string_view pipeline, const Camera& camera,
+                                            const LightCalibration& light,
+                                            const PipelineOptions& options)
           -> absl::StatusOr<std::unique_ptr<Reconstructor>> {
         absl::StatusOr<std::unique_ptr<Reconstructor>> inner =
             testing::MakeFakeReconstructor(pipeline, camera, light, options);
         if (!inner.ok()) return inner.status();
-        return std::make_unique<GatedReconstructor>(*std::move(inner), gate);
+        return std::make_unique<HookedReconstructor>(*std::move(inner), hook);
       };
     }
     deps.pipelines = {"fake", "fake2"};
@@ -371,6 +374,7 @@ class ServerTest : public ::testing::TestWithParam<Transport> {
   FakeClock clock_;
   StreamDoneWaiter done_;
   std::unique_ptr<FrameGate> gate_;  // set before StartServer to hold frames in the pipeline
+  std::function<void(int64_t)> before_frame_;  // set before StartServer: run before each frame
   std::atomic<int> memory_releases_{0};  // calls of ServiceDeps::release_memory
   std::unique_ptr<HaustraServer> server_;
   std::shared_ptr<grpc::Channel> channel_;
@@ -1212,7 +1216,100 @@ TEST_P(ServerTest, ShutdownGraceRunningOutEndsStreamsUnavailableNamingTheFramesL
   EXPECT_TRUE(SameUpdates(updates, Expected(0, 2)));
 }
 
+// Admission control: a session sending at full speed through a slow pipeline (0.1 s a frame)
+// fills what the server admits (2 workers x 0.3: 8 frames / s x 0.1 s, and a new session's
+// 5 x 0.1 s beside it, is over 0.6 worker-s / s); a new session is refused RESOURCE_EXHAUSTED
+// "at capacity", the capacity health name turns NOT_SERVING and ServerInfo's load says why;
+// once that session closes, the new one is admitted.
+TEST_P(ServerTest, AdmissionRefusesWhatTheServerCannotServe) {
+  before_frame_ = [](int64_t) { std::this_thread::sleep_for(std::chrono::milliseconds(100)); };
+  ServerConfig config;
+  config.limits.admission_target_utilization = 0.3;
+  config.limits.first_message_timeout_s = 0.4;  // the reaper (and capacity health) every 0.1 s
+  StartServer(config);
+  ASSERT_TRUE(Open("alice", TestConfig(), Frames(0, 0, 8), "busy").status.ok());
+  StreamOutcome refused = Open("bob", TestConfig(), Frames(0, 0, 1), "new-1");
+  EXPECT_EQ(refused.status.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED);
+  EXPECT_THAT(refused.status.error_message(), HasSubstr("at capacity"));
+  EXPECT_THAT(refused.status.error_message(), HasSubstr("retry here after 5 s"));
+  auto health = grpc::health::v1::Health::NewStub(channel_);
+  grpc::health::v1::HealthCheckResponse::ServingStatus capacity =
+      grpc::health::v1::HealthCheckResponse::UNKNOWN;
+  for (int i = 0; i < 100 && capacity != grpc::health::v1::HealthCheckResponse::NOT_SERVING; ++i) {
+    grpc::ClientContext context;
+    grpc::health::v1::HealthCheckRequest request;
+    request.set_service(kCapacityServiceName);
+    grpc::health::v1::HealthCheckResponse response;
+    ASSERT_TRUE(health->Check(&context, request, &response).ok());
+    capacity = response.status();
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  EXPECT_EQ(capacity, grpc::health::v1::HealthCheckResponse::NOT_SERVING);
+  {
+    grpc::ClientContext context;
+    v1::ServerInfo info;
+    ASSERT_TRUE(stub_->GetServerInfo(&context, v1::GetServerInfoRequest(), &info).ok());
+    EXPECT_TRUE(info.load().measured());
+    EXPECT_EQ(info.load().sessions(), 1);
+    EXPECT_GT(info.load().demand(), info.load().capacity());
+    EXPECT_DOUBLE_EQ(info.load().capacity(), 0.6);
+    EXPECT_GE(info.load().worker_ms_per_frame(), 100.0);
+    EXPECT_EQ(info.load().spare_sessions(), 0);
+  }
+  v1::CloseSessionResponse closed;
+  grpc::ClientContext context;
+  SetCaller(&context, "alice", "busy");
+  ASSERT_TRUE(stub_->CloseSession(&context, v1::CloseSessionRequest(), &closed).ok());
+  EXPECT_TRUE(Open("bob", TestConfig(), Frames(0, 0, 1), "new-2").status.ok());
+}
+
 // ---- units ----------------------------------------------------------------------------------
+
+TEST(LoadMeterTest, AdmitsWhatFitsBesideTheMeasuredSessions) {
+  LoadMeter meter(LoadOptions{.workers = 1, .target_utilization = 0.75, .assumed_fps = 5.0});
+  const absl::Time t0 = absl::FromUnixSeconds(1000);
+  // Nothing measured: every session is admitted.
+  EXPECT_TRUE(meter.Admit(1'000'000, t0).ok());
+  std::shared_ptr<SessionLoad> a = meter.AddSession(10'000);
+  for (int i = 0; i < 50; ++i) {  // 10 frames / s for 5 s, 0.05 s each
+    const absl::Time at = t0 + absl::Milliseconds(100 * i);
+    a->FrameAccepted(at);
+    a->FrameProcessed(absl::Milliseconds(50));
+    meter.FrameDone(10'000, absl::Milliseconds(50), absl::Milliseconds(i == 49 ? 400 : 60));
+  }
+  const absl::Time now = t0 + absl::Seconds(5);
+  EXPECT_NEAR(a->Fps(now, meter.options()), 10.0, 1e-9);
+  const LoadSnapshot load = meter.Snapshot(now);
+  EXPECT_TRUE(load.measured);
+  EXPECT_EQ(load.sessions, 1);
+  EXPECT_NEAR(load.frames_per_s, 10.0, 1e-9);
+  EXPECT_NEAR(load.demand, 0.5, 1e-9);
+  EXPECT_NEAR(load.capacity, 0.75, 1e-12);
+  EXPECT_NEAR(load.worker_ms_per_frame, 50.0, 1e-9);
+  EXPECT_NEAR(load.latency_p99_ms, 400.0, 1e-9);  // the 99th of 50 is the largest
+  EXPECT_EQ(load.spare_sessions, 1);  // (0.75 - 0.5) / (5 x 0.05)
+  // A session of the same size at 5 frames / s fits (0.5 + 0.25); one of twice the pixels not.
+  EXPECT_TRUE(meter.Admit(10'000, now).ok());
+  const absl::Status refused = meter.Admit(20'000, now);
+  EXPECT_EQ(refused.code(), absl::StatusCode::kResourceExhausted);
+  EXPECT_THAT(refused.message(), HasSubstr("at capacity"));
+  // The session gone, its demand goes with it.
+  a.reset();
+  EXPECT_TRUE(meter.Admit(20'000, now).ok());
+  EXPECT_EQ(meter.Snapshot(now).sessions, 0);
+}
+
+// A session's rate: frames over the last 5 s, or since its first frame (at least 1 s).
+TEST(LoadMeterTest, SessionRateIsOverTheWindow) {
+  const LoadOptions options;
+  SessionLoad s(100);
+  const absl::Time t0 = absl::FromUnixSeconds(1000);
+  EXPECT_EQ(s.Fps(t0, options), options.assumed_fps);  // nothing yet
+  for (int i = 0; i < 3; ++i) s.FrameAccepted(t0 + absl::Milliseconds(10 * i));
+  EXPECT_NEAR(s.Fps(t0 + absl::Milliseconds(20), options), 3.0, 1e-9);  // a burst: over 1 s
+  EXPECT_NEAR(s.Fps(t0 + absl::Seconds(3), options), 1.0, 1e-9);
+  EXPECT_NEAR(s.Fps(t0 + absl::Seconds(6), options), 0.0, 1e-9);  // all older than the window
+}
 
 TEST(ImageHeaderTest, ReadsPngAndJpegSizesWithoutDecoding) {
   cv::Mat image(48, 64, CV_8UC3, cv::Scalar(1, 2, 3));

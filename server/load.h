@@ -1,0 +1,99 @@
+// What the server is asked to do and what it can do: each session's frame rate and cost per
+// frame (the worker time its frames take, measured), the latency from a frame's acceptance to
+// its update, and the admission of new sessions built on them, so the server refuses what it
+// cannot serve in real time instead of letting every session's latency grow.
+#pragma once
+
+#include <cstdint>
+#include <deque>
+#include <memory>
+#include <mutex>
+#include <vector>
+
+#include "absl/base/thread_annotations.h"
+#include "absl/status/status.h"
+#include "absl/time/time.h"
+
+namespace haustra::server {
+
+struct LoadOptions {
+  // Worker threads that run the pipelines (the capacity: one worker-second per second each).
+  int workers = 1;
+  // Share of the workers' time the admitted sessions may fill, (0, 1]: the rest absorbs bursts
+  // and the rate estimates' error, so the admitted sessions' latency stays low. 0.75.
+  double target_utilization = 0.75;
+  // A session's frame rate before its own is measured (frames / s, > 0): a capsule sends 2-6.
+  double assumed_fps = 5.0;
+  // A session's rate is its frames accepted over the last rate_window (or since its first
+  // frame, when younger, at least 1 s), s > 0.
+  absl::Duration rate_window = absl::Seconds(5);
+  // A refused client is told to retry (here or elsewhere) after this long.
+  absl::Duration retry_after = absl::Seconds(5);
+};
+
+// One session's load; thread-safe. Held by the session, registered with the LoadMeter.
+class SessionLoad {
+ public:
+  explicit SessionLoad(int64_t pixels) : pixels_(pixels) {}
+  int64_t pixels() const { return pixels_; }
+  void FrameAccepted(absl::Time now);
+  // A frame's worker time and its latency from acceptance to its update being ready.
+  void FrameProcessed(absl::Duration worker_time);
+  // Frames / s over the window (assumed_fps until a second frame arrives).
+  double Fps(absl::Time now, const LoadOptions& options) const;
+  // Mean worker seconds per frame (exponentially weighted); 0 before the first frame.
+  double CostS() const;
+
+ private:
+  const int64_t pixels_;
+  mutable std::mutex mu_;
+  mutable std::deque<absl::Time> arrivals_ ABSL_GUARDED_BY(mu_);  // within the rate window
+  absl::Time first_arrival_ ABSL_GUARDED_BY(mu_) = absl::InfinitePast();
+  double cost_s_ ABSL_GUARDED_BY(mu_) = 0.0;
+  int64_t processed_ ABSL_GUARDED_BY(mu_) = 0;
+};
+
+struct LoadSnapshot {
+  int sessions = 0;
+  double frames_per_s = 0.0;      // over the sessions
+  double worker_ms_per_frame = 0.0;  // mean over the frames of the last window of latencies
+  double latency_p99_ms = 0.0;    // acceptance to update ready, last 1,024 frames
+  double demand = 0.0;            // worker-seconds per second the sessions ask for
+  double capacity = 0.0;          // workers x target_utilization
+  // New sessions at assumed_fps of the mean measured size that fit (0 when unmeasured: the
+  // cost is not known yet).
+  int spare_sessions = 0;
+  bool measured = false;          // some frame's cost is known
+};
+
+class LoadMeter {
+ public:
+  explicit LoadMeter(LoadOptions options) : options_(std::move(options)) {}
+  const LoadOptions& options() const { return options_; }
+
+  std::shared_ptr<SessionLoad> AddSession(int64_t pixels);
+  // A processed frame's worker time and latency, for the snapshot's means and the cost per pixel.
+  void FrameDone(int64_t pixels, absl::Duration worker_time, absl::Duration latency);
+  // OK when a new session of `pixels` at assumed_fps fits beside the admitted ones (always,
+  // before any cost is measured); else RESOURCE_EXHAUSTED saying so and when to retry.
+  absl::Status Admit(int64_t pixels, absl::Time now) const;
+  LoadSnapshot Snapshot(absl::Time now) const;
+
+ private:
+  // Worker-seconds per second of the live sessions; drops the freed ones.
+  double DemandLocked(absl::Time now, int* sessions, double* fps) const ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  double CostPerPixelLocked() const ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+
+  const LoadOptions options_;
+  mutable std::mutex mu_;
+  mutable std::vector<std::weak_ptr<SessionLoad>> sessions_ ABSL_GUARDED_BY(mu_);
+  // The last frames' (pixels, worker seconds, latency seconds).
+  struct Done {
+    int64_t pixels;
+    double worker_s;
+    double latency_s;
+  };
+  std::deque<Done> done_ ABSL_GUARDED_BY(mu_);
+};
+
+}  // namespace haustra::server
