@@ -10,6 +10,7 @@
 #include <thread>
 #include <utility>
 
+#include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "grpc/health/v1/health.grpc.pb.h"
@@ -66,6 +67,13 @@ bool Retryable(const grpc::Status& status, bool after_drop) {
     default:
       return false;
   }
+}
+
+// The server refused a new session because it is full (admission control): another replica,
+// or this one later, may take it, under a new session id.
+bool AtCapacity(const grpc::Status& status) {
+  return status.error_code() == grpc::StatusCode::RESOURCE_EXHAUSTED &&
+         absl::StrContains(status.error_message(), "at capacity");
 }
 
 }  // namespace
@@ -212,7 +220,18 @@ StreamResult StreamSession(v1::Reconstruction::Stub* stub, const v1::SessionConf
     }
     if (result.status.ok() || attempt >= options.max_reconnects) break;
     const bool lost = resuming && result.status.error_code() == grpc::StatusCode::NOT_FOUND;
-    if (lost) {
+    bool opened_before;
+    {
+      std::lock_guard<std::mutex> lock(mu);
+      opened_before = session_exists;
+    }
+    if (!opened_before && AtCapacity(result.status)) {
+      // Never opened: the same frames under a new id (a balancer hashing on the id sends it to
+      // another replica).
+      result.session_id = RandomUuid();
+      result.sessions.back().session_id = result.session_id;
+      if (options.on_refused) options.on_refused(result.status, result.session_id);
+    } else if (lost) {
       if (!options.reopen_lost_session) break;
       const std::string lost_id = result.session_id;
       result.session_id = RandomUuid();

@@ -62,6 +62,10 @@ struct StreamOptions {
   // Called when a new session replaces a lost one, with the new id and its first frame index.
   std::function<void(const std::string& lost_id, const std::string& new_id, int64_t first_index)>
       on_new_session;
+  // Called when the server refused to open the session because it is at capacity (admission
+  // control, RESOURCE_EXHAUSTED); the frames go again, after the backoff, under new_id (a
+  // balancer that hashes on the id sends it to another replica). Counts as a reconnect.
+  std::function<void(const grpc::Status& refused, const std::string& new_id)> on_refused;
 };
 
 // One session of a stream's frames.

@@ -237,6 +237,12 @@ int RunReplay(const ReplayArgs& args) {
                  "%s for the frames from %lld on (a new world frame starts there)\n",
                  lost_id.c_str(), new_id.c_str(), static_cast<long long>(first_index));
   };
+  options.on_refused = [&](const grpc::Status& refused, const std::string& new_id) {
+    if (progress) std::fprintf(stderr, "\n");
+    std::fprintf(stderr, "haustra replay: %s; opening session %s instead\n",
+                 refused.error_message().c_str(), new_id.c_str());
+    options.session_id = new_id;
+  };
   options.on_reconnect = [&](const grpc::Status& dropped, int attempt) {
     if (progress) std::fprintf(stderr, "\n");
     std::fprintf(stderr, "haustra replay: stream ended with %d (%s); resuming session %s (%d of %d)\n",

@@ -190,7 +190,9 @@ class Client:
         (connection lost, server draining) is resumed with the last update received and the
         frames without an update are sent again; when the resume finds the session gone
         (NOT_FOUND: the server restarted) a new session is opened for the remaining frames
-        (unless reopen_lost_session is False). At most max_reconnects such steps, backoff_s
+        (unless reopen_lost_session is False); a server at capacity (RESOURCE_EXHAUSTED "at
+        capacity", before the session opened) is asked again under a new session id, which a
+        balancer sends to another replica. At most max_reconnects such steps, backoff_s
         doubling up to 8 s between them. Never raises for a failed stream: returns a
         StreamResult with every update received (also when it failed), the frames that have
         none, the sessions used and the error, if any. on_update(update) is called once per
@@ -256,7 +258,15 @@ class Client:
             if error is None or attempt >= max_reconnects:
                 break
             code = error.code()
-            if resuming and code == grpc.StatusCode.NOT_FOUND:
+            if (not state["exists"] and code == grpc.StatusCode.RESOURCE_EXHAUSTED
+                    and "at capacity" in (error.details() or "")):
+                # Refused by admission control before it opened: the same frames under a new
+                # id (a balancer hashing on the id sends it to another replica).
+                session_id = str(uuid.uuid4())
+                result.sessions[-1] = (session_id, result.sessions[-1][1])
+                if on_event:
+                    on_event("%s; opening session %s instead" % (error.details(), session_id))
+            elif resuming and code == grpc.StatusCode.NOT_FOUND:
                 if not reopen_lost_session:
                     break
                 lost = session_id

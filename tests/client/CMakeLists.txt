@@ -1,5 +1,5 @@
 # End-to-end tests of the binaries on loopback (Debian's python3 with python3-grpcio).
-foreach(case sdk replay reconnect restart keepalive reflection bench)
+foreach(case sdk replay reconnect restart keepalive capacity reflection bench)
   add_test(NAME client.cli_${case}
     COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/cli_test.py --case ${case}
             --server $<TARGET_FILE:haustra-server> --haustra $<TARGET_FILE:haustra>

@@ -448,6 +448,33 @@ def case_restart(args, tmp):
     server.stop()
 
 
+def case_capacity(args, tmp):
+    """Admission control end to end: while session A sends 8 frames/s, a server that admits 0.2
+    worker-s/s (2 workers x 0.1) refuses session B "at capacity"; `haustra replay` opens B
+    again under a new id after its backoff and, once A is done, B is admitted and loses nothing."""
+    frames = 16
+    seq = os.path.join(tmp, "phantom")
+    synth(args.haustra, seq, frames)
+    server = Server(args.server, extra=("--workers", "2", "--admission-utilization", "0.1",
+                                        "--admission-fps", "1"))
+    a_out, b_out = os.path.join(tmp, "a"), os.path.join(tmp, "b")
+    a = subprocess.Popen([args.haustra, "replay", seq, "--server", server.address, "--out", a_out,
+                          "--quiet", "--fps", "8"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(1.0)  # A's frames are measured: 8 frames/s x >= 25 ms each > 0.2 worker-s/s
+    b = run([args.haustra, "replay", seq, "--server", server.address, "--out", b_out, "--quiet",
+             "--reconnects", "20"])
+    a_stdout, a_stderr = a.communicate(timeout=120)
+    server.stop()
+    if a.returncode != 0:
+        fail(f"replay A failed:\n{a_stdout}\n{a_stderr}")
+    if b.returncode != 0:
+        fail(f"replay B failed:\n{b.stdout}\n{b.stderr}")
+    if "at capacity" not in b.stderr or "opening session" not in b.stderr:
+        fail(f"replay B was not refused at capacity and reopened:\n{b.stderr}")
+    expect_same_outputs(a_out, b_out, frames, "the admitted session and the one refused first")
+
+
 def case_reflection(args, tmp):
     # Stubs for grpc's reflection.proto, generated here with the system protoc (the include path
     # is the proto's own folder, so that no generated `grpc/` package shadows the real one).
@@ -515,7 +542,7 @@ def case_bench(args, tmp):
 def main():
     parser = argparse.ArgumentParser()
     parser.add_argument("--case", choices=["sdk", "replay", "reconnect", "restart", "keepalive",
-                                           "reflection",
+                                           "capacity", "reflection",
                                            "bench"], required=True)
     parser.add_argument("--server", required=True)
     parser.add_argument("--haustra", required=True)
@@ -524,7 +551,7 @@ def main():
     args = parser.parse_args()
     with tempfile.TemporaryDirectory(prefix="haustra-cli-test-") as tmp:
         {"sdk": case_sdk, "replay": case_replay, "reconnect": case_reconnect,
-         "restart": case_restart, "keepalive": case_keepalive,
+         "restart": case_restart, "keepalive": case_keepalive, "capacity": case_capacity,
          "reflection": case_reflection, "bench": case_bench}[args.case](args, tmp)
     print("PASS")
 
