@@ -106,6 +106,7 @@ int RunBench(const BenchArgs& args) {
   const auto start = std::chrono::steady_clock::now();
   StreamOptions options;
   options.fps = args.fps;
+  options.reopen_refused_session = false;  // a refused session is counted, not retried
   for (int s = 0; s < args.sessions; ++s) {
     threads.emplace_back([&, s] {
       if (args.phase == "spread" && args.fps > 0.0) {
@@ -122,10 +123,14 @@ int RunBench(const BenchArgs& args) {
       std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
 
   std::vector<double> latencies;
-  int64_t updates = 0, failed = 0, missing = 0, stream_errors = 0;
+  int64_t updates = 0, failed = 0, missing = 0, stream_errors = 0, refused = 0;
   std::map<std::string, double> stage_ms;
   for (int s = 0; s < args.sessions; ++s) {
     const StreamResult& r = results[s];
+    if (r.updates.empty() && RefusedAtCapacity(r.status)) {
+      ++refused;  // admission control: not a failure of the admitted sessions
+      continue;
+    }
     if (!r.status.ok()) {
       ++stream_errors;
       std::fprintf(stderr, "session %d (%s): stream ended with %d: %s\n", s, r.session_id.c_str(),
@@ -141,8 +146,10 @@ int RunBench(const BenchArgs& args) {
     }
     missing += std::count(seen.begin(), seen.end(), false);
   }
-  std::printf("bench: %d sessions x %d frames (%d x %d) at %s, %s starts, via %s\n",
-              args.sessions, frames, seq->camera.width_px(), seq->camera.height_px(),
+  std::printf("bench: %d sessions (%lld admitted, %lld refused at capacity) x %d frames (%d x %d) "
+              "at %s, %s starts, via %s\n",
+              args.sessions, static_cast<long long>(args.sessions - refused),
+              static_cast<long long>(refused), frames, seq->camera.width_px(), seq->camera.height_px(),
               args.fps > 0 ? absl::StrCat(args.fps, " fps").c_str() : "full speed",
               args.phase.c_str(), args.server.c_str());
   std::printf("latency ms: p50 %.1f  p95 %.1f  p99 %.1f  max %.1f\n", Percentile(latencies, 50),
@@ -157,12 +164,13 @@ int RunBench(const BenchArgs& args) {
   const bool ok = failed == 0 && missing == 0 && stream_errors == 0;
   std::printf("bench %s: sessions=%d fps=%g frames=%d phase=%s updates=%lld p50_ms=%.1f "
               "p95_ms=%.1f p99_ms=%.1f frames_per_s=%.1f failed=%lld missing=%lld "
-              "stream_errors=%lld\n",
+              "stream_errors=%lld refused=%lld\n",
               ok ? "OK" : "FAILED", args.sessions, args.fps, frames, args.phase.c_str(),
               static_cast<long long>(updates), Percentile(latencies, 50),
               Percentile(latencies, 95), Percentile(latencies, 99),
               elapsed_s > 0 ? updates / elapsed_s : 0.0, static_cast<long long>(failed),
-              static_cast<long long>(missing), static_cast<long long>(stream_errors));
+              static_cast<long long>(missing), static_cast<long long>(stream_errors),
+              static_cast<long long>(refused));
   return ok ? 0 : 1;
 }
 

@@ -69,14 +69,13 @@ bool Retryable(const grpc::Status& status, bool after_drop) {
   }
 }
 
-// The server refused a new session because it is full (admission control): another replica,
-// or this one later, may take it, under a new session id.
-bool AtCapacity(const grpc::Status& status) {
+}  // namespace
+
+// Another replica, or this one later, may take the session, under a new session id.
+bool RefusedAtCapacity(const grpc::Status& status) {
   return status.error_code() == grpc::StatusCode::RESOURCE_EXHAUSTED &&
          absl::StrContains(status.error_message(), "at capacity");
 }
-
-}  // namespace
 
 StreamResult StreamSession(v1::Reconstruction::Stub* stub, const v1::SessionConfig& config,
                            int frame_count,
@@ -225,7 +224,8 @@ StreamResult StreamSession(v1::Reconstruction::Stub* stub, const v1::SessionConf
       std::lock_guard<std::mutex> lock(mu);
       opened_before = session_exists;
     }
-    if (!opened_before && AtCapacity(result.status)) {
+    if (!opened_before && RefusedAtCapacity(result.status)) {
+      if (!options.reopen_refused_session) break;
       // Never opened: the same frames under a new id (a balancer hashing on the id sends it to
       // another replica).
       result.session_id = RandomUuid();

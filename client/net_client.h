@@ -66,7 +66,12 @@ struct StreamOptions {
   // control, RESOURCE_EXHAUSTED); the frames go again, after the backoff, under new_id (a
   // balancer that hashes on the id sends it to another replica). Counts as a reconnect.
   std::function<void(const grpc::Status& refused, const std::string& new_id)> on_refused;
+  // False: a session refused at capacity is not asked again (StreamResult.status says so).
+  bool reopen_refused_session = true;
 };
+
+// Whether the server refused to open a session because it is at capacity (admission control).
+bool RefusedAtCapacity(const grpc::Status& status);
 
 // One session of a stream's frames.
 struct SessionSpan {

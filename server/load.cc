@@ -55,17 +55,25 @@ void LoadMeter::FrameDone(int64_t pixels, absl::Duration worker_time, absl::Dura
   while (done_.size() > kLatencyWindow) done_.pop_front();
 }
 
-double LoadMeter::CostPerPixelLocked() const {
-  double worker_s = 0.0, pixels = 0.0;
+double LoadMeter::CostEstimateLocked(int64_t pixels) const {
+  double same_s = 0.0, all_s = 0.0, all_pixels = 0.0;
+  int same = 0;
   for (const Done& d : done_) {
-    worker_s += d.worker_s;
-    pixels += static_cast<double>(d.pixels);
+    if (d.pixels == pixels) {
+      same_s += d.worker_s;
+      ++same;
+    }
+    all_s += d.worker_s;
+    all_pixels += static_cast<double>(d.pixels);
   }
-  return pixels > 0.0 ? worker_s / pixels : 0.0;
+  if (same > 0) return same_s / same;
+  if (done_.empty() || !(all_pixels > 0.0)) return options_.prior_worker_s;
+  const double n = static_cast<double>(done_.size());
+  // The pipelines work on reduced images: the cost grows slower than the pixels.
+  return all_s / n * std::sqrt(static_cast<double>(pixels) / (all_pixels / n));
 }
 
 double LoadMeter::DemandLocked(absl::Time now, int* sessions, double* fps) const {
-  const double per_pixel = CostPerPixelLocked();
   double demand = 0.0;
   *sessions = 0;
   *fps = 0.0;
@@ -76,7 +84,7 @@ double LoadMeter::DemandLocked(absl::Time now, int* sessions, double* fps) const
     *live++ = *it;
     ++*sessions;
     const double f = s->Fps(now, options_);
-    const double cost = s->CostS() > 0.0 ? s->CostS() : per_pixel * static_cast<double>(s->pixels());
+    const double cost = s->CostS() > 0.0 ? s->CostS() : CostEstimateLocked(s->pixels());
     *fps += f;
     demand += f * cost;
   }
@@ -86,13 +94,11 @@ double LoadMeter::DemandLocked(absl::Time now, int* sessions, double* fps) const
 
 absl::Status LoadMeter::Admit(int64_t pixels, absl::Time now) const {
   std::lock_guard<std::mutex> lock(mu_);
-  const double per_pixel = CostPerPixelLocked();
-  if (!(per_pixel > 0.0)) return absl::OkStatus();  // nothing measured yet
   int sessions = 0;
   double fps = 0.0;
   const double demand = DemandLocked(now, &sessions, &fps);
   const double capacity = options_.workers * options_.target_utilization;
-  const double added = options_.assumed_fps * per_pixel * static_cast<double>(pixels);
+  const double added = options_.assumed_fps * CostEstimateLocked(pixels);
   if (demand + added <= capacity) return absl::OkStatus();
   return absl::ResourceExhaustedError(absl::StrFormat(
       "the server is at capacity: its %d sessions (%.1f frames/s) take %.2f of the %.2f "
@@ -108,7 +114,11 @@ LoadSnapshot LoadMeter::Snapshot(absl::Time now) const {
   LoadSnapshot out;
   out.demand = DemandLocked(now, &out.sessions, &out.frames_per_s);
   out.capacity = options_.workers * options_.target_utilization;
-  if (done_.empty()) return out;
+  if (done_.empty()) {
+    const double per_session = options_.assumed_fps * options_.prior_worker_s;
+    out.spare_sessions = std::max(0, static_cast<int>(std::floor((out.capacity - out.demand) / per_session)));
+    return out;
+  }
   out.measured = true;
   std::vector<double> latency;
   double worker_s = 0.0;

@@ -27,6 +27,9 @@ struct LoadOptions {
   // A session's rate is its frames accepted over the last rate_window (or since its first
   // frame, when younger, at least 1 s), s > 0.
   absl::Duration rate_window = absl::Seconds(5);
+  // A frame's worker time before any is measured, s > 0 (the pipelines take 10-40 ms at
+  // 320 x 320 on one core; a cautious start while sessions arrive together).
+  double prior_worker_s = 0.05;
   // A refused client is told to retry (here or elsewhere) after this long.
   absl::Duration retry_after = absl::Seconds(5);
 };
@@ -60,8 +63,8 @@ struct LoadSnapshot {
   double latency_p99_ms = 0.0;    // acceptance to update ready, last 1,024 frames
   double demand = 0.0;            // worker-seconds per second the sessions ask for
   double capacity = 0.0;          // workers x target_utilization
-  // New sessions at assumed_fps of the mean measured size that fit (0 when unmeasured: the
-  // cost is not known yet).
+  // New sessions at assumed_fps of the mean measured frame cost (prior_worker_s before any)
+  // that still fit.
   int spare_sessions = 0;
   bool measured = false;          // some frame's cost is known
 };
@@ -74,15 +77,17 @@ class LoadMeter {
   std::shared_ptr<SessionLoad> AddSession(int64_t pixels);
   // A processed frame's worker time and latency, for the snapshot's means and the cost per pixel.
   void FrameDone(int64_t pixels, absl::Duration worker_time, absl::Duration latency);
-  // OK when a new session of `pixels` at assumed_fps fits beside the admitted ones (always,
-  // before any cost is measured); else RESOURCE_EXHAUSTED saying so and when to retry.
+  // OK when a new session of `pixels` at assumed_fps fits beside the admitted ones (its cost
+  // per frame: the measured frames of its size, else of other sizes scaled by the square root
+  // of the pixel ratio, else prior_worker_s); else RESOURCE_EXHAUSTED saying so and when to
+  // retry.
   absl::Status Admit(int64_t pixels, absl::Time now) const;
   LoadSnapshot Snapshot(absl::Time now) const;
 
  private:
   // Worker-seconds per second of the live sessions; drops the freed ones.
   double DemandLocked(absl::Time now, int* sessions, double* fps) const ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
-  double CostPerPixelLocked() const ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  double CostEstimateLocked(int64_t pixels) const ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
 
   const LoadOptions options_;
   mutable std::mutex mu_;

@@ -97,8 +97,7 @@ void HaustraServer::ReaperLoop(absl::Duration period) {
     }
     if (grpc::HealthCheckServiceInterface* health = server_->GetHealthCheckService()) {
       const LoadSnapshot load = service_->Load();
-      health->SetServingStatus(kCapacityServiceName, !admission_ || !load.measured ||
-                                                         load.spare_sessions > 0);
+      health->SetServingStatus(kCapacityServiceName, !admission_ || load.spare_sessions > 0);
     }
     lock.lock();
   }

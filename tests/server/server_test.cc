@@ -1268,8 +1268,16 @@ TEST_P(ServerTest, AdmissionRefusesWhatTheServerCannotServe) {
 TEST(LoadMeterTest, AdmitsWhatFitsBesideTheMeasuredSessions) {
   LoadMeter meter(LoadOptions{.workers = 1, .target_utilization = 0.75, .assumed_fps = 5.0});
   const absl::Time t0 = absl::FromUnixSeconds(1000);
-  // Nothing measured: every session is admitted.
-  EXPECT_TRUE(meter.Admit(1'000'000, t0).ok());
+  {
+    // Nothing measured: 0.05 s a frame (the prior) at 5 frames / s, three sessions fill 0.75.
+    std::vector<std::shared_ptr<SessionLoad>> early;
+    for (int i = 0; i < 3; ++i) {
+      ASSERT_TRUE(meter.Admit(1'000'000, t0).ok()) << i;
+      early.push_back(meter.AddSession(1'000'000));
+    }
+    EXPECT_EQ(meter.Admit(1'000'000, t0).code(), absl::StatusCode::kResourceExhausted);
+    EXPECT_FALSE(meter.Snapshot(t0).measured);
+  }
   std::shared_ptr<SessionLoad> a = meter.AddSession(10'000);
   for (int i = 0; i < 50; ++i) {  // 10 frames / s for 5 s, 0.05 s each
     const absl::Time at = t0 + absl::Milliseconds(100 * i);
@@ -1288,14 +1296,15 @@ TEST(LoadMeterTest, AdmitsWhatFitsBesideTheMeasuredSessions) {
   EXPECT_NEAR(load.worker_ms_per_frame, 50.0, 1e-9);
   EXPECT_NEAR(load.latency_p99_ms, 400.0, 1e-9);  // the 99th of 50 is the largest
   EXPECT_EQ(load.spare_sessions, 1);  // (0.75 - 0.5) / (5 x 0.05)
-  // A session of the same size at 5 frames / s fits (0.5 + 0.25); one of twice the pixels not.
+  // A session of the same size at 5 frames / s fits (0.5 + 0.25); one of four times the pixels
+  // (twice the cost: the square root of the pixel ratio) does not.
   EXPECT_TRUE(meter.Admit(10'000, now).ok());
-  const absl::Status refused = meter.Admit(20'000, now);
+  const absl::Status refused = meter.Admit(40'000, now);
   EXPECT_EQ(refused.code(), absl::StatusCode::kResourceExhausted);
   EXPECT_THAT(refused.message(), HasSubstr("at capacity"));
   // The session gone, its demand goes with it.
   a.reset();
-  EXPECT_TRUE(meter.Admit(20'000, now).ok());
+  EXPECT_TRUE(meter.Admit(40'000, now).ok());
   EXPECT_EQ(meter.Snapshot(now).sessions, 0);
 }
 
