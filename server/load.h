@@ -12,6 +12,7 @@
 
 #include "absl/base/thread_annotations.h"
 #include "absl/status/status.h"
+#include "absl/status/statusor.h"
 #include "absl/time/time.h"
 
 namespace haustra::server {
@@ -30,6 +31,12 @@ struct LoadOptions {
   // A frame's worker time before any is measured, s > 0 (the pipelines take 10-40 ms at
   // 320 x 320 on one core; a cautious start while sessions arrive together).
   double prior_worker_s = 0.05;
+  // A new session is refused while sessions are held and the 99th percentile of the latency
+  // (acceptance to update) of the last 256 frames done within rate_window, at least 64 of
+  // them (fewer: a session's first, slower frames), is above this, ms > 0: the measured cost
+  // lags what the admitted sessions really take (other processes on the machine, caches shared
+  // by more sessions). 60 ms: under the 100 ms the admitted sessions' p99 must stay within.
+  double max_latency_p99_ms = 60.0;
   // A refused client is told to retry (here or elsewhere) after this long.
   absl::Duration retry_after = absl::Seconds(5);
 };
@@ -37,14 +44,16 @@ struct LoadOptions {
 // One session's load; thread-safe. Held by the session, registered with the LoadMeter.
 class SessionLoad {
  public:
-  explicit SessionLoad(int64_t pixels) : pixels_(pixels) {}
+  // prior_worker_s: the cost per frame it starts from (its first frames, the reference ones
+  // without flow, are cheaper than the rest: its mean moves from the prior to its frames').
+  SessionLoad(int64_t pixels, double prior_worker_s) : pixels_(pixels), cost_s_(prior_worker_s) {}
   int64_t pixels() const { return pixels_; }
   void FrameAccepted(absl::Time now);
   // A frame's worker time and its latency from acceptance to its update being ready.
   void FrameProcessed(absl::Duration worker_time);
-  // Frames / s over the window (assumed_fps until a second frame arrives).
+  // Frames / s over the window; at least assumed_fps while the session is younger than it.
   double Fps(absl::Time now, const LoadOptions& options) const;
-  // Mean worker seconds per frame (exponentially weighted); 0 before the first frame.
+  // Mean worker seconds per frame, exponentially weighted (1/10 the newest), from the prior.
   double CostS() const;
 
  private:
@@ -52,8 +61,7 @@ class SessionLoad {
   mutable std::mutex mu_;
   mutable std::deque<absl::Time> arrivals_ ABSL_GUARDED_BY(mu_);  // within the rate window
   absl::Time first_arrival_ ABSL_GUARDED_BY(mu_) = absl::InfinitePast();
-  double cost_s_ ABSL_GUARDED_BY(mu_) = 0.0;
-  int64_t processed_ ABSL_GUARDED_BY(mu_) = 0;
+  double cost_s_ ABSL_GUARDED_BY(mu_);
 };
 
 struct LoadSnapshot {
@@ -74,20 +82,29 @@ class LoadMeter {
   explicit LoadMeter(LoadOptions options) : options_(std::move(options)) {}
   const LoadOptions& options() const { return options_; }
 
+  // A session's load, registered without admission (admission control off).
   std::shared_ptr<SessionLoad> AddSession(int64_t pixels);
-  // A processed frame's worker time and latency, for the snapshot's means and the cost per pixel.
-  void FrameDone(int64_t pixels, absl::Duration worker_time, absl::Duration latency);
-  // OK when a new session of `pixels` at assumed_fps fits beside the admitted ones (its cost
-  // per frame: the measured frames of its size, else of other sizes scaled by the square root
-  // of the pixel ratio, else prior_worker_s); else RESOURCE_EXHAUSTED saying so and when to
-  // retry.
+  // Admit (below) and, when admitted, AddSession, at once: concurrent opens cannot both take
+  // the last room.
+  absl::StatusOr<std::shared_ptr<SessionLoad>> AdmitSession(int64_t pixels, absl::Time now);
+  // A processed frame (done at `at`): its worker time and latency, for the snapshot and the
+  // latency test of admission.
+  void FrameDone(int64_t pixels, absl::Duration worker_time, absl::Duration latency, absl::Time at);
+  // OK when the recent latency is within max_latency_p99_ms and a new session of `pixels` at
+  // assumed_fps fits beside the admitted ones (its cost per frame: the admitted sessions' of
+  // its size, else of other sizes scaled by the square root of the pixel ratio, else the
+  // recent frames', else prior_worker_s); else RESOURCE_EXHAUSTED saying why and when to retry.
   absl::Status Admit(int64_t pixels, absl::Time now) const;
   LoadSnapshot Snapshot(absl::Time now) const;
 
  private:
   // Worker-seconds per second of the live sessions; drops the freed ones.
   double DemandLocked(absl::Time now, int* sessions, double* fps) const ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  absl::Status AdmitLocked(int64_t pixels, absl::Time now) const ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  std::shared_ptr<SessionLoad> AddSessionLocked(int64_t pixels) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   double CostEstimateLocked(int64_t pixels) const ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  // 0 when fewer than 64 frames were done within rate_window of now.
+  double RecentLatencyP99MsLocked(absl::Time now) const ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
 
   const LoadOptions options_;
   mutable std::mutex mu_;
@@ -97,6 +114,7 @@ class LoadMeter {
     int64_t pixels;
     double worker_s;
     double latency_s;
+    absl::Time at;
   };
   std::deque<Done> done_ ABSL_GUARDED_BY(mu_);
 };

@@ -228,6 +228,20 @@ absl::StatusOr<std::shared_ptr<Session>> ReconstructionService::OpenSession(
         absl::StrCat("config.label has ", config.label().size(), " bytes; at most ",
                      kMaxLabelBytes));
   }
+  // Admitted before the pipeline is built: a refusal costs the server little.
+  const int64_t pixels = static_cast<int64_t>(camera->width_px()) * camera->height_px();
+  std::shared_ptr<SessionLoad> load;
+  if (limits_.admission_target_utilization > 0.0) {
+    absl::StatusOr<std::shared_ptr<SessionLoad>> admitted = load_.AdmitSession(pixels, absl::Now());
+    if (!admitted.ok()) {
+      deps_.logger->info("event=session_refused identity={} reason=capacity sessions={}", identity,
+                         registry_.size());
+      return admitted.status();
+    }
+    load = *std::move(admitted);
+  } else {
+    load = load_.AddSession(pixels);
+  }
   absl::StatusOr<std::unique_ptr<Reconstructor>> reconstructor =
       deps_.factory(pipeline, *camera, light, *options);
   if (!reconstructor.ok()) {
@@ -237,17 +251,9 @@ absl::StatusOr<std::shared_ptr<Session>> ReconstructionService::OpenSession(
   }
   v1::SessionConfig stored = config;
   stored.set_pipeline(pipeline);
-  const int64_t pixels = static_cast<int64_t>(camera->width_px()) * camera->height_px();
-  if (limits_.admission_target_utilization > 0.0) {
-    if (absl::Status s = load_.Admit(pixels, absl::Now()); !s.ok()) {
-      deps_.logger->info("event=session_refused identity={} reason=capacity sessions={}", identity,
-                         registry_.size());
-      return s;
-    }
-  }
   auto session = std::make_shared<Session>(id, identity, std::move(stored),
                                            *std::move(reconstructor), pool_, deps_.clock(),
-                                           limits_.resume_window, &load_, load_.AddSession(pixels));
+                                           limits_.resume_window, &load_, std::move(load));
   if (absl::Status s = registry_.Add(session); !s.ok()) return s;
   // The label may identify a patient: never logged.
   deps_.logger->info(

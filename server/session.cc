@@ -184,7 +184,7 @@ void Session::Process(const v1::Frame& frame, absl::Time accepted_at) {
   if (load_) load_->FrameProcessed(end - start);
   if (meter_) {
     meter_->FrameDone(static_cast<int64_t>(camera_width_px()) * camera_height_px(), end - start,
-                      end - accepted_at);
+                      end - accepted_at, end);
   }
   std::shared_ptr<StreamSink> sink;
   {

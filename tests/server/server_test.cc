@@ -293,6 +293,9 @@ class ServerTest : public ::testing::TestWithParam<Transport> {
   void StartServer(ServerConfig config = ServerConfig()) {
     config.listen_address = "127.0.0.1:0";
     config.worker_threads = 2;
+    // The fake pipeline costs microseconds, not the 50 ms a frame admission assumes before
+    // measuring: off but where a test is about it.
+    if (!admission_) config.limits.admission_target_utilization = 0.0;
     ServiceDeps deps;
     deps.factory = testing::MakeFakeReconstructor;
     if (gate_) before_frame_ = [gate = gate_.get()](int64_t index) { gate->WaitIfGated(index); };
@@ -375,6 +378,7 @@ class ServerTest : public ::testing::TestWithParam<Transport> {
   StreamDoneWaiter done_;
   std::unique_ptr<FrameGate> gate_;  // set before StartServer to hold frames in the pipeline
   std::function<void(int64_t)> before_frame_;  // set before StartServer: run before each frame
+  bool admission_ = false;  // set before StartServer: admission control as configured
   std::atomic<int> memory_releases_{0};  // calls of ServiceDeps::release_memory
   std::unique_ptr<HaustraServer> server_;
   std::shared_ptr<grpc::Channel> channel_;
@@ -1223,6 +1227,7 @@ TEST_P(ServerTest, ShutdownGraceRunningOutEndsStreamsUnavailableNamingTheFramesL
 // once that session closes, the new one is admitted.
 TEST_P(ServerTest, AdmissionRefusesWhatTheServerCannotServe) {
   before_frame_ = [](int64_t) { std::this_thread::sleep_for(std::chrono::milliseconds(100)); };
+  admission_ = true;
   ServerConfig config;
   config.limits.admission_target_utilization = 0.3;
   config.limits.first_message_timeout_s = 0.4;  // the reaper (and capacity health) every 0.1 s
@@ -1283,7 +1288,7 @@ TEST(LoadMeterTest, AdmitsWhatFitsBesideTheMeasuredSessions) {
     const absl::Time at = t0 + absl::Milliseconds(100 * i);
     a->FrameAccepted(at);
     a->FrameProcessed(absl::Milliseconds(50));
-    meter.FrameDone(10'000, absl::Milliseconds(50), absl::Milliseconds(i == 49 ? 400 : 60));
+    meter.FrameDone(10'000, absl::Milliseconds(50), absl::Milliseconds(i == 49 ? 45 : 20), at);
   }
   const absl::Time now = t0 + absl::Seconds(5);
   EXPECT_NEAR(a->Fps(now, meter.options()), 10.0, 1e-9);
@@ -1294,7 +1299,7 @@ TEST(LoadMeterTest, AdmitsWhatFitsBesideTheMeasuredSessions) {
   EXPECT_NEAR(load.demand, 0.5, 1e-9);
   EXPECT_NEAR(load.capacity, 0.75, 1e-12);
   EXPECT_NEAR(load.worker_ms_per_frame, 50.0, 1e-9);
-  EXPECT_NEAR(load.latency_p99_ms, 400.0, 1e-9);  // the 99th of 50 is the largest
+  EXPECT_NEAR(load.latency_p99_ms, 45.0, 1e-9);  // the 99th of 50 is the largest
   EXPECT_EQ(load.spare_sessions, 1);  // (0.75 - 0.5) / (5 x 0.05)
   // A session of the same size at 5 frames / s fits (0.5 + 0.25); one of four times the pixels
   // (twice the cost: the square root of the pixel ratio) does not.
@@ -1302,21 +1307,34 @@ TEST(LoadMeterTest, AdmitsWhatFitsBesideTheMeasuredSessions) {
   const absl::Status refused = meter.Admit(40'000, now);
   EXPECT_EQ(refused.code(), absl::StatusCode::kResourceExhausted);
   EXPECT_THAT(refused.message(), HasSubstr("at capacity"));
+  // Frames 80 ms from acceptance to update (64: enough to judge by): over the 60 ms admission
+  // allows, whatever fits.
+  for (int i = 0; i < 64; ++i) {
+    meter.FrameDone(10'000, absl::Milliseconds(50), absl::Milliseconds(80), now);
+  }
+  const absl::Status slow = meter.Admit(10'000, now);
+  EXPECT_EQ(slow.code(), absl::StatusCode::kResourceExhausted);
+  EXPECT_THAT(slow.message(), HasSubstr("80 ms from acceptance to update"));
+  EXPECT_TRUE(meter.Admit(10'000, now + absl::Seconds(6)).ok());  // older than the window
   // The session gone, its demand goes with it.
   a.reset();
   EXPECT_TRUE(meter.Admit(40'000, now).ok());
   EXPECT_EQ(meter.Snapshot(now).sessions, 0);
 }
 
-// A session's rate: frames over the last 5 s, or since its first frame (at least 1 s).
+// A session's rate: frames over the last 5 s, or since its first frame (at least 1 s, and at
+// least the assumed rate while younger than 5 s).
 TEST(LoadMeterTest, SessionRateIsOverTheWindow) {
   const LoadOptions options;
-  SessionLoad s(100);
+  SessionLoad s(100, options.prior_worker_s);
   const absl::Time t0 = absl::FromUnixSeconds(1000);
   EXPECT_EQ(s.Fps(t0, options), options.assumed_fps);  // nothing yet
   for (int i = 0; i < 3; ++i) s.FrameAccepted(t0 + absl::Milliseconds(10 * i));
-  EXPECT_NEAR(s.Fps(t0 + absl::Milliseconds(20), options), 3.0, 1e-9);  // a burst: over 1 s
-  EXPECT_NEAR(s.Fps(t0 + absl::Seconds(3), options), 1.0, 1e-9);
+  // Younger than the window: at least the assumed rate.
+  EXPECT_NEAR(s.Fps(t0 + absl::Milliseconds(20), options), options.assumed_fps, 1e-9);
+  for (int i = 3; i < 30; ++i) s.FrameAccepted(t0 + absl::Milliseconds(10 * i));
+  EXPECT_NEAR(s.Fps(t0 + absl::Milliseconds(300), options), 30.0, 1e-9);  // a burst: over 1 s
+  EXPECT_NEAR(s.Fps(t0 + absl::Seconds(3), options), 10.0, 1e-9);
   EXPECT_NEAR(s.Fps(t0 + absl::Seconds(6), options), 0.0, 1e-9);  // all older than the window
 }
 
