@@ -23,6 +23,9 @@ struct FoldRing {
   int64_t last_frame = -1;
   // Observations fused into the ring (0 = unknown / ground truth).
   int observations = 0;
+  // How far the ring is to be trusted, [0, 1]; -1 = unknown (ground truth). A reconstruction's
+  // (FusionOptions, RingConfidence): its observations' agreement times a saturating count.
+  double confidence = -1.0;
 };
 
 }  // namespace haustra

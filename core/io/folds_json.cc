@@ -62,7 +62,8 @@ absl::StatusOr<Points3d> ReadPoints(const json& jf, const std::string& where) {
   return points;
 }
 
-// The optional keys of one fold: closed, circumference_mm, first_frame, last_frame.
+// The optional keys of one fold: closed, circumference_mm, first_frame, last_frame,
+// observations, confidence.
 absl::Status ReadOptionalKeys(const json& jf, const std::string& where, FoldRing* fold) {
   std::optional<double> circumference_mm;
   if (jf.contains("circumference_mm")) {
@@ -87,6 +88,19 @@ absl::Status ReadOptionalKeys(const json& jf, const std::string& where, FoldRing
     }
     (std::string(key) == "first_frame" ? fold->first_frame : fold->last_frame) =
         jf[key].get<int64_t>();
+  }
+  if (jf.contains("observations")) {
+    if (!jf["observations"].is_number_integer() || jf["observations"].get<int64_t>() < 0) {
+      return absl::InvalidArgumentError(
+          absl::StrCat(where, ": \"observations\" must be an integer >= 0"));
+    }
+    fold->observations = static_cast<int>(jf["observations"].get<int64_t>());
+  }
+  if (jf.contains("confidence")) {
+    const bool ok = jf["confidence"].is_number() && jf["confidence"].get<double>() >= 0.0 &&
+                    jf["confidence"].get<double>() <= 1.0;
+    if (!ok) return absl::InvalidArgumentError(absl::StrCat(where, ": \"confidence\" must be in [0, 1]"));
+    fold->confidence = jf["confidence"].get<double>();
   }
   return absl::OkStatus();
 }
@@ -149,6 +163,8 @@ absl::Status WriteFoldsJson(const std::string& path, const FoldSet& folds) {
     jf["closed"] = f.closed;
     if (f.first_frame >= 0) jf["first_frame"] = f.first_frame;
     if (f.last_frame >= 0) jf["last_frame"] = f.last_frame;
+    if (f.observations > 0) jf["observations"] = f.observations;
+    if (f.confidence >= 0.0) jf["confidence"] = f.confidence;
     json pts = json::array();
     for (const Eigen::Vector3d& p : f.points_world_mm) {
       if (!p.allFinite()) {

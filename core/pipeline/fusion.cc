@@ -388,6 +388,11 @@ std::optional<std::pair<RegisteredFold, double>> FuseModelRing(
 
 }  // namespace
 
+double RingConfidence(double residual, int observations, const FusionOptions& options) {
+  const double agreement = std::clamp(1.0 - residual / options.max_fusion_residual, 0.0, 1.0);
+  return agreement * (1.0 - std::exp(-static_cast<double>(observations) / 10.0));
+}
+
 std::vector<RegisteredFold> FuseModelRings(const std::map<int, std::vector<FoldObservation>>& observations,
                                            size_t registered_frames, const FusionOptions& options) {
   const size_t min_observations = MinModelObservations(registered_frames, options);
@@ -397,6 +402,7 @@ std::vector<RegisteredFold> FuseModelRings(const std::map<int, std::vector<FoldO
     if (fold_observations.size() < min_observations) continue;
     auto ring = FuseModelRing(label, fold_observations, options);
     if (!ring) continue;
+    ring->first.confidence = RingConfidence(ring->second, ring->first.observations, options);
     kept.push_back(std::move(ring->first));
     residuals.push_back(ring->second);
   }
@@ -432,6 +438,7 @@ std::optional<FoldMap::Ring> FoldMap::Fuse(int label, const History& history,
   ring->first.first_frame = history.first_frame;
   ring->first.last_frame = history.last_frame;
   ring->first.observations = history.observations;
+  ring->first.confidence = RingConfidence(ring->second, history.observations, options_);
   const RingSphere sphere = RingSphere::Of(ring->first.points_world_mm);
   return Ring{std::move(ring->first), ring->second, sphere};
 }
@@ -471,6 +478,7 @@ void FoldMap::Retire(Ring ring) {
     kept.fold.first_frame = first;
     kept.fold.last_frame = last;
     kept.fold.observations = observations;
+    kept.fold.confidence = RingConfidence(kept.residual, observations, options_);
     return;
   }
   retired_.push_back(std::move(ring));

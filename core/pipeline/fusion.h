@@ -123,6 +123,10 @@ std::vector<RegisteredFold> DropDoubledRings(std::vector<RegisteredFold> folds,
                                              const std::vector<double>& residuals,
                                              double max_distance_fraction);
 
+// A model ring's confidence, [0, 1]: (1 - residual / max_fusion_residual), clamped, times
+// 1 - exp(-observations / 10).
+double RingConfidence(double residual, int observations, const FusionOptions& options);
+
 // The session's model rings: each label's observations fused (FuseFold), kept when seen often
 // enough (FusionOptions::min_observations; of registered_frames registered frames) and when its shape passes the residual and
 // spread tests, then one ring per fold (DropDoubledRings).

@@ -434,6 +434,7 @@ v1::RegisteredFold ToProto(const RegisteredFold& fold) {
   out.set_first_frame(fold.first_frame);
   out.set_last_frame(fold.last_frame);
   out.set_observations(fold.observations);
+  out.set_confidence(std::max(0.0, fold.confidence));
   return out;
 }
 
@@ -511,6 +512,7 @@ absl::StatusOr<ReconstructionModel> FromChunks(const std::vector<v1::ModelChunk>
       f.first_frame = pf.first_frame();
       f.last_frame = pf.last_frame();
       f.observations = pf.observations();
+      f.confidence = pf.confidence();
       model.folds.push_back(std::move(f));
     }
     for (const v1::TrajectoryPoint& pp : chunk.trajectory()) {

@@ -32,6 +32,8 @@ TEST(FoldsJson, RoundTrips) {
   b.circumference_mm = 99.5;
   b.first_frame = 2;
   b.last_frame = 9;
+  b.observations = 8;
+  b.confidence = 0.375;
   set.folds = {a, b};
   ASSERT_TRUE(WriteFoldsJson(dir + "/folds.json", set).ok());
   // The unknown frames of ring a are left out, not written as -1.
@@ -49,6 +51,8 @@ TEST(FoldsJson, RoundTrips) {
   EXPECT_NEAR(back->folds[0].circumference_mm, 16 * 2 * 20.0 * std::sin(M_PI / 16), 1e-9);
   EXPECT_EQ(back->folds[0].first_frame, -1);
   EXPECT_EQ(back->folds[0].last_frame, -1);
+  EXPECT_EQ(back->folds[0].observations, 0);
+  EXPECT_EQ(back->folds[0].confidence, -1.0);
   ASSERT_EQ(back->folds[0].points_world_mm.size(), 16u);
   for (int i = 0; i < 16; ++i) {
     EXPECT_LT((back->folds[0].points_world_mm[i] - a.points_world_mm[i]).norm(), 1e-12);
@@ -58,6 +62,8 @@ TEST(FoldsJson, RoundTrips) {
   EXPECT_DOUBLE_EQ(back->folds[1].circumference_mm, 99.5);
   EXPECT_EQ(back->folds[1].first_frame, 2);
   EXPECT_EQ(back->folds[1].last_frame, 9);
+  EXPECT_EQ(back->folds[1].observations, 8);
+  EXPECT_EQ(back->folds[1].confidence, 0.375);
   EXPECT_EQ(back->folds[1].points_world_mm[2], Eigen::Vector3d(1.25, 2.5, 10.5));
 }
 
@@ -89,6 +95,10 @@ TEST(FoldsJson, RejectsBadJsonAndBadPoints) {
   WriteFile(dir + "/folds.json", R"({"folds": [{"points_world": [[0,0]]}]})");
   EXPECT_THAT(ReadFoldsJson(dir + "/folds.json").status().message(),
               HasSubstr("folds[0]: points_world[0]"));
+  WriteFile(dir + "/folds.json",
+            R"({"folds": [{"points_world": [[0,0,1],[1,0,1],[1,1,1]], "confidence": 1.5}]})");
+  EXPECT_THAT(ReadFoldsJson(dir + "/folds.json").status().message(),
+              HasSubstr("\"confidence\" must be in [0, 1]"));
   WriteFile(dir + "/folds.json", R"({"units": "cm", "folds": []})");
   EXPECT_THAT(ReadFoldsJson(dir + "/folds.json").status().message(), HasSubstr("units"));
 }

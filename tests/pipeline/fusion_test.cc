@@ -207,6 +207,17 @@ TEST(FoldMapTest, AFoldSeenForTenThousandFramesIsOneBoundedRing) {
   EXPECT_EQ(rings[0].last_frame, 9999);
   EXPECT_TRUE(rings[0].closed);
   EXPECT_NEAR(rings[0].circumference_mm, 2 * kPi * 20.0, 0.02 * 2 * kPi * 20.0);
+  // Observations that agree, and many: near 1.
+  EXPECT_GT(rings[0].confidence, 0.8);
+  EXPECT_LE(rings[0].confidence, 1.0);
+}
+
+TEST(RingConfidenceTest, AgreementTimesASaturatingCount) {
+  const FusionOptions options;  // max_fusion_residual 0.15
+  EXPECT_DOUBLE_EQ(RingConfidence(0.0, 10, options), 1.0 - std::exp(-1.0));
+  EXPECT_NEAR(RingConfidence(0.075, 50, options), 0.5 * (1.0 - std::exp(-5.0)), 1e-12);
+  EXPECT_EQ(RingConfidence(0.2, 50, options), 0.0);  // beyond what the model keeps
+  EXPECT_EQ(RingConfidence(0.0, 0, options), 0.0);
 }
 
 // While nothing is thinned or retired, the map's rings are FuseModelRings' on every observation.
@@ -263,6 +274,10 @@ TEST(FoldMapTest, AFoldSeenAgainUnderANewLabelIsMergedByGeometry) {
   EXPECT_EQ(rings[0].last_frame, 129);
   EXPECT_EQ(rings[1].label, 1);
   EXPECT_EQ(rings[1].observations, 40 + 59);  // not in frame 40
+  for (const RegisteredFold& ring : rings) {
+    EXPECT_GT(ring.confidence, 0.5) << ring.label;  // agreeing observations, 70 and 99 of them
+    EXPECT_LE(ring.confidence, 1.0) << ring.label;
+  }
 }
 
 // A far fold whose brightness depth errs by up to 30 % from frame to frame, each point on its

@@ -5,6 +5,7 @@
 #include <condition_variable>
 #include <limits>
 #include <cstdlib>
+#include <filesystem>
 #include <fstream>
 #include <functional>
 #include <iterator>
@@ -1399,6 +1400,9 @@ TEST(ImageIntegrityTest, TruncatedAndCorruptImagesAreRefusedSilently) {
 // Every frame of the shared sets (PNG and JPEG, from cameras and renderers) passes the check
 // and decodes as cv::imread reads it.
 TEST(ImageIntegrityTest, RealFramesPass) {
+  if (!std::filesystem::exists(std::string(HAUSTRA_SHARED_DATA_DIR) + "/real")) {
+    GTEST_SKIP() << "shared data not found at " << HAUSTRA_SHARED_DATA_DIR;
+  }
   int checked = 0;
   for (const std::string set : {"real/c3vd-desc-19", "real/sinus-endoscopy-35",
                                 "real/simcol3d-10", "blender-dev/dev-960"}) {
