@@ -224,6 +224,15 @@ void Session::Resend(int64_t last_received_index) {
     written_.pop_back();
     --delivered_;
   }
+  // The client has these (an old stream's write completed on the wire before it knew).
+  while (!front_out_ && !outbox_.empty() && outbox_.front().update().index() <= last_received_index) {
+    ++delivered_;
+    if (resume_window_ > 0) {
+      written_.push_back(std::move(outbox_.front()));
+      while (written_.size() > resume_window_) written_.pop_front();
+    }
+    outbox_.pop_front();
+  }
 }
 
 void Session::ReturnUpdate(const StreamSink* raw) {

@@ -69,7 +69,7 @@ class Session : public std::enable_shared_from_this<Session> {
   std::optional<v1::StreamResponse> TakeUpdate(const StreamSink* raw);
   void Delivered(const StreamSink* raw);  // written successfully
   // On resume: queues the kept updates with an index above last_received_index again, ahead
-  // of the ones not yet written.
+  // of the ones not yet written, and counts those not yet written up to it as delivered.
   void Resend(int64_t last_received_index);
   void ReturnUpdate(const StreamSink* raw);  // write failed: to be written again
 

@@ -162,15 +162,19 @@ class Client:
             md.append((SESSION_ID_KEY, session_id))
         return md
 
-    def stream(self, config, frames, session_id=None, resume=False):
+    def stream(self, config, frames, session_id=None, resume=False, last_received_index=None):
         """Opens (or resumes) a session and streams `frames` (haustra.v1.Frame); yields one
-        FrameUpdate per frame, in order. The session id is in self.last_session_id."""
+        FrameUpdate per frame, in order. The session id is in self.last_session_id. A resume
+        with last_received_index gets the updates after it, and none up to it."""
         session_id = session_id or str(uuid.uuid4())
         self.last_session_id = session_id
 
         def requests():
             if resume:
-                yield pb.StreamRequest(resume=pb.ResumeSession())
+                resume_request = pb.ResumeSession()
+                if last_received_index is not None:
+                    resume_request.last_received_index = last_received_index
+                yield pb.StreamRequest(resume=resume_request)
             else:
                 yield pb.StreamRequest(open=pb.OpenSession(config=config))
             for frame in frames:

@@ -348,7 +348,10 @@ def case_keepalive(args, tmp):
     # 2. The owner resumes at once from a new connection: it takes the session over.
     relay, hold, call, client = half_open_stream("takeover")
     start = time.monotonic()
-    updates = list(direct.stream(None, frames[2:], session_id="takeover", resume=True))
+    # It has updates 0 and 1 (the old stream's write of 1 may not have completed on the server
+    # yet: without last_received_index it would come again).
+    updates = list(direct.stream(None, frames[2:], session_id="takeover", resume=True,
+                                 last_received_index=1))
     took_s = time.monotonic() - start
     if [u.index for u in updates] != [2, 3, 4, 5]:
         fail(f"resume after a half-open stream: got updates {[u.index for u in updates]}")

@@ -1425,6 +1425,56 @@ TEST(ImageIntegrityTest, RealFramesPass) {
   EXPECT_GE(checked, 70);
 }
 
+// A sink that counts the updates made ready.
+class CountingSink final : public StreamSink {
+ public:
+  void OnUpdateReady() override {
+    std::lock_guard<std::mutex> lock(mu_);
+    ++ready_;
+    cv_.notify_all();
+  }
+  void OnSessionClosed(const absl::Status&) override {}
+  bool WaitFor(int count) {
+    std::unique_lock<std::mutex> lock(mu_);
+    return cv_.wait_for(lock, std::chrono::seconds(30), [&] { return ready_ >= count; });
+  }
+
+ private:
+  std::mutex mu_;
+  std::condition_variable cv_;
+  int ready_ = 0;
+};
+
+// A resume that takes over while the old stream is writing update 0, and says it has update 0:
+// update 0 is not sent again (its write reached the client before the server knew).
+TEST(SessionTest, TakeoverResumeSkipsTheUpdatesTheClientHas) {
+  WorkerPool pool(1);
+  const v1::SessionConfig config = TestConfig();
+  absl::StatusOr<Camera> camera = convert::FromProto(config.camera());
+  ASSERT_TRUE(camera.ok());
+  absl::StatusOr<std::unique_ptr<Reconstructor>> rec =
+      testing::MakeFakeReconstructor("fake", *camera, LightCalibration{}, PipelineOptions{});
+  ASSERT_TRUE(rec.ok());
+  auto session = std::make_shared<Session>("s", "owner", config, *std::move(rec), &pool,
+                                           absl::Now(), /*resume_window=*/8);
+  auto old_sink = std::make_shared<CountingSink>();
+  ASSERT_TRUE(session->Attach(old_sink, old_sink.get(), false).ok());
+  for (int i = 0; i < 2; ++i) ASSERT_TRUE(session->AcceptFrame(MakeFrame(0, i), old_sink.get()).ok());
+  ASSERT_TRUE(old_sink->WaitFor(2));
+  std::optional<v1::StreamResponse> writing = session->TakeUpdate(old_sink.get());
+  ASSERT_TRUE(writing.has_value());
+  ASSERT_EQ(writing->update().index(), 0);
+  auto new_sink = std::make_shared<CountingSink>();
+  ASSERT_TRUE(session->Attach(new_sink, new_sink.get(), /*take_over=*/true).ok());
+  session->Resend(0);
+  std::optional<v1::StreamResponse> next = session->TakeUpdate(new_sink.get());
+  ASSERT_TRUE(next.has_value());
+  EXPECT_EQ(next->update().index(), 1);
+  session->Delivered(new_sink.get());
+  EXPECT_EQ(session->undelivered(), 0);
+  session->Close(absl::AbortedError("test over"));
+}
+
 TEST(SessionIdTest, ValidatesAndGeneratesIds) {
   EXPECT_TRUE(ValidateSessionId("0b5c3c6e-8f7a-4d0e-9a51-3f1f6b2c9d10").ok());
   EXPECT_FALSE(ValidateSessionId("").ok());
