@@ -157,17 +157,12 @@ size_t DescribeObservations(const std::vector<FoldObservation>& observations, Re
   return total;
 }
 
-// Median distance of a's points to b's nearest points, relative to b's mean distance from its
-// centroid.
-double RelativeDistance(const Points3d& a, const Points3d& b) {
-  if (a.empty() || b.size() < 3) return std::numeric_limits<double>::infinity();
-  Eigen::Vector3d centre = Eigen::Vector3d::Zero();
-  for (const auto& p : b) centre += p;
-  centre /= static_cast<double>(b.size());
-  double radius = 0.0;
-  for (const auto& p : b) radius += (p - centre).norm();
-  radius /= static_cast<double>(b.size());
-  if (!(radius > 1e-12)) return std::numeric_limits<double>::infinity();
+// Median distance of a's points to b's nearest points, relative to b_mean_radius (b's mean
+// distance from its centroid, RingSphere::mean_radius).
+double RelativeDistance(const Points3d& a, const Points3d& b, double b_mean_radius) {
+  if (a.empty() || b.size() < 3 || !(b_mean_radius > 1e-12)) {
+    return std::numeric_limits<double>::infinity();
+  }
   std::vector<double> dist;
   dist.reserve(a.size());
   for (const auto& q : a) {
@@ -175,7 +170,7 @@ double RelativeDistance(const Points3d& a, const Points3d& b) {
     for (const auto& p : b) best = std::min(best, (q - p).squaredNorm());
     dist.push_back(std::sqrt(best));
   }
-  return Median(std::move(dist)) / radius;
+  return Median(std::move(dist)) / b_mean_radius;
 }
 
 }  // namespace
@@ -201,7 +196,7 @@ bool Doubles(const Points3d& a, const RingSphere& sphere_a, const Points3d& b,
   // Every point of a is at least this far from every point of b.
   const double gap = (sphere_a.centre - sphere_b.centre).norm() - sphere_a.max_radius - sphere_b.max_radius;
   if (gap >= max_fraction * sphere_b.mean_radius) return false;
-  return RelativeDistance(a, b) < max_fraction;
+  return RelativeDistance(a, b, sphere_b.mean_radius) < max_fraction;
 }
 
 namespace {
