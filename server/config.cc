@@ -76,6 +76,10 @@ absl::Status ServerConfig::Validate() const {
     return absl::InvalidArgumentError(
         absl::StrCat("malloc_retain_mib must be in [0, 4096], got ", malloc_retain_mib));
   }
+  if (malloc_arenas < 0 || malloc_arenas > 256) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("malloc_arenas must be in [0, 256], got ", malloc_arenas));
+  }
   if (opencv_threads < 0 || opencv_threads > 256) {
     return absl::InvalidArgumentError(
         absl::StrCat("opencv_threads must be in [0, 256], got ", opencv_threads));

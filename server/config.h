@@ -79,6 +79,13 @@ struct ServerConfig {
   // they page-fault back in on the next frame, which in this VM cost more than the computation
   // (issue 4). 0 = glibc's defaults.
   int malloc_retain_mib = 64;
+  // Heap arenas glibc may spread the process's threads over (mallopt M_ARENA_MAX, process-wide,
+  // applied once at start by main), [0, 256]; 0 = one per worker thread. malloc_trim hands back
+  // the free pages inside each arena, but the free top of a thread arena only when it passes
+  // malloc_retain_mib: with glibc's default of 8 arenas per core each kept its own top after
+  // the sessions closed (16 sessions on 2 cores: 118.7 MiB resident with 0 sessions, 57.5 of it
+  // anonymous, against 84 MiB with one arena per worker; frame rate unchanged).
+  int malloc_arenas = 0;
   // On SIGTERM: seconds to finish the frames in flight before remaining streams are cancelled.
   double shutdown_grace_s = 30.0;
   // spdlog level: trace, debug, info, warn, error, critical, off.

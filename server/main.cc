@@ -13,6 +13,7 @@
 #include <memory>
 #include <string>
 #include <string_view>
+#include <thread>
 
 #include <CLI/CLI.hpp>
 #include <opencv2/core/utility.hpp>
@@ -124,6 +125,10 @@ void AddProcessFlags(CLI::App& app, ServerConfig& config) {
                  "kernel (0: glibc's default)")
       ->envname("HAUSTRA_MALLOC_RETAIN_MIB")
       ->capture_default_str();
+  app.add_option("--malloc-arenas", config.malloc_arenas,
+                 "heap arenas the threads share (0: one per worker thread)")
+      ->envname("HAUSTRA_MALLOC_ARENAS")
+      ->capture_default_str();
   app.add_option("--shutdown-grace", config.shutdown_grace_s,
                  "seconds to finish frames in flight on SIGTERM")
       ->envname("HAUSTRA_SHUTDOWN_GRACE_S")
@@ -148,9 +153,14 @@ std::shared_ptr<spdlog::logger> MakeLogger() {
   return logger;
 }
 
-// The process-wide settings of a validated config: OpenCV's thread count and glibc's trim and
-// mmap thresholds. Here rather than in HaustraServer (several may live in one test process).
+// The process-wide settings of a validated config: OpenCV's thread count and glibc's arena
+// count, trim and mmap thresholds. Here rather than in HaustraServer (several may live in one
+// test process); before any thread but this one runs, so that no arena is made beyond the count.
 void ApplyProcessSettings(const ServerConfig& config) {
+  const int workers = config.worker_threads > 0
+                          ? config.worker_threads
+                          : std::max(1, static_cast<int>(std::thread::hardware_concurrency()));
+  mallopt(M_ARENA_MAX, config.malloc_arenas > 0 ? config.malloc_arenas : workers);
   if (config.opencv_threads > 0) cv::setNumThreads(config.opencv_threads);
   if (config.malloc_retain_mib > 0) {
     const int bytes = config.malloc_retain_mib * 1024 * 1024;

@@ -1510,6 +1510,10 @@ TEST(ConfigTest, DefaultsAreValidAndBadValuesAreNamed) {
   EXPECT_THAT(std::string(config.Validate().message()), HasSubstr("malloc_retain_mib"));
   config.malloc_retain_mib = 0;  // glibc's defaults
   EXPECT_TRUE(config.Validate().ok());
+  config.malloc_arenas = 257;
+  EXPECT_THAT(std::string(config.Validate().message()), HasSubstr("malloc_arenas"));
+  config.malloc_arenas = 0;  // one per worker
+  EXPECT_TRUE(config.Validate().ok());
 }
 
 TEST(ConvertTest, FrameResultRoundTripsExactly) {
