@@ -246,6 +246,12 @@ absl::Status ContourOptions::Validate() const {
   if (!(level_min_support >= 0.0 && level_min_support <= 1.0)) {
     return bad(absl::StrCat("level_min_support must be in [0, 1], got ", level_min_support));
   }
+  if (level_spill_gray < 0 || level_spill_gray > 64) {
+    return bad(absl::StrCat("level_spill_gray must be in [0, 64], got ", level_spill_gray));
+  }
+  if (!(level_min_spill >= 1.0 && level_min_spill <= 16.0)) {
+    return bad(absl::StrCat("level_min_spill must be in [1, 16], got ", level_min_spill));
+  }
   if (!(level_duplicate_px >= 0.0 && std::isfinite(level_duplicate_px))) {
     return bad(absl::StrCat("level_duplicate_px must be >= 0, got ", level_duplicate_px));
   }
@@ -450,7 +456,9 @@ bool FindEdges(const cv::Mat& gray, const EdgeArea& area, const ContourOptions& 
 // area is stable (the idea of maximally stable extremal regions, cv::MSER, which does not
 // restrict its regions to those holding o). Levels where the relative growth
 // (A(l + delta) - A(l - delta)) / A(l) is a local minimum below level_max_variation, before the
-// region reaches the edge area's rim or half the image, are rings, if their radius differs from a stabler ring's.
+// region reaches the edge area's rim or half the image, are rings, if their radius differs
+// from a stabler ring's and the region spills past them (a crest holds the region back, the
+// wall's shading only slows it: ContourOptions::level_spill_gray).
 // Each point of a ring moves along its ray to the steepest gradient within level_duplicate_px;
 // a ring is kept when at least level_min_support of its azimuth bins reach min_gradient there
 // (the frame's Canny low threshold).
@@ -566,6 +574,16 @@ std::vector<FoldContour2d> LevelSetRings(const cv::Mat& smooth, const cv::Mat& d
   std::vector<double> ring_radii;
   cv::Mat region;
   for (const int l : stable) {
+    if (options.level_spill_gray > 0) {
+      // The ring's plateau ends where its region has grown by level_max_variation (the crest's
+      // top); past it the region must spill. The flood stopped at the rim, so cumulative[]
+      // beyond rim_level is the region at the rim: a region that reaches it first never spills.
+      const double plateau_end_area = (1.0 + options.level_max_variation) * cumulative[l];
+      int end = l;
+      while (end < 255 && cumulative[end + 1] <= plateau_end_area) ++end;
+      const int past = std::min(255, end + options.level_spill_gray);
+      if (cumulative[past] < options.level_min_spill * cumulative[end]) continue;
+    }
     const double radius = factor * std::sqrt(cumulative[l] / kPi);  // full resolution
     bool duplicate = false;
     for (const double r : ring_radii) {

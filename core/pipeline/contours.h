@@ -129,6 +129,14 @@ struct ContourOptions {
   // Chains with half of their points within this of a level-set ring are that ring (dropped);
   // rings closer than max(this, 8 % of the radius) to a stabler ring are dropped, px, >= 0.
   double level_duplicate_px = 3.0;
+  // A fold's crest holds the region back until the level passes the crest, and then the region
+  // spills into the shadow behind it; an iso-line of the wall's shading (the near wall brightening
+  // towards the rim) is stable for a while but never spills. Where a ring's region has grown by
+  // level_max_variation (the end of its plateau, the crest's top), it must grow by
+  // level_min_spill (area ratio, [1, 16]) within level_spill_gray levels more ([0, 64]; 0 =
+  // off), before it reaches the rim.
+  int level_spill_gray = 16;
+  double level_min_spill = 1.5;
 
   absl::Status Validate() const;
 };

@@ -92,6 +92,36 @@ TEST(ContourOptions, ValidateRejectsBadValues) {
   EXPECT_TRUE(bad([](ContourOptions& o) { o.level_min_radius_fraction = 0.5; }));
   EXPECT_TRUE(bad([](ContourOptions& o) { o.level_min_support = 1.5; }));
   EXPECT_TRUE(bad([](ContourOptions& o) { o.level_duplicate_px = -1; }));
+  EXPECT_TRUE(bad([](ContourOptions& o) { o.level_spill_gray = 65; }));
+  EXPECT_TRUE(bad([](ContourOptions& o) { o.level_min_spill = 0.9; }));
+}
+
+// Step 6 does not take the wall's shading for a fold: a wall that brightens towards the rim
+// with a steeper stretch (a shading step of 40 gray over ~12 px at r = 110 px, on the near
+// light's ramp) holds the level-set region back for a while, but the region never spills past
+// it as it does past a fold's crest: no ring there. Without the spill test it was one.
+TEST(ExtractFoldContours, WallShadingStepIsNoLevelSetRing) {
+  const cv::Point2d o(160, 160);
+  cv::Mat img(320, 320, CV_8UC1);
+  cv::RNG rng(7);
+  for (int y = 0; y < img.rows; ++y) {
+    for (int x = 0; x < img.cols; ++x) {
+      const double r = std::hypot(x - o.x, y - o.y);
+      const double g = 30.0 + 120.0 * std::min(1.0, r / 150.0) +
+                       40.0 / (1.0 + std::exp(-(r - 110.0) / 3.0)) + rng.gaussian(1.0);
+      img.at<uint8_t>(y, x) = cv::saturate_cast<uint8_t>(g);
+    }
+  }
+  Lumen lumen;
+  lumen.found = true;
+  lumen.centre_px = {o.x, o.y};
+  ContourOptions options;
+  ContourSummary summary;
+  ASSERT_TRUE(ExtractFoldContours(img, cv::Mat(), lumen, options, &summary).ok());
+  EXPECT_EQ(summary.level_rings, 0);
+  options.level_spill_gray = 0;  // the spill test off
+  ASSERT_TRUE(ExtractFoldContours(img, cv::Mat(), lumen, options, &summary).ok());
+  EXPECT_GE(summary.level_rings, 1);
 }
 
 // Step 6 alone: soft folds, each a smooth rise of the gray 12 px wide (no step edge) around the
