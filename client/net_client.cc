@@ -111,6 +111,11 @@ StreamResult StreamSession(v1::Reconstruction::Stub* stub, const v1::SessionConf
     }
     std::optional<int64_t> next_index;  // from `opened`; guarded by mu
     bool reader_done = false;           // guarded by mu
+    // The server's window (SessionOpened.max_frames_in_flight; 0 = none): a frame is written
+    // only while fewer than that many frames of this stream lack an update read here, so that
+    // the server never works further ahead of this reader. Guarded by mu.
+    int window = 0;
+    int64_t stream_sent = 0, stream_received = 0;
 
     std::thread writer([&] {
       v1::StreamRequest first;
@@ -140,7 +145,10 @@ StreamResult StreamSession(v1::Reconstruction::Stub* stub, const v1::SessionConf
         f->set_index(frame.index);
         f->set_timestamp_s(frame.timestamp_s);
         {
-          std::lock_guard<std::mutex> lock(mu);
+          std::unique_lock<std::mutex> lock(mu);
+          cv.wait(lock, [&] { return reader_done || window <= 0 || stream_sent - stream_received < window; });
+          if (reader_done) return false;
+          ++stream_sent;
           sent_at[frame.index] = Clock::now();
         }
         if (!stream->Write(request)) return false;
@@ -177,6 +185,7 @@ StreamResult StreamSession(v1::Reconstruction::Stub* stub, const v1::SessionConf
       if (response.has_opened()) {
         std::lock_guard<std::mutex> lock(mu);
         next_index = response.opened().next_frame_index();
+        window = response.opened().max_frames_in_flight();
         session_exists = true;
         cv.notify_all();
         continue;
@@ -193,6 +202,8 @@ StreamResult StreamSession(v1::Reconstruction::Stub* stub, const v1::SessionConf
           sent_at.erase(it);
         }
         unacknowledged.erase(index);
+        ++stream_received;
+        cv.notify_all();
         last_received = std::max(last_received.value_or(index), index);
         if (auto p = position.find(index); p != position.end()) seen = p->second;
         else position[index] = result.updates.size();

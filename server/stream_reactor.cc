@@ -215,6 +215,7 @@ void StreamReactor::QueueOpened(std::shared_ptr<Session> session, bool resumed) 
   o->set_session_id(session->id());
   o->set_next_frame_index(session->next_frame_index());
   o->set_resumed(resumed);
+  o->set_max_frames_in_flight(service_->limits_.max_frames_in_flight);
   *o->mutable_session() = session->Info(service_->deps_.clock());
   context_->AddInitialMetadata(kSessionIdMetadataKey, session->id());
   service_->deps_.logger->info("event={} session={} identity={} next_frame_index={}",

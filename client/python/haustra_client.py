@@ -107,6 +107,47 @@ def read_sequence(folder):
     return Sequence(folder)
 
 
+class _Window:
+    """The frames a stream may have without an update read: take() before each frame (blocks
+    until the size is known and while the window is full; False once the stream ended), read()
+    per update taken, open(n) with the server's SessionOpened.max_frames_in_flight (0 = none),
+    unless the caller fixed the size (not None)."""
+
+    def __init__(self, size):
+        self._size = size
+        self._fixed = size is not None
+        self._sent = 0
+        self._read = 0
+        self._ended = False
+        self._cond = threading.Condition()
+
+    def open(self, server_size):
+        with self._cond:
+            if not self._fixed:
+                self._size = server_size
+            self._cond.notify_all()
+
+    def take(self):
+        with self._cond:
+            while not self._ended and (self._size is None or (
+                    self._size > 0 and self._sent - self._read >= self._size)):
+                self._cond.wait(0.5)
+            if self._ended:
+                return False
+            self._sent += 1
+            return True
+
+    def read(self):
+        with self._cond:
+            self._read += 1
+            self._cond.notify_all()
+
+    def end(self):
+        with self._cond:
+            self._ended = True
+            self._cond.notify_all()
+
+
 class StreamResult:
     """What Client.stream_with_recovery got: `updates` (frame index -> the last FrameUpdate
     received for it), `missing` (indices of frames taken from the source that have no update),
@@ -162,12 +203,17 @@ class Client:
             md.append((SESSION_ID_KEY, session_id))
         return md
 
-    def stream(self, config, frames, session_id=None, resume=False, last_received_index=None):
+    def stream(self, config, frames, session_id=None, resume=False, last_received_index=None,
+               max_in_flight=None):
         """Opens (or resumes) a session and streams `frames` (haustra.v1.Frame); yields one
         FrameUpdate per frame, in order. The session id is in self.last_session_id. A resume
-        with last_received_index gets the updates after it, and none up to it."""
+        with last_received_index gets the updates after it, and none up to it. A frame is sent
+        only while fewer than max_in_flight frames lack an update this generator has yielded
+        (default: the server's SessionOpened.max_frames_in_flight; 0 = no window), so that a
+        caller who stops taking updates stops the server's work for it too."""
         session_id = session_id or str(uuid.uuid4())
         self.last_session_id = session_id
+        window = _Window(max_in_flight)
 
         def requests():
             if resume:
@@ -178,13 +224,22 @@ class Client:
             else:
                 yield pb.StreamRequest(open=pb.OpenSession(config=config))
             for frame in frames:
+                if not window.take():
+                    return
                 yield pb.StreamRequest(frame=frame)
 
-        for response in self.stub.Stream(requests(), metadata=self._metadata(session_id)):
-            if response.HasField("opened"):
-                self.last_opened = response.opened
-                continue
-            yield response.update
+        call = self.stub.Stream(requests(), metadata=self._metadata(session_id))
+        try:
+            for response in call:
+                if response.HasField("opened"):
+                    self.last_opened = response.opened
+                    window.open(response.opened.max_frames_in_flight)
+                    continue
+                window.read()
+                yield response.update
+        finally:
+            window.end()
+            call.cancel()  # a caller that left early ends the stream (no-op once it finished)
 
     def stream_with_recovery(self, config, frames, session_id=None, max_reconnects=5,
                              reopen_lost_session=True, backoff_s=0.5, on_update=None,
@@ -213,8 +268,9 @@ class Client:
             opened = threading.Event()
             call_state = {"next": None, "ended": False}
             resuming = state["exists"]
+            window = _Window(None)
 
-            def requests(resuming=resuming, opened=opened, call_state=call_state):
+            def requests(resuming=resuming, opened=opened, call_state=call_state, window=window):
                 if resuming:
                     resume = pb.ResumeSession()
                     if state["last"] is not None:
@@ -229,8 +285,13 @@ class Client:
                     resend = [unacknowledged[i] for i in sorted(unacknowledged)
                               if i >= call_state["next"]]
                 for frame in resend:
+                    if not window.take():
+                        return
                     yield pb.StreamRequest(frame=frame)
-                for frame in source:
+                while window.take():
+                    frame = next(source, None)
+                    if frame is None:
+                        return
                     with lock:
                         unacknowledged[frame.index] = frame
                     yield pb.StreamRequest(frame=frame)
@@ -242,6 +303,7 @@ class Client:
                     if response.HasField("opened"):
                         call_state["next"] = response.opened.next_frame_index
                         state["exists"] = True
+                        window.open(response.opened.max_frames_in_flight)
                         opened.set()
                         continue
                     update = response.update
@@ -253,10 +315,12 @@ class Client:
                                         else update.index)
                     if first and on_update:
                         on_update(update)
+                    window.read()
             except grpc.RpcError as e:
                 error = e
             finally:
                 call_state["ended"] = True
+                window.end()
                 opened.set()
             result.error = error
             if error is None or attempt >= max_reconnects:

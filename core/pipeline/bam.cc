@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <deque>
 #include <map>
 #include <optional>
 #include <random>
@@ -216,9 +217,10 @@ class BamReconstructor : public Reconstructor {
   PoseSmoother pose_smoother_;
 
   // The model: the session's folds (a bounded sample per live label, retired rings) and the
-  // trajectory.
+  // trajectory (a deque: it grows by blocks, where a vector's doubling copies the whole
+  // trajectory and leaves the old copy in the allocator's retained memory).
   FoldMap folds_{options_.fusion};
-  std::vector<TrajectoryPoint> trajectory_;
+  std::deque<TrajectoryPoint> trajectory_;
   // From the session's first reference on (its fold distances set the step).
   std::optional<TravelMeter> travel_;
 };
@@ -675,7 +677,7 @@ void BamReconstructor::Record(const FrameResult& r, const Eigen::Vector3d& lumen
 ReconstructionModel BamReconstructor::Model() const {
   ReconstructionModel m;
   m.metric_scale = light_.known;
-  m.trajectory = trajectory_;
+  m.trajectory.assign(trajectory_.begin(), trajectory_.end());
   if (travel_) {
     m.travel_distance_mm = travel_->travel();
     m.distance_from_start_mm = travel_->distance_from_start();

@@ -137,6 +137,27 @@ def case_sdk(args, tmp):
             fail("model header missing or wrong")
         if header.travel_distance_mm != updates[-1].travel_distance_mm:
             fail(f"model travel {header.travel_distance_mm} != the last update's {updates[-1].travel_distance_mm}")
+        # A caller that stops taking updates stops the server's work for it: the SDK sends a
+        # frame only while fewer than the server's window (SessionOpened.max_frames_in_flight)
+        # lack an update taken. Without the window (max_in_flight=0) the transport's buffers let
+        # the server go on for a reader that has stopped.
+        images = [f.image for f in s.frames()]
+        many = [pb.Frame(image=images[i % len(images)], index=i, timestamp_s=0.2 * i)
+                for i in range(40)]
+        for max_in_flight in [None, 0]:
+            updates_gen = client.stream(s.session_config(), iter(many), max_in_flight=max_in_flight)
+            next(updates_gen)  # the first update, then the caller stops reading
+            time.sleep(2.0)
+            window = client.last_opened.max_frames_in_flight
+            accepted = client.get_session(client.last_session_id).frames_accepted
+            updates_gen.close()
+            client.close_session(client.last_session_id)
+            if window != 4:
+                fail(f"SessionOpened.max_frames_in_flight {window}, expected the server's 4")
+            if max_in_flight is None and accepted > 1 + window:
+                fail(f"a stopped reader: the server took {accepted} frames, more than 1 + {window}")
+            if max_in_flight == 0 and accepted <= 1 + window:
+                fail(f"without the window the server took only {accepted} frames: the test shows nothing")
         client.close_session(sid)
         try:
             client.get_session(sid)

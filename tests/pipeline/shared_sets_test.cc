@@ -77,7 +77,8 @@ TEST(SharedSets, BamOnBlenderRollFindsTheLumenFoldsAndMotion) {
   EXPECT_LT(*f.lumen_centre_error_median_px, 4.0);  // reaches 1.7 (the paper's detector: 1.7)
   EXPECT_EQ(f.posed, 24);
   EXPECT_GE(f.fold_recall_matched, 3);   // of 5 within 150 mm
-  EXPECT_GE(*f.fold_precision_pct, 75.0);  // 3 of 4 rings
+  EXPECT_EQ(f.fold_precision_matched, f.fold_precision_rings);  // 4 of 4 rings (3 of 4 before
+                                                                 // the level-set spill test)
   EXPECT_LT(report->motion.rotation_error_deg, 1.3);  // reaches 1.05 (the paper's detector: 1.45)
   ASSERT_TRUE(report->trajectory.ate_sim3.has_value());
   EXPECT_LT(report->trajectory.ate_sim3->rmse_mm, 0.15);  // reaches 0.11

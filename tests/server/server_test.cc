@@ -1067,6 +1067,8 @@ TEST_P(ServerTest, ResumeAfterADroppedStreamContinuesWithoutLosingUpdates) {
     v1::StreamResponse response;
     ASSERT_TRUE(stream->Read(&response));
     ASSERT_EQ(response.opened().next_frame_index(), 0);
+    // The window a client keeps (SessionOpened.max_frames_in_flight): the server's limit.
+    EXPECT_EQ(response.opened().max_frames_in_flight(), ServerConfig().limits.max_frames_in_flight);
     for (int i = 0; i < 3; ++i) {
       ASSERT_TRUE(stream->Write(FrameRequest(MakeFrame(0, i))));
       ASSERT_TRUE(stream->Read(&response));
