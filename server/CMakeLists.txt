@@ -22,6 +22,7 @@ add_library(haustra_server_lib
   image_integrity.cc image_integrity.h
   worker_pool.cc worker_pool.h
   load.cc load.h
+  cpu_share.cc cpu_share.h
   session.cc session.h
   session_registry.cc session_registry.h
   stream_reactor.cc stream_reactor.h

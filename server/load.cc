@@ -152,7 +152,7 @@ absl::Status LoadMeter::AdmitLocked(int64_t pixels, absl::Time now) const {
         "open the session on another replica (with a new session id), or retry here after %.0f s",
         sessions, p99_ms, options_.max_latency_p99_ms, absl::ToDoubleSeconds(options_.retry_after)));
   }
-  const double capacity = options_.workers * options_.target_utilization;
+  const double capacity = CapacityLocked();
   const double added = options_.assumed_fps * CostEstimateLocked(pixels);
   if (demand + added <= capacity) return absl::OkStatus();
   return absl::ResourceExhaustedError(absl::StrFormat(
@@ -164,11 +164,21 @@ absl::Status LoadMeter::AdmitLocked(int64_t pixels, absl::Time now) const {
       absl::ToDoubleSeconds(options_.retry_after)));
 }
 
+void LoadMeter::SetFreeCores(double cores) {
+  std::lock_guard<std::mutex> lock(mu_);
+  free_cores_ = std::max(0.0, cores);
+}
+
+double LoadMeter::CapacityLocked() const {
+  const double workers = free_cores_ ? std::min<double>(options_.workers, *free_cores_) : options_.workers;
+  return workers * options_.target_utilization;
+}
+
 LoadSnapshot LoadMeter::Snapshot(absl::Time now) const {
   std::lock_guard<std::mutex> lock(mu_);
   LoadSnapshot out;
   out.demand = DemandLocked(now, &out.sessions, &out.frames_per_s);
-  out.capacity = options_.workers * options_.target_utilization;
+  out.capacity = CapacityLocked();
   if (done_.empty()) {
     const double per_session = options_.assumed_fps * options_.prior_worker_s;
     out.spare_sessions = std::max(0, static_cast<int>(std::floor((out.capacity - out.demand) / per_session)));

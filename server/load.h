@@ -8,6 +8,7 @@
 #include <deque>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <vector>
 
 #include "absl/base/thread_annotations.h"
@@ -70,7 +71,8 @@ struct LoadSnapshot {
   double worker_ms_per_frame = 0.0;  // mean over the frames of the last window of latencies
   double latency_p99_ms = 0.0;    // acceptance to update ready, last 1,024 frames
   double demand = 0.0;            // worker-seconds per second the sessions ask for
-  double capacity = 0.0;          // workers x target_utilization
+  // min(workers, the cores other processes leave free) x target_utilization.
+  double capacity = 0.0;
   // New sessions at assumed_fps of the mean measured frame cost (prior_worker_s before any)
   // that still fit.
   int spare_sessions = 0;
@@ -96,8 +98,12 @@ class LoadMeter {
   // recent frames', else prior_worker_s); else RESOURCE_EXHAUSTED saying why and when to retry.
   absl::Status Admit(int64_t pixels, absl::Time now) const;
   LoadSnapshot Snapshot(absl::Time now) const;
+  // The cores that other processes on the machine left free lately (>= 0): the capacity counts
+  // no more workers than that. Until set, every worker counts.
+  void SetFreeCores(double cores);
 
  private:
+  double CapacityLocked() const ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   // Worker-seconds per second of the live sessions; drops the freed ones.
   double DemandLocked(absl::Time now, int* sessions, double* fps) const ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   absl::Status AdmitLocked(int64_t pixels, absl::Time now) const ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
@@ -117,6 +123,7 @@ class LoadMeter {
     absl::Time at;
   };
   std::deque<Done> done_ ABSL_GUARDED_BY(mu_);
+  std::optional<double> free_cores_ ABSL_GUARDED_BY(mu_);
 };
 
 }  // namespace haustra::server

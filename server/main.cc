@@ -22,6 +22,7 @@
 
 #include "core/pipeline/pipelines.h"
 #include "server/config.h"
+#include "server/cpu_share.h"
 #include "server/security.h"
 #include "server/server.h"
 
@@ -29,6 +30,7 @@ namespace {
 
 using haustra::server::Authenticator;
 using haustra::server::HaustraServer;
+using haustra::server::OtherCpuMeter;
 using haustra::server::ServerConfig;
 using haustra::server::TokenReloader;
 
@@ -228,6 +230,11 @@ haustra::server::ServiceDeps MakeServiceDeps(Authenticator* authenticator,
   deps.authentication_enabled = authenticator->authentication_enabled();
   deps.logger = std::move(logger);
   deps.version = HAUSTRA_VERSION;
+  deps.free_cpu_cores = [meter = std::make_shared<OtherCpuMeter>()]() -> std::optional<double> {
+    const std::optional<double> others = meter->Sample();
+    if (!others) return std::nullopt;
+    return std::max(1L, sysconf(_SC_NPROCESSORS_ONLN)) - *others;
+  };
   deps.release_memory = [logger = deps.logger] {
     const double before_mib = ResidentMib();
     malloc_trim(0);

@@ -62,6 +62,7 @@ absl::StatusOr<std::unique_ptr<HaustraServer>> HaustraServer::Start(
           4,
       absl::Milliseconds(100), absl::Seconds(10));
   server->admission_ = config.limits.admission_target_utilization > 0.0;
+  server->service_->UpdateFreeCores();  // the first sample: the reaper's first tick has a rate
   server->reaper_ = std::thread([raw = server.get(), period] { raw->ReaperLoop(period); });
   server->logger_->info("event=server_started listen={} port={} workers={}",
                         config.listen_address, server->port_, server->pool_->size());
@@ -86,6 +87,7 @@ void HaustraServer::ReaperLoop(absl::Duration period) {
     lock.unlock();
     service_->ReapIdleSessions();
     service_->TimeOutUnopenedStreams();
+    service_->UpdateFreeCores();
     // A closed session's memory is freed when its last stream or queued task lets go of it,
     // which may be after the tick that saw it go: trim on this tick and the next.
     const int sessions = service_->session_count();

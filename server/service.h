@@ -9,6 +9,7 @@
 #include <map>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <string>
 #include <string_view>
 #include <vector>
@@ -55,6 +56,11 @@ struct ServiceDeps {
   // which every worker thread's arena needs: the trim threshold covers only the main heap).
   // Called by the reaper on its two ticks after the session count fell; may be empty.
   std::function<void()> release_memory;
+  // The cores that other processes on the machine left free since the previous call
+  // (production: the online cores less their CPU use, from /proc/stat and /proc/self/stat), for
+  // admission control's capacity; called by the reaper on each tick. Empty, or nullopt: every
+  // worker counts.
+  std::function<std::optional<double>()> free_cpu_cores;
   std::string version = "0.0.0";
 };
 
@@ -110,6 +116,11 @@ class ReconstructionService final : public v1::Reconstruction::CallbackService {
   LoadSnapshot Load() const { return load_.Snapshot(absl::Now()); }
   void ReleaseMemory() const {
     if (deps_.release_memory) deps_.release_memory();
+  }
+  // Admission's capacity from the cores other processes left free (ServiceDeps::free_cpu_cores).
+  void UpdateFreeCores() {
+    if (!deps_.free_cpu_cores) return;
+    if (const std::optional<double> cores = deps_.free_cpu_cores()) load_.SetFreeCores(*cores);
   }
 
  private:

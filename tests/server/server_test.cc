@@ -32,6 +32,7 @@
 #include "grpc/health/v1/health.grpc.pb.h"
 #include "haustra/v1/haustra.grpc.pb.h"
 #include "proto/convert/convert.h"
+#include "server/cpu_share.h"
 #include "server/image_header.h"
 #include "server/image_integrity.h"
 #include "server/server.h"
@@ -1323,6 +1324,48 @@ TEST(LoadMeterTest, AdmitsWhatFitsBesideTheMeasuredSessions) {
   a.reset();
   EXPECT_TRUE(meter.Admit(40'000, now).ok());
   EXPECT_EQ(meter.Snapshot(now).sessions, 0);
+}
+
+// A process that takes cores beside the server takes them from the capacity: 2 workers, one
+// core left free by the others, so 0.75 worker-seconds per second (three sessions on the prior)
+// instead of 1.5 (six).
+TEST(LoadMeterTest, CapacityCountsNoMoreWorkersThanTheFreeCores) {
+  LoadMeter meter(LoadOptions{.workers = 2, .target_utilization = 0.75, .assumed_fps = 5.0});
+  const absl::Time t0 = absl::FromUnixSeconds(1000);
+  EXPECT_NEAR(meter.Snapshot(t0).capacity, 1.5, 1e-12);
+  meter.SetFreeCores(1.0);
+  EXPECT_NEAR(meter.Snapshot(t0).capacity, 0.75, 1e-12);
+  std::vector<std::shared_ptr<SessionLoad>> held;
+  for (int i = 0; i < 3; ++i) {
+    absl::StatusOr<std::shared_ptr<SessionLoad>> admitted = meter.AdmitSession(1'000'000, t0);
+    ASSERT_TRUE(admitted.ok()) << i;
+    held.push_back(*std::move(admitted));
+  }
+  EXPECT_EQ(meter.Admit(1'000'000, t0).code(), absl::StatusCode::kResourceExhausted);
+  meter.SetFreeCores(8.0);  // more free cores than workers: the workers bound it
+  EXPECT_NEAR(meter.Snapshot(t0).capacity, 1.5, 1e-12);
+  EXPECT_TRUE(meter.Admit(1'000'000, t0).ok());
+}
+
+// What other processes use, from /proc/stat's "cpu" line and /proc/self/stat's utime + stime.
+TEST(CpuShareTest, OtherProcessesCoresFromProcTexts) {
+  const auto before = ParseMachineTimes("cpu  100 0 50 800 50 0 0 0 0 0\ncpu0 50 0 25 400 25 0 0 0 0 0\n");
+  ASSERT_TRUE(before.has_value());
+  EXPECT_DOUBLE_EQ(before->machine_busy_ticks, 150.0);  // all but idle and iowait
+  EXPECT_DOUBLE_EQ(before->machine_total_ticks, 1000.0);
+  // 2 cores, 100 ticks each later: 120 more busy ticks, 20 of them the server's own.
+  auto after = ParseMachineTimes("cpu  200 0 70 880 50 0 0 0 0 0\n");
+  ASSERT_TRUE(after.has_value());
+  CpuTimes b = *before, a = *after;
+  b.self_ticks = 30.0;
+  a.self_ticks = 50.0;
+  EXPECT_DOUBLE_EQ(OtherProcessesCores(b, a, 2), 1.0);
+  EXPECT_DOUBLE_EQ(OtherProcessesCores(b, b, 2), 0.0);
+  EXPECT_FALSE(ParseMachineTimes("intr 1 2 3\n").has_value());
+  const auto self = ParseSelfTicks("4242 (haustra server) S 1 2 3 4 5 6 7 8 9 10 111 22 0 0 20 0");
+  ASSERT_TRUE(self.has_value());
+  EXPECT_DOUBLE_EQ(*self, 133.0);  // utime 111 + stime 22, the command's space skipped
+  EXPECT_FALSE(ParseSelfTicks("no parenthesis here").has_value());
 }
 
 // A session's rate: frames over the last 5 s, or since its first frame (at least 1 s, and at
