@@ -83,8 +83,8 @@ struct ServerConfig {
   // applied once at start by main), [0, 256]; 0 = one per worker thread. malloc_trim hands back
   // the free pages inside each arena, but the free top of a thread arena only when it passes
   // malloc_retain_mib: with glibc's default of 8 arenas per core each kept its own top after
-  // the sessions closed (16 sessions on 2 cores: 118.7 MiB resident with 0 sessions, 57.5 of it
-  // anonymous, against 84 MiB with one arena per worker; frame rate unchanged).
+  // the sessions closed (16 sessions on 2 cores: 115.9 MiB resident with 0 sessions, 56.2 of it
+  // anonymous, against 83-85 MiB with one arena per worker; frame rate unchanged).
   int malloc_arenas = 0;
   // On SIGTERM: seconds to finish the frames in flight before remaining streams are cancelled.
   double shutdown_grace_s = 30.0;
