@@ -1,6 +1,8 @@
 #include "server/config.h"
 
+#include <algorithm>
 #include <string>
+#include <thread>
 
 #include "absl/strings/str_cat.h"
 
@@ -98,6 +100,11 @@ absl::Status ServerConfig::Validate() const {
         "\""));
   }
   return security.Validate();
+}
+
+int ServerConfig::ResolvedWorkerThreads() const {
+  return worker_threads > 0 ? worker_threads
+                            : std::max(1, static_cast<int>(std::thread::hardware_concurrency()));
 }
 
 }  // namespace haustra::server

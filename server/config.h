@@ -91,6 +91,8 @@ struct ServerConfig {
   // spdlog level: trace, debug, info, warn, error, critical, off.
   std::string log_level = "info";
   absl::Status Validate() const;
+  // worker_threads, or the hardware threads (at least 1) when it is 0.
+  int ResolvedWorkerThreads() const;
 };
 
 }  // namespace haustra::server

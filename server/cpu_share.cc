@@ -36,13 +36,12 @@ std::optional<double> ParseSelfTicks(std::string_view proc_self_stat) {
   const size_t close = proc_self_stat.rfind(')');
   if (close == std::string_view::npos) return std::nullopt;
   std::istringstream fields{std::string(proc_self_stat.substr(close + 1))};
-  std::string field;
-  double utime = 0.0, stime = 0.0;
-  for (int i = 3; i <= 15; ++i) {  // field 3 (state) .. 15 (stime)
-    if (!(fields >> field)) return std::nullopt;
-    if (i == 14) utime = std::stod(field);
-    if (i == 15) stime = std::stod(field);
+  std::string skipped;
+  for (int i = 3; i <= 13; ++i) {  // field 3 (state) .. 13 (cmajflt)
+    if (!(fields >> skipped)) return std::nullopt;
   }
+  double utime = 0.0, stime = 0.0;
+  if (!(fields >> utime >> stime)) return std::nullopt;
   return utime + stime;
 }
 
@@ -54,7 +53,7 @@ double OtherProcessesCores(const CpuTimes& before, const CpuTimes& after, int co
   return std::max(0.0, others / elapsed_ticks);
 }
 
-std::optional<double> OtherCpuMeter::Sample() {
+std::optional<double> OtherCpuMeter::FreeCores() {
   auto read = [](const char* path) {
     std::ifstream f(path);
     std::stringstream s;
@@ -65,9 +64,9 @@ std::optional<double> OtherCpuMeter::Sample() {
   const std::optional<double> self = ParseSelfTicks(read("/proc/self/stat"));
   if (!now || !self) return std::nullopt;
   now->self_ticks = *self;
-  const long cores = sysconf(_SC_NPROCESSORS_ONLN);
+  const int cores = static_cast<int>(std::max(1L, sysconf(_SC_NPROCESSORS_ONLN)));
   std::optional<double> out;
-  if (last_) out = OtherProcessesCores(*last_, *now, static_cast<int>(std::max(1L, cores)));
+  if (last_) out = cores - OtherProcessesCores(*last_, *now, cores);
   last_ = now;
   return out;
 }

@@ -26,12 +26,12 @@ std::optional<double> ParseSelfTicks(std::string_view proc_self_stat);
 // ticks per core). 0 when the interval is empty.
 double OtherProcessesCores(const CpuTimes& before, const CpuTimes& after, int cores);
 
-// Samples /proc on each call; returns the cores other processes used since the previous call
-// (nullopt on the first call or where /proc cannot be read). Not thread-safe: one caller (the
-// reaper).
+// Samples /proc on each call; returns the online cores less those other processes used since
+// the previous call (nullopt on the first call or where /proc cannot be read). Not thread-safe:
+// one caller (the reaper).
 class OtherCpuMeter {
  public:
-  std::optional<double> Sample();
+  std::optional<double> FreeCores();
 
  private:
   std::optional<CpuTimes> last_;

@@ -127,9 +127,8 @@ double LoadMeter::DemandLocked(absl::Time now, int* sessions, double* fps) const
     *live++ = *it;
     ++*sessions;
     const double f = s->Fps(now, options_);
-    const double cost = s->CostS() > 0.0 ? s->CostS() : CostEstimateLocked(s->pixels());
     *fps += f;
-    demand += f * cost;
+    demand += f * s->CostS();  // from prior_worker_s until its frames are measured
   }
   sessions_.erase(live, sessions_.end());
   return demand;
@@ -179,9 +178,12 @@ LoadSnapshot LoadMeter::Snapshot(absl::Time now) const {
   LoadSnapshot out;
   out.demand = DemandLocked(now, &out.sessions, &out.frames_per_s);
   out.capacity = CapacityLocked();
+  // Sessions of per_session worker-seconds per second that fit beside the demand.
+  const auto fitting = [&out](double per_session) {
+    return std::max(0, static_cast<int>(std::floor((out.capacity - out.demand) / per_session)));
+  };
   if (done_.empty()) {
-    const double per_session = options_.assumed_fps * options_.prior_worker_s;
-    out.spare_sessions = std::max(0, static_cast<int>(std::floor((out.capacity - out.demand) / per_session)));
+    out.spare_sessions = fitting(options_.assumed_fps * options_.prior_worker_s);
     return out;
   }
   out.measured = true;
@@ -198,7 +200,7 @@ LoadSnapshot LoadMeter::Snapshot(absl::Time now) const {
   out.spare_sessions =
       per_session > 0.0 &&
               (out.sessions == 0 || RecentLatencyP99MsLocked(now) <= options_.max_latency_p99_ms)
-          ? std::max(0, static_cast<int>(std::floor((out.capacity - out.demand) / per_session)))
+          ? fitting(per_session)
           : 0;
   return out;
 }

@@ -13,7 +13,6 @@
 #include <memory>
 #include <string>
 #include <string_view>
-#include <thread>
 
 #include <CLI/CLI.hpp>
 #include <opencv2/core/utility.hpp>
@@ -159,10 +158,7 @@ std::shared_ptr<spdlog::logger> MakeLogger() {
 // count, trim and mmap thresholds. Here rather than in HaustraServer (several may live in one
 // test process); before any thread but this one runs, so that no arena is made beyond the count.
 void ApplyProcessSettings(const ServerConfig& config) {
-  const int workers = config.worker_threads > 0
-                          ? config.worker_threads
-                          : std::max(1, static_cast<int>(std::thread::hardware_concurrency()));
-  mallopt(M_ARENA_MAX, config.malloc_arenas > 0 ? config.malloc_arenas : workers);
+  mallopt(M_ARENA_MAX, config.malloc_arenas > 0 ? config.malloc_arenas : config.ResolvedWorkerThreads());
   if (config.opencv_threads > 0) cv::setNumThreads(config.opencv_threads);
   if (config.malloc_retain_mib > 0) {
     const int bytes = config.malloc_retain_mib * 1024 * 1024;
@@ -230,11 +226,7 @@ haustra::server::ServiceDeps MakeServiceDeps(Authenticator* authenticator,
   deps.authentication_enabled = authenticator->authentication_enabled();
   deps.logger = std::move(logger);
   deps.version = HAUSTRA_VERSION;
-  deps.free_cpu_cores = [meter = std::make_shared<OtherCpuMeter>()]() -> std::optional<double> {
-    const std::optional<double> others = meter->Sample();
-    if (!others) return std::nullopt;
-    return std::max(1L, sysconf(_SC_NPROCESSORS_ONLN)) - *others;
-  };
+  deps.free_cpu_cores = [meter = std::make_shared<OtherCpuMeter>()] { return meter->FreeCores(); };
   deps.release_memory = [logger = deps.logger] {
     const double before_mib = ResidentMib();
     malloc_trim(0);

@@ -22,7 +22,7 @@ absl::StatusOr<std::unique_ptr<HaustraServer>> HaustraServer::Start(
   }
   std::unique_ptr<HaustraServer> server(new HaustraServer());
   server->logger_ = deps.logger;
-  server->pool_ = std::make_unique<WorkerPool>(config.worker_threads);
+  server->pool_ = std::make_unique<WorkerPool>(config.ResolvedWorkerThreads());
   server->service_ =
       std::make_unique<ReconstructionService>(config.limits, std::move(deps), server->pool_.get());
 
