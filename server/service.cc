@@ -441,7 +441,7 @@ int ReconstructionService::TimeOutUnopenedStreams() {
 void ReconstructionService::CloseAllSessions() {
   for (const std::shared_ptr<Session>& session : registry_.RemoveAll()) {
     session->Close(absl::UnavailableError(absl::StrCat(
-        "the server is shutting down and its shutdown grace ran out: ", session->undelivered(),
+        "the server is shutting down and its shutdown grace ran out: ", session->unwritten(),
         " accepted frames got no update; send the frames after the last update received to a "
         "new session")));
   }

@@ -141,6 +141,11 @@ int64_t Session::undelivered() const {
   return accepted_ - delivered_;
 }
 
+int64_t Session::unwritten() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  return accepted_ - delivered_ - (front_out_ ? 1 : 0);
+}
+
 void Session::Process(const v1::Frame& frame, absl::Time accepted_at) {
   {
     std::lock_guard<std::mutex> lock(mu_);

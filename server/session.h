@@ -60,8 +60,11 @@ class Session : public std::enable_shared_from_this<Session> {
   // queues it for processing. ABORTED when `raw` is no longer the attached stream.
   absl::Status AcceptFrame(v1::Frame frame, const StreamSink* raw);
   int64_t next_frame_index() const;
-  // Frames accepted whose update has not been delivered yet.
+  // Frames accepted whose update has not been delivered yet (a write in flight counts).
   int64_t undelivered() const;
+  // Frames accepted whose update was never handed to a stream: undelivered() less the write in
+  // flight, which a client may already have read before the server hears it completed.
+  int64_t unwritten() const;
 
   // Outbox, for the attached stream `raw` only (others get nothing, and what they report is
   // ignored): a copy of the next update to write, which stays first in the outbox until

@@ -232,7 +232,14 @@ class FrameGate {
   void WaitIfGated(int64_t index) {
     if (index < from_index_) return;
     std::unique_lock<std::mutex> lock(mu_);
+    ++held_;
+    cv_.notify_all();
     cv_.wait(lock, [&] { return open_; });
+  }
+  // Blocks until a frame at or past from_index has reached the gate (it was accepted).
+  void WaitUntilHolding() {
+    std::unique_lock<std::mutex> lock(mu_);
+    cv_.wait(lock, [&] { return held_ > 0; });
   }
   void Open() {
     {
@@ -247,6 +254,7 @@ class FrameGate {
   std::mutex mu_;
   std::condition_variable cv_;
   bool open_ = false;
+  int held_ = 0;
 };
 
 // The fake pipeline with a hook run before each frame (a gate, a delay).
@@ -1213,6 +1221,7 @@ TEST_P(ServerTest, ShutdownGraceRunningOutEndsStreamsUnavailableNamingTheFramesL
     updates.push_back(response.update());
   }
   // Frame 2 is held in the pipeline; a shutdown without grace cannot wait for it.
+  gate_->WaitUntilHolding();
   std::thread shutdown([&] { server_->Shutdown(absl::ZeroDuration()); });
   while (stream->Read(&response)) updates.push_back(response.update());
   grpc::Status status = stream->Finish();
