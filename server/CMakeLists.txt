@@ -28,6 +28,7 @@ add_library(haustra_server_lib
   stream_reactor.cc stream_reactor.h
   service.cc service.h
   server.cc server.h
+  warm_up.cc warm_up.h
 )
 add_library(haustra::server ALIAS haustra_server_lib)
 haustra_target_defaults(haustra_server_lib)
@@ -35,7 +36,7 @@ target_link_libraries(haustra_server_lib
   PUBLIC haustra::proto haustra::proto_convert haustra::common haustra::security
          gRPC::grpc++ gRPC::grpc++_reflection spdlog::spdlog absl::status absl::statusor
          absl::time absl::strings
-  PRIVATE opencv_imgcodecs opencv_imgproc JPEG::JPEG ZLIB::ZLIB)
+  PRIVATE haustra::synth opencv_imgcodecs opencv_imgproc JPEG::JPEG ZLIB::ZLIB)
 
 add_executable(haustra-server main.cc)
 haustra_target_defaults(haustra-server)

@@ -82,6 +82,10 @@ absl::Status ServerConfig::Validate() const {
     return absl::InvalidArgumentError(
         absl::StrCat("malloc_arenas must be in [0, 256], got ", malloc_arenas));
   }
+  if (warm_up_frames < 0 || warm_up_frames > 100) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("warm_up_frames must be in [0, 100], got ", warm_up_frames));
+  }
   if (opencv_threads < 0 || opencv_threads > 256) {
     return absl::InvalidArgumentError(
         absl::StrCat("opencv_threads must be in [0, 256], got ", opencv_threads));

@@ -86,6 +86,18 @@ struct ServerConfig {
   // the sessions closed (16 sessions on 2 cores: 115.9 MiB resident with 0 sessions, 56.2 of it
   // anonymous, against 83-85 MiB with one arena per worker; frame rate unchanged).
   int malloc_arenas = 0;
+  // Frames of the built-in phantom each worker's pipeline runs at start, before the server
+  // listens and reports SERVING (WarmUp), [0, 100]; 0 = none (~0.9 s with 2 workers and 4
+  // frames). Warm, the first session's first frames do not pay for the code paths and the
+  // per-thread state (frame 1 of a replay 22-24 ms instead of 29-32), and the idle resident set
+  // is the one the server comes back to after its sessions close (16 sessions on 2 cores, 10 s
+  // after the last: 85.2 -> 86.7 MiB, +1.7 %; from a cold start 62.3 -> 84.5 MiB, +36 %).
+  int warm_up_frames = 4;
+  // Admission counts only the cores that other processes on the machine leave free (from
+  // /proc/stat at each reaper tick: capacity = min(workers, free cores) x the target
+  // utilization). false = the workers' whole time, whatever else runs (a machine whose other
+  // load is known and small, or tests that must not depend on it).
+  bool admission_counts_other_processes = true;
   // On SIGTERM: seconds to finish the frames in flight before remaining streams are cancelled.
   double shutdown_grace_s = 30.0;
   // spdlog level: trace, debug, info, warn, error, critical, off.

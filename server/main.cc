@@ -24,6 +24,7 @@
 #include "server/cpu_share.h"
 #include "server/security.h"
 #include "server/server.h"
+#include "server/warm_up.h"
 
 namespace {
 
@@ -130,6 +131,14 @@ void AddProcessFlags(CLI::App& app, ServerConfig& config) {
                  "heap arenas the threads share (0: one per worker thread)")
       ->envname("HAUSTRA_MALLOC_ARENAS")
       ->capture_default_str();
+  app.add_option("--admission-other-processes", config.admission_counts_other_processes,
+                 "admission counts only the cores other processes leave free (true / false)")
+      ->envname("HAUSTRA_ADMISSION_OTHER_PROCESSES")
+      ->capture_default_str();
+  app.add_option("--warm-up-frames", config.warm_up_frames,
+                 "phantom frames each worker's pipeline runs before the server listens (0: none)")
+      ->envname("HAUSTRA_WARM_UP_FRAMES")
+      ->capture_default_str();
   app.add_option("--shutdown-grace", config.shutdown_grace_s,
                  "seconds to finish frames in flight on SIGTERM")
       ->envname("HAUSTRA_SHUTDOWN_GRACE_S")
@@ -210,7 +219,8 @@ absl::StatusOr<std::unique_ptr<TokenReloader>> StartTokenReloader(
 
 // The service's dependencies in production: the real pipelines, `authenticator` (which must
 // outlive the server) deciding who calls.
-haustra::server::ServiceDeps MakeServiceDeps(Authenticator* authenticator,
+haustra::server::ServiceDeps MakeServiceDeps(const ServerConfig& config,
+                                             Authenticator* authenticator,
                                              std::shared_ptr<spdlog::logger> logger) {
   haustra::server::ServiceDeps deps;
   deps.factory = [](std::string_view pipeline, const haustra::Camera& camera,
@@ -226,7 +236,9 @@ haustra::server::ServiceDeps MakeServiceDeps(Authenticator* authenticator,
   deps.authentication_enabled = authenticator->authentication_enabled();
   deps.logger = std::move(logger);
   deps.version = HAUSTRA_VERSION;
-  deps.free_cpu_cores = [meter = std::make_shared<OtherCpuMeter>()] { return meter->FreeCores(); };
+  if (config.admission_counts_other_processes) {
+    deps.free_cpu_cores = [meter = std::make_shared<OtherCpuMeter>()] { return meter->FreeCores(); };
+  }
   deps.release_memory = [logger = deps.logger] {
     const double before_mib = ResidentMib();
     malloc_trim(0);
@@ -287,9 +299,18 @@ int main(int argc, char** argv) {
   logger->info("event=transport {}",
                haustra::server::DescribeTransport(config.security, config.listen_address));
 
-  // 3. The server.
-  absl::StatusOr<std::unique_ptr<HaustraServer>> server = HaustraServer::Start(
-      config, *std::move(credentials), MakeServiceDeps(authenticator->get(), logger));
+  // 3. The pipelines warmed up on every worker, then the server.
+  haustra::server::ServiceDeps deps = MakeServiceDeps(config, authenticator->get(), logger);
+  if (config.warm_up_frames > 0) {
+    absl::StatusOr<haustra::server::WarmUpReport> warm = haustra::server::WarmUp(
+        deps.factory, deps.default_pipeline, config.ResolvedWorkerThreads(), config.warm_up_frames);
+    if (!warm.ok()) return LogFailure(*logger, "start_failed", warm.status(), kExitStartFailed);
+    malloc_trim(0);
+    logger->info("event=warm_up frames={} posed={} seconds={:.2f} rss_mib={:.1f}", warm->frames,
+                 warm->posed, warm->seconds, ResidentMib());
+  }
+  absl::StatusOr<std::unique_ptr<HaustraServer>> server =
+      HaustraServer::Start(config, *std::move(credentials), std::move(deps));
   if (!server.ok()) return LogFailure(*logger, "start_failed", server.status(), kExitStartFailed);
   // Scripts read the bound address (with --listen HOST:0) from this line.
   std::cout << "haustra-server listening on " << BoundAddress(config.listen_address, (*server)->port())

@@ -36,8 +36,14 @@ def fail(message):
 
 
 class Server:
+    # Unless a case sets them: admission counts the workers' whole time (what else runs beside
+    # the test, the other ctest jobs, must not refuse its sessions), and no warm-up (a restarted
+    # server listens at once; case_bench checks the warm-up).
+    DEFAULTS = {"--admission-other-processes": "false", "--warm-up-frames": "0"}
+
     def __init__(self, binary, extra=(), listen="127.0.0.1:0"):
-        self.proc = subprocess.Popen([binary, "--listen", listen, *extra],
+        defaults = [x for k, v in self.DEFAULTS.items() if k not in extra for x in (k, v)]
+        self.proc = subprocess.Popen([binary, "--listen", listen, *defaults, *extra],
                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         line = self.proc.stdout.readline()
         m = re.search(r"listening on (\S+)", line)
@@ -391,9 +397,27 @@ def jsonl_lines(folder):
         return [strip_timings(l) for l in f if l.strip()]
 
 
-def kill_and_restart(args, server, after_s):
-    """kill -9 of `server` after `after_s`, then a new server on the same address."""
-    time.sleep(after_s)
+def wait_processed(args, address, frames, timeout_s=60.0):
+    """Blocks until the server's streaming sessions have processed `frames` frames in all (a
+    fixed delay is too short on a loaded machine, where the first frames come late)."""
+    sys.path[:0] = [args.stubs, args.sdk]
+    from haustra_client import Client
+    from haustra.v1 import haustra_pb2 as pb
+    deadline = time.monotonic() + timeout_s
+    with Client(address) as client:
+        while time.monotonic() < deadline:
+            done = sum(x.frames_processed for x in client.list_sessions()
+                       if x.state == pb.SessionInfo.STATE_STREAMING)
+            if done >= frames:
+                return
+            time.sleep(0.02)
+    fail(f"the server did not process {frames} frames within {timeout_s} s")
+
+
+def kill_and_restart(args, server, after_frames):
+    """kill -9 of `server` once its streams have processed `after_frames` frames, then a new
+    server on the same address."""
+    wait_processed(args, server.address, after_frames)
     server.proc.kill()
     server.proc.wait()
     for _ in range(50):  # the port is free again at once (SO_REUSEADDR); retry anyway
@@ -413,13 +437,13 @@ def case_restart(args, tmp):
     replay_ok(args, seq, server.address, direct_out)
     direct = jsonl_lines(direct_out)
 
-    # 16 frames at 8 fps take 2 s; the server dies after 0.9 s.
+    # 16 frames at 8 fps take 2 s; the server dies once 4 frames are processed.
     for reopen in (True, False):
         out = os.path.join(tmp, "reopen" if reopen else "no-reopen")
         cmd = [args.haustra, "replay", seq, "--server", server.address, "--out", out, "--quiet",
                "--fps", "8"] + ([] if reopen else ["--no-reopen"])
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        server = kill_and_restart(args, server, 0.9)
+        server = kill_and_restart(args, server, 4)
         stdout, stderr = proc.communicate(timeout=300)
         lines = jsonl_lines(out)
         if reopen:
@@ -461,7 +485,7 @@ def case_restart(args, tmp):
         t = threading.Thread(target=lambda: result_box.update(r=client.stream_with_recovery(
             s.session_config(), paced(s.frames(), 8), on_event=events.append)))
         t.start()
-        server = kill_and_restart(args, server, 0.9)
+        server = kill_and_restart(args, server, 4)
         t.join(timeout=300)
     result = result_box["r"]
     if not result.ok or sorted(result.updates) != list(range(frames)) or result.missing:
@@ -543,12 +567,19 @@ def case_reflection(args, tmp):
 def case_bench(args, tmp):
     seq = os.path.join(tmp, "phantom")
     synth(args.haustra, seq, 5)
-    server = Server(args.server)
+    # The server as deployed warms its pipelines up before it listens: every worker's frames ran
+    # and got poses (2 workers x 3 frames).
+    server = Server(args.server, extra=("--workers", "2", "--warm-up-frames", "3"))
     out = run([args.haustra, "bench", "--server", server.address, "--sessions", "3", "--fps", "20",
                "--frames", "5", "--sequence", seq])
     bad = run([args.haustra, "bench", "--server", server.address, "--sequence",
                os.path.join(tmp, "no-such-sequence")])
-    server.stop()
+    log = server.stop()
+    warm = re.search(r"event=warm_up frames=(\d+) posed=(\d+)", log)
+    if not warm or warm.group(1) != "6" or int(warm.group(2)) < 4:
+        fail("the server's warm-up should run 6 frames and pose most of them:\n" + log)
+    if log.index("event=warm_up") > log.index("event=server_started"):
+        fail("the warm-up must come before the server starts listening:\n" + log)
     if out.returncode != 0:
         fail(f"haustra bench failed ({out.returncode}):\n{out.stdout}\n{out.stderr}")
     last = out.stdout.strip().splitlines()[-1]

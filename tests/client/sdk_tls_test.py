@@ -27,7 +27,8 @@ BOB_TOKEN = "bob-token-0123456789abcdef"
 
 class Server:
     def __init__(self, extra):
-        self.proc = subprocess.Popen([ARGS.server, "--listen", "127.0.0.1:0", *extra],
+        self.proc = subprocess.Popen([ARGS.server, "--listen", "127.0.0.1:0", "--warm-up-frames", "0",
+                                      "--admission-other-processes", "false", *extra],
                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         line = self.proc.stdout.readline()
         m = re.search(r"listening on (\S+)", line)

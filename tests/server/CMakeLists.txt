@@ -1,6 +1,8 @@
 # The reconstruction service with a fake pipeline: every RPC and error, in-process and loopback.
 haustra_add_test(NAME server_test SOURCES server_test.cc
   LIBS haustra::server haustra::health_proto opencv_imgcodecs opencv_imgproc)
+# The warm-up before the server listens, with a recording pipeline and the real one.
+haustra_add_test(NAME warm_up_test SOURCES warm_up_test.cc LIBS haustra::server haustra::pipeline)
 
 # --- security_test (issue 5): TLS / mTLS / tokens over real loopback servers; needs openssl ---
 haustra_add_test(NAME security_test SOURCES security_test.cc

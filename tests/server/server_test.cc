@@ -1568,6 +1568,12 @@ TEST(ConfigTest, DefaultsAreValidAndBadValuesAreNamed) {
   EXPECT_THAT(std::string(config.Validate().message()), HasSubstr("malloc_arenas"));
   config.malloc_arenas = 0;  // one per worker
   EXPECT_TRUE(config.Validate().ok());
+  config.warm_up_frames = 101;
+  EXPECT_THAT(std::string(config.Validate().message()), HasSubstr("warm_up_frames"));
+  config.warm_up_frames = -1;
+  EXPECT_THAT(std::string(config.Validate().message()), HasSubstr("warm_up_frames"));
+  config.warm_up_frames = 0;  // none
+  EXPECT_TRUE(config.Validate().ok());
 }
 
 TEST(ConvertTest, FrameResultRoundTripsExactly) {

@@ -41,7 +41,7 @@ if timeout 20 "$server_bin" --listen 127.0.0.1:0 --tls-cert "$pki/server.crt" >"
 fi
 
 # Mutual TLS server on loopback; its bound address is printed on stdout.
-"$server_bin" --listen 127.0.0.1:0 --tls-cert "$pki/server.crt" --tls-key "$pki/server.key" \
+"$server_bin" --listen 127.0.0.1:0 --warm-up-frames 0 --admission-other-processes false --tls-cert "$pki/server.crt" --tls-key "$pki/server.key" \
   --tls-client-ca "$pki/ca.crt" >"$work/server.out" 2>"$work/server.err" &
 server_pid=$!
 address=""
