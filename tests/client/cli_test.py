@@ -497,19 +497,21 @@ def case_restart(args, tmp):
 
 
 def case_capacity(args, tmp):
-    """Admission control end to end: while session A sends 8 frames/s, a server that admits 0.2
-    worker-s/s (2 workers x 0.1) refuses session B "at capacity"; `haustra replay` opens B
+    """Admission control end to end: while session A sends 8 frames/s, a server that admits 0.1
+    worker-s/s (2 workers x 0.05) refuses session B "at capacity"; `haustra replay` opens B
     again under a new id after its backoff and, once A is done, B is admitted and loses nothing."""
     frames = 16
     seq = os.path.join(tmp, "phantom")
     synth(args.haustra, seq, frames)
-    server = Server(args.server, extra=("--workers", "2", "--admission-utilization", "0.1",
+    server = Server(args.server, extra=("--workers", "2", "--admission-utilization", "0.05",
                                         "--admission-fps", "1"))
     a_out, b_out = os.path.join(tmp, "a"), os.path.join(tmp, "b")
     a = subprocess.Popen([args.haustra, "replay", seq, "--server", server.address, "--out", a_out,
                           "--quiet", "--fps", "8"],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(1.0)  # A's frames are measured: 8 frames/s x >= 25 ms each > 0.2 worker-s/s
+    # A's frames are measured: 8 frames/s x >= 12.5 ms each (the pipeline takes 15-40 ms at
+    # 320 x 320 on one core) > 0.1 worker-s/s, whatever the machine's speed.
+    time.sleep(1.0)
     b = run([args.haustra, "replay", seq, "--server", server.address, "--out", b_out, "--quiet",
              "--reconnects", "20"])
     a_stdout, a_stderr = a.communicate(timeout=120)
