@@ -4,6 +4,7 @@
 // frames.jsonl (client/results_writer.h) into DIR (default ./haustra-out/<sequence folder name>).
 // Then scores the written files with core/eval: report.json in DIR and the paper-style tables
 // on stdout. Without gt/ only the front end (lumen found, posed, frame time) is scored.
+#include <chrono>
 #include <cstdio>
 #include <filesystem>
 #include <iostream>
@@ -82,7 +83,10 @@ int RunEval(const EvalArgs& args) {
       return 1;
     }
   }
+  const auto model_start = std::chrono::steady_clock::now();
   const ReconstructionModel model = (*reconstructor)->Model();
+  const double model_ms = std::chrono::duration<double, std::milli>(
+                              std::chrono::steady_clock::now() - model_start).count();
   if (auto s = (*writer)->Finish(model); !s.ok()) {
     std::cerr << "haustra eval: " << s << "\n";
     return 1;
@@ -95,6 +99,7 @@ int RunEval(const EvalArgs& args) {
                 model.folds.size(), out.c_str());
     std::printf("frame status:");
     for (const auto& [k, v] : statuses) std::printf(" %s %d", k.c_str(), v);
+    std::printf("\nmodel (as GetModel builds it): %.1f ms", model_ms);
     std::printf("\nms per frame:");
     for (const auto& [k, v] : stage_ms) std::printf(" %s %.2f", k.c_str(), n > 0 ? v / n : 0.0);
     std::printf("\n");

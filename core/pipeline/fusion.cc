@@ -301,17 +301,34 @@ RingShape MeasureRing(const RegisteredFold& fold, const std::vector<FoldObservat
   out.radial_spread = std::sqrt(misfit.squaredNorm() / n) / mean;
   // Each observed point's distance to the ring across its viewing ray: along the ray lies the
   // brightness depth's error, which the fusion's median absorbs; across it, where the ridge is
-  // seen, which an edge of shading moves with the light.
+  // seen, which an edge of shading moves with the light. For a point q with unit ray r and a
+  // ring point p, |d|^2 - (d.r)^2 with d = q - p expands to |q|^2 + |p|^2 - 2 p.q - (q.r - p.r)^2:
+  // the dot products of every pair come from two matrix products per observation (the ring about
+  // its centroid keeps the terms small), and each point takes the least over the ring.
+  Eigen::Matrix<double, Eigen::Dynamic, 3> ring_m(n, 3);
+  for (int i = 0; i < n; ++i) ring_m.row(i) = (ring[i] - centre).transpose();
+  const Eigen::ArrayXd ring_sq = ring_m.rowwise().squaredNorm().array();
   std::vector<double> distance;
+  Eigen::Matrix<double, 3, Eigen::Dynamic> q_m, r_m;
+  Eigen::MatrixXd pq, pr;
   for (const auto& o : observations) {
-    for (const auto& q : o.points_world_mm) {
-      const Eigen::Vector3d ray = (q - o.camera_centre_world).normalized();
-      double best = std::numeric_limits<double>::infinity();
-      for (const auto& p : ring) {
-        const Eigen::Vector3d d = q - p;
-        best = std::min(best, (d - d.dot(ray) * ray).squaredNorm());
-      }
-      distance.push_back(std::sqrt(best));
+    const int m = static_cast<int>(o.points_world_mm.size());
+    if (m == 0) continue;
+    q_m.resize(3, m);
+    r_m.resize(3, m);
+    for (int j = 0; j < m; ++j) {
+      const Eigen::Vector3d& q = o.points_world_mm[j];
+      q_m.col(j) = q - centre;
+      r_m.col(j) = (q - o.camera_centre_world).normalized();
+    }
+    pq.noalias() = ring_m * q_m;
+    pr.noalias() = ring_m * r_m;
+    for (int j = 0; j < m; ++j) {
+      const double qr = q_m.col(j).dot(r_m.col(j));
+      const double best =
+          (ring_sq - 2.0 * pq.col(j).array() - (qr - pr.col(j).array()).square()).minCoeff() +
+          q_m.col(j).squaredNorm();
+      distance.push_back(std::sqrt(std::max(0.0, best)));
     }
   }
   if (!distance.empty()) out.residual = Median(std::move(distance)) / mean;
