@@ -335,19 +335,21 @@ RingShape MeasureRing(const RegisteredFold& fold, const std::vector<FoldObservat
   return out;
 }
 
+bool StrongerRing(const RegisteredFold& a, double residual_a, const RegisteredFold& b,
+                  double residual_b) {
+  if (a.closed != b.closed) return a.closed;
+  if (a.observations != b.observations) return a.observations > b.observations;
+  return residual_a < residual_b;
+}
+
 std::vector<RegisteredFold> DropDoubledRings(std::vector<RegisteredFold> folds,
                                              const std::vector<double>& residuals,
-                                             double max_distance_fraction) {
+                                             double max_distance_fraction, size_t settled) {
   std::vector<size_t> order(folds.size());
   for (size_t i = 0; i < order.size(); ++i) order[i] = i;
   auto residual = [&](size_t i) { return i < residuals.size() ? residuals[i] : 0.0; };
-  // Strongest first: closed before open, then the most observations (a fold seen again under
-  // a new label keeps the ring fused from its longer view), then the observations that agree
-  // best.
   std::stable_sort(order.begin(), order.end(), [&](size_t a, size_t b) {
-    if (folds[a].closed != folds[b].closed) return folds[a].closed;
-    if (folds[a].observations != folds[b].observations) return folds[a].observations > folds[b].observations;
-    return residual(a) < residual(b);
+    return StrongerRing(folds[a], residual(a), folds[b], residual(b));
   });
   std::vector<RingSphere> spheres;
   spheres.reserve(folds.size());
@@ -356,6 +358,7 @@ std::vector<RegisteredFold> DropDoubledRings(std::vector<RegisteredFold> folds,
   for (size_t i : order) {
     bool doubled = false;
     for (size_t k : kept) {
+      if (i < settled && k < settled) continue;
       if (Doubles(folds[i].points_world_mm, spheres[i], folds[k].points_world_mm, spheres[k],
                   max_distance_fraction)) {
         doubled = true;
@@ -470,17 +473,15 @@ void FoldMap::EndFrame(size_t registered_frames) {
 
 void FoldMap::Retire(Ring ring) {
   for (Ring& kept : retired_) {
-    if (!Doubles(ring.fold.points_world_mm, ring.sphere, kept.fold.points_world_mm, kept.sphere,
+    const bool stronger = StrongerRing(ring.fold, ring.residual, kept.fold, kept.residual);
+    const Ring& weak = stronger ? kept : ring;
+    const Ring& strong = stronger ? ring : kept;
+    if (!Doubles(weak.fold.points_world_mm, weak.sphere, strong.fold.points_world_mm, strong.sphere,
                  options_.max_duplicate_distance_fraction)) {
       continue;
     }
     // One fold seen twice: the stronger ring's geometry (as DropDoubledRings orders them), the
     // first label, and the counts of both.
-    const bool stronger = ring.fold.closed != kept.fold.closed
-                              ? ring.fold.closed
-                              : ring.fold.observations != kept.fold.observations
-                                    ? ring.fold.observations > kept.fold.observations
-                                    : ring.residual < kept.residual;
     const int label = std::min(ring.fold.label, kept.fold.label);
     const int64_t first = std::min(ring.fold.first_frame, kept.fold.first_frame);
     const int64_t last = std::max(ring.fold.last_frame, kept.fold.last_frame);
@@ -509,7 +510,8 @@ std::vector<RegisteredFold> FoldMap::Rings(size_t registered_frames) const {
       residuals.push_back(ring->residual);
     }
   }
-  return DropDoubledRings(std::move(folds), residuals, options_.max_duplicate_distance_fraction);
+  return DropDoubledRings(std::move(folds), residuals, options_.max_duplicate_distance_fraction,
+                          retired_.size());
 }
 
 size_t FoldMap::kept_observations() const {

@@ -115,13 +115,20 @@ struct RingSphere {
 bool Doubles(const Points3d& a, const RingSphere& sphere_a, const Points3d& b,
              const RingSphere& sphere_b, double max_fraction);
 
+// The doubled-ring test's order: a before b when a is closed and b open, then when a fuses more
+// observations, then when its fusion residual is the lesser.
+bool StrongerRing(const RegisteredFold& a, double residual_a, const RegisteredFold& b,
+                  double residual_b);
+
 // The doubled-ring test of the model (FusionOptions::max_duplicate_distance_fraction): strongest
 // first (closed before open, then the least fusion residual, residuals[i] of folds[i]), a ring
 // whose points lie, in the median, within max_distance_fraction of a kept ring's mean radius
 // of that ring is dropped. 0 keeps every ring. Returns the kept rings ordered by label.
+// The first `settled` rings are known not to double one another (FoldMap's retired rings, tested
+// when each retired), and are not tested against each other again.
 std::vector<RegisteredFold> DropDoubledRings(std::vector<RegisteredFold> folds,
                                              const std::vector<double>& residuals,
-                                             double max_distance_fraction);
+                                             double max_distance_fraction, size_t settled = 0);
 
 // A model ring's confidence, [0, 1]: (1 - residual / max_fusion_residual), clamped, times
 // 1 - exp(-observations / 10).
@@ -169,7 +176,9 @@ class FoldMap {
   };
   // The label's ring when it passes the model's tests.
   std::optional<Ring> Fuse(int label, const History& history, size_t registered_frames) const;
-  // Keeps a retired label's ring, merged into a retired ring it doubles.
+  // Keeps a retired label's ring, merged into a retired ring that it doubles or that doubles it
+  // (the weaker of the two doubling the stronger, as DropDoubledRings tests), so that no two
+  // retired rings double each other.
   void Retire(Ring ring);
 
   FusionOptions options_;

@@ -7,6 +7,7 @@
 // colon seen: the same for 1,000 frames as for 100,000.
 //   model_bench [--benchmark_min_time=0.01]   (a build target; run by hand)
 // Counters: live labels, retired rings, kept observations, model rings, chunk bytes.
+// BM_GetModelRevisits: the same over a pass played to and fro with a drifting pose.
 #include <algorithm>
 #include <cmath>
 #include <vector>
@@ -28,7 +29,8 @@ constexpr double kFoldRadiusMm = 18.0;
 constexpr int kFramesPerReference = 40;
 constexpr int64_t kMaxTrajectoryPoints = 20000;  // server::Limits' default
 
-FoldObservation Observe(int64_t frame, double camera_z_mm, double fold_z_mm) {
+FoldObservation Observe(int64_t frame, double camera_z_mm, double fold_z_mm,
+                        double radius_mm = kFoldRadiusMm) {
   FoldObservation o;
   o.frame_index = frame;
   o.closed = true;
@@ -37,8 +39,8 @@ FoldObservation Observe(int64_t frame, double camera_z_mm, double fold_z_mm) {
   for (int i = 0; i < 120; ++i) {
     const double az = 2 * kPi * i / 120;
     const double wobble = 0.2 * std::sin(7.0 * az + 0.37 * frame);
-    o.points_world_mm.emplace_back((kFoldRadiusMm + wobble) * std::cos(az),
-                                   (kFoldRadiusMm + wobble) * std::sin(az), fold_z_mm + wobble);
+    o.points_world_mm.emplace_back((radius_mm + wobble) * std::cos(az),
+                                   (radius_mm + wobble) * std::sin(az), fold_z_mm + wobble);
   }
   return o;
 }
@@ -85,6 +87,48 @@ void BM_GetModel(benchmark::State& state) {
   state.counters["chunk_bytes"] = static_cast<double>(bytes);
 }
 
+// A capsule going to and fro over the same 120 mm (a 2,000-frame pass, played again and again)
+// while its pose drifts by up to 48 mm (two slow sines) and each pass's depth scale errs by up to
+// 25 %: each pass sees the same folds placed a little elsewhere and a little larger or smaller,
+// so the model holds several rings near each fold, as the phantom pass played for 100,000 frames
+// did (191 rings). The doubled-ring tests then compare many close rings.
+void RunRevisits(int64_t frames, Session* s) {
+  constexpr double kPassMm = 120.0, kPassFrames = 2000.0, kRevisitSpacingMm = 22.0;
+  for (int64_t k = 0; k < frames; ++k) {
+    const double phase = static_cast<double>(k) / kPassFrames;
+    const double z = kPassMm * 0.5 * (1.0 - std::cos(2 * kPi * phase));
+    const double drift = 40.0 * std::sin(2 * kPi * static_cast<double>(k) / 30000.0) +
+                         8.0 * std::sin(2 * kPi * static_cast<double>(k) / 7000.0);
+    const double scale = 1.0 + 0.25 * std::sin(1.7 * std::floor(phase));
+    const int reference = static_cast<int>(k / kFramesPerReference);
+    for (int f = std::max(0, static_cast<int>(std::ceil((z + 20.0) / kRevisitSpacingMm)));
+         f * kRevisitSpacingMm <= z + 150.0; ++f) {
+      s->folds.Add(reference * 1000 + f,
+                   Observe(k, z + drift, z + drift + scale * (f * kRevisitSpacingMm - z),
+                           scale * kFoldRadiusMm));
+    }
+    s->model.trajectory.push_back(
+        {k, k * 0.2, Eigen::Isometry3d(Eigen::Translation3d(0.0, 0.0, z + drift))});
+    s->folds.EndFrame(static_cast<size_t>(k + 1));
+  }
+}
+
+void BM_GetModelRevisits(benchmark::State& state) {
+  const int64_t frames = state.range(0);
+  Session s;
+  RunRevisits(frames, &s);
+  size_t rings = 0;
+  for (auto _ : state) {
+    s.model.folds = s.folds.Rings(static_cast<size_t>(frames));
+    const std::vector<v1::ModelChunk> chunks =
+        convert::ToChunks(s.model, "bench", frames, 1 << 20, kMaxTrajectoryPoints);
+    rings = s.model.folds.size();
+    benchmark::DoNotOptimize(chunks.size());
+  }
+  state.counters["retired_rings"] = static_cast<double>(s.folds.retired_rings());
+  state.counters["model_rings"] = static_cast<double>(rings);
+}
+
 // The per-frame cost of the map (Add and EndFrame, retirements included) over a session.
 void BM_FoldMapFrames(benchmark::State& state) {
   for (auto _ : state) {
@@ -96,6 +140,7 @@ void BM_FoldMapFrames(benchmark::State& state) {
 }
 
 BENCHMARK(BM_GetModel)->Arg(1000)->Arg(100000)->Unit(benchmark::kMillisecond)->Iterations(3);
+BENCHMARK(BM_GetModelRevisits)->Arg(100000)->Unit(benchmark::kMillisecond)->Iterations(3);
 BENCHMARK(BM_FoldMapFrames)->Arg(1000)->Arg(10000)->Unit(benchmark::kMillisecond)->Iterations(1);
 
 }  // namespace

@@ -87,6 +87,14 @@ TEST(DropDoubledRingsTest, KeepsOneRingPerFoldAndFoldsThatStandApart) {
   EXPECT_EQ(closed[0].label, 6);
   // 0 disables the test.
   EXPECT_EQ(DropDoubledRings(folds, {}, 0.0).size(), folds.size());
+  // Settled rings (the first two here) are not tested against each other, only against the rest.
+  const auto settled = DropDoubledRings({RingFold(7, 60, 17, true), RingFold(8, 61, 17, true),
+                                         RingFold(9, 60.5, 17, false), RingFold(10, 85, 17, true)},
+                                        {0.05, 0.05, 0.02, 0.05}, 0.4, 2);
+  ASSERT_EQ(settled.size(), 3u);
+  EXPECT_EQ(settled[0].label, 7);
+  EXPECT_EQ(settled[1].label, 8);
+  EXPECT_EQ(settled[2].label, 10);  // the open ring 9 doubles 7 and 8
 }
 
 // The fusion takes, per azimuth bin, the median over the observations: a few observations with
@@ -278,6 +286,53 @@ TEST(FoldMapTest, AFoldSeenAgainUnderANewLabelIsMergedByGeometry) {
     EXPECT_GT(ring.confidence, 0.5) << ring.label;  // agreeing observations, 70 and 99 of them
     EXPECT_LE(ring.confidence, 1.0) << ring.label;
   }
+}
+
+// The retired rings never double one another (each was tested, and merged, when it retired),
+// so the model's doubled-ring test need not compare them again: the model's rings pass the
+// full test unchanged. Folds at 80, 140 and 200 mm are seen again under new labels, some as
+// open arcs, some a little off where they were; the fold at 260 mm is seen first too small (a
+// 13 mm ring: it lies within 0.35 of the 20 mm ring's radius from it, while the 20 mm ring lies
+// 0.54 of the small one's from it) and later, more often, at its 20 mm: one fold, whichever of
+// the two doubling tests holds.
+TEST(FoldMapTest, TheModelsRingsPassTheFullDoubledRingTest) {
+  FusionOptions options;
+  options.retire_after_frames = 10;
+  FoldMap map(options);
+  size_t registered = 0;
+  auto arc = [](FoldObservation o) {
+    o.closed = false;
+    o.points_world_mm.resize(o.points_world_mm.size() * 9 / 10);
+    return o;
+  };
+  auto small = [](FoldObservation o) {
+    for (Eigen::Vector3d& p : o.points_world_mm) p.head<2>() *= 13.0 / 20.0;
+    return o;
+  };
+  int label = 0;
+  for (int pass = 0; pass < 6; ++pass) {
+    label += 3;
+    const int frames = 15 + 5 * pass;
+    for (int64_t k = 0; k < frames; ++k) {
+      const int64_t frame = static_cast<int64_t>(registered);
+      const double offset_mm = 1.5 * (pass % 3);
+      map.Add(label, pass % 2 ? arc(RingAt(frame, 80.0 + offset_mm)) : RingAt(frame, 80.0 + offset_mm));
+      map.Add(label + 1, RingAt(frame, 140.0 - offset_mm, 0.2, 7));
+      if (pass >= 3) map.Add(label + 2, arc(RingAt(frame, 200.0 + offset_mm)));
+      if (pass == 1) map.Add(label + 2, small(RingAt(frame, 260.0)));
+      if (pass == 2) map.Add(label + 2, RingAt(frame, 260.0));
+      map.EndFrame(++registered);
+    }
+    for (int k = 0; k < 12; ++k) map.EndFrame(++registered);  // everything retires
+  }
+  ASSERT_EQ(map.live_labels(), 0u);
+  const std::vector<RegisteredFold> rings = map.Rings(registered);
+  ASSERT_EQ(rings.size(), 4u);
+  std::vector<double> residuals(rings.size(), 0.0);
+  const std::vector<RegisteredFold> full =
+      DropDoubledRings(rings, residuals, options.max_duplicate_distance_fraction);
+  ASSERT_EQ(full.size(), rings.size());
+  for (size_t i = 0; i < rings.size(); ++i) EXPECT_EQ(full[i].label, rings[i].label);
 }
 
 // A far fold whose brightness depth errs by up to 30 % from frame to frame, each point on its
