@@ -68,7 +68,7 @@ class ModelReactor final : public grpc::ServerWriteReactor<v1::ModelChunk>,
     }
     std::weak_ptr<ModelReactor> weak = self_;
     const std::string id = (*session)->id();
-    (*session)->PostModel([weak, id, chunk_bytes, max_trajectory_points](
+    (*session)->PostModel(max_trajectory_points, [weak, id, chunk_bytes, max_trajectory_points](
                               const ReconstructionModel& model, int64_t next_index) {
       std::shared_ptr<ModelReactor> reactor = weak.lock();
       if (!reactor) return;

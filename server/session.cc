@@ -246,8 +246,9 @@ void Session::ReturnUpdate(const StreamSink* raw) {
 }
 
 void Session::PostModel(
+    int64_t max_trajectory_points,
     std::function<void(const ReconstructionModel& model, int64_t next_index)> task) {
-  queue_->Post([self = shared_from_this(), task = std::move(task)] {
+  queue_->Post([self = shared_from_this(), max_trajectory_points, task = std::move(task)] {
     ReconstructionModel model;
     bool closed;
     int64_t next_index;
@@ -256,7 +257,7 @@ void Session::PostModel(
       closed = self->closed_;
       next_index = self->next_index_;
     }
-    if (!closed) model = self->reconstructor_->Model();
+    if (!closed) model = self->reconstructor_->Model(max_trajectory_points);
     task(model, next_index);
   });
 }

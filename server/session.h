@@ -77,7 +77,8 @@ class Session : public std::enable_shared_from_this<Session> {
   void ReturnUpdate(const StreamSink* raw);  // write failed: to be written again
 
   // Runs `task` on the session's queue after every frame accepted so far, with the model.
-  void PostModel(std::function<void(const ReconstructionModel& model, int64_t next_index)> task);
+  void PostModel(int64_t max_trajectory_points,
+                 std::function<void(const ReconstructionModel& model, int64_t next_index)> task);
 
   // Marks the session closed, drops frames not yet started and tells the stream, if any.
   void Close(const absl::Status& reason);

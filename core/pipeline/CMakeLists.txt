@@ -2,6 +2,7 @@
 # contours, depth), flow, registry, motion (3D-3D registration, epipolar), fusion, feature
 # tracks, and the pipelines built on them (bam, single-frame).
 add_library(haustra_pipeline
+  reconstructor.cc
   types.cc
   lumen.cc
   contours.cc

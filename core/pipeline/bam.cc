@@ -134,7 +134,8 @@ class BamReconstructor : public Reconstructor {
   }
 
   absl::StatusOr<FrameResult> ProcessFrame(const FrameInput& frame) override;
-  ReconstructionModel Model() const override;
+  ReconstructionModel Model() const override { return Model(0); }
+  ReconstructionModel Model(int64_t max_trajectory_points) const override;
   std::string_view pipeline_name() const override { return "bam"; }
 
  private:
@@ -674,10 +675,18 @@ void BamReconstructor::Record(const FrameResult& r, const Eigen::Vector3d& lumen
   folds_.EndFrame(trajectory_.size());
 }
 
-ReconstructionModel BamReconstructor::Model() const {
+ReconstructionModel BamReconstructor::Model(int64_t max_trajectory_points) const {
   ReconstructionModel m;
   m.metric_scale = light_.known;
-  m.trajectory.assign(trajectory_.begin(), trajectory_.end());
+  const int64_t poses = static_cast<int64_t>(trajectory_.size());
+  m.session_pose_count = poses;
+  m.trajectory_stride = TrajectoryStride(poses, max_trajectory_points);
+  if (m.trajectory_stride == 1) {
+    m.trajectory.assign(trajectory_.begin(), trajectory_.end());
+  } else {
+    for (int64_t i : StridedIndices(poses, m.trajectory_stride))
+      m.trajectory.push_back(trajectory_[static_cast<size_t>(i)]);
+  }
   if (travel_) {
     m.travel_distance_mm = travel_->travel();
     m.distance_from_start_mm = travel_->distance_from_start();

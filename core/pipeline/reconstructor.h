@@ -5,6 +5,7 @@
 // implement it are built by name in pipelines.h.
 #pragma once
 
+#include <cstdint>
 #include <string_view>
 
 #include "absl/status/statusor.h"
@@ -21,6 +22,10 @@ class Reconstructor {
   virtual absl::StatusOr<FrameResult> ProcessFrame(const FrameInput& frame) = 0;
   // The accumulated model so far.
   virtual ReconstructionModel Model() const = 0;
+  // The same with at most max_trajectory_points poses (every k-th and the last, TrajectoryStride;
+  // 0: all), what GetModel sends. This default strides Model()'s; a pipeline that keeps a long
+  // trajectory copies only the poses sent.
+  virtual ReconstructionModel Model(int64_t max_trajectory_points) const;
   virtual std::string_view pipeline_name() const = 0;
 };
 

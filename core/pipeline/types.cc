@@ -1,5 +1,7 @@
 #include "core/pipeline/types.h"
 
+#include <algorithm>
+
 #include "absl/strings/str_cat.h"
 
 namespace haustra {
@@ -59,6 +61,21 @@ absl::Status PipelineOptions::Validate() const {
     return absl::InvalidArgumentError("min_common_label_fraction must be in [0, 1]");
   }
   return absl::OkStatus();
+}
+
+int64_t TrajectoryStride(int64_t count, int64_t max_points) {
+  if (max_points < 2 || count <= max_points) return 1;
+  return (count - 2) / (max_points - 1) + 1;
+}
+
+std::vector<int64_t> StridedIndices(int64_t count, int64_t stride) {
+  std::vector<int64_t> out;
+  if (count <= 0) return out;
+  stride = std::max<int64_t>(stride, 1);
+  out.reserve(static_cast<size_t>((count - 1) / stride + 2));
+  for (int64_t i = 0; i < count; i += stride) out.push_back(i);
+  if (out.back() != count - 1) out.push_back(count - 1);
+  return out;
 }
 
 }  // namespace haustra

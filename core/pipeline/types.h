@@ -164,7 +164,17 @@ struct ReconstructionModel {
   double distance_from_start_mm = 0.0;
   std::vector<RegisteredFold> folds;
   std::vector<TrajectoryPoint> trajectory;  // frames that have a pose, in order
+  // The trajectory holds every trajectory_stride-th of the session's session_pose_count poses
+  // and the last (TrajectoryStride; 1: all of them).
+  int64_t trajectory_stride = 1;
+  int64_t session_pose_count = 0;
 };
+
+// The least k whose every k-th of `count` poses and the last number at most max_points (>= 2);
+// 1 when they all fit or max_points is 0 (no limit).
+int64_t TrajectoryStride(int64_t count, int64_t max_points);
+// The indices, in [0, count), of every stride-th pose and the last.
+std::vector<int64_t> StridedIndices(int64_t count, int64_t stride);
 
 // Options shared by every pipeline; each pipeline reads the ones it needs.
 struct PipelineOptions {

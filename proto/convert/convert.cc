@@ -449,21 +449,20 @@ v1::TrajectoryPoint ToProto(const TrajectoryPoint& point) {
 std::vector<v1::ModelChunk> ToChunks(const ReconstructionModel& model,
                                      const std::string& session_id, int64_t next_frame_index,
                                      int64_t max_chunk_bytes, int64_t max_trajectory_points) {
-  const int64_t poses = static_cast<int64_t>(model.trajectory.size());
-  // The least stride k whose every-k-th poses and the last fit: ceil((n - 1) / (max - 1)).
-  const int64_t stride = max_trajectory_points >= 2 && poses > max_trajectory_points
-                             ? (poses - 2) / (max_trajectory_points - 1) + 1
-                             : 1;
-  std::vector<size_t> sent;
-  for (int64_t i = 0; i < poses; i += stride) sent.push_back(static_cast<size_t>(i));
-  if (poses > 0 && sent.back() != static_cast<size_t>(poses - 1)) sent.push_back(poses - 1);
+  // The model's trajectory may already be strided (Reconstructor::Model(max_trajectory_points));
+  // within the limit, this stride is then 1.
+  const int64_t held = static_cast<int64_t>(model.trajectory.size());
+  const int64_t stride = TrajectoryStride(held, max_trajectory_points);
+  const std::vector<int64_t> sent = StridedIndices(held, stride);
+  const int64_t poses = std::max(model.session_pose_count, held);
+  const int64_t total_stride = std::max<int64_t>(model.trajectory_stride, 1) * stride;
   std::vector<v1::ModelChunk> chunks(1);
   v1::ModelHeader* header = chunks[0].mutable_header();
   header->set_session_id(session_id);
   header->set_scale(ScaleOf(model.metric_scale));
   header->set_fold_count(static_cast<int64_t>(model.folds.size()));
   header->set_trajectory_count(static_cast<int64_t>(sent.size()));
-  header->set_trajectory_stride(stride);
+  header->set_trajectory_stride(total_stride);
   header->set_session_pose_count(poses);
   header->set_next_frame_index(next_frame_index);
   header->set_travel_distance_mm(model.travel_distance_mm);
@@ -485,8 +484,8 @@ std::vector<v1::ModelChunk> ToChunks(const ReconstructionModel& model,
     make_room(static_cast<int64_t>(p.ByteSizeLong()));
     *chunks.back().add_folds() = std::move(p);
   }
-  for (size_t i : sent) {
-    v1::TrajectoryPoint p = ToProto(model.trajectory[i]);
+  for (int64_t i : sent) {
+    v1::TrajectoryPoint p = ToProto(model.trajectory[static_cast<size_t>(i)]);
     make_room(static_cast<int64_t>(p.ByteSizeLong()));
     *chunks.back().add_trajectory() = std::move(p);
   }
@@ -502,6 +501,8 @@ absl::StatusOr<ReconstructionModel> FromChunks(const std::vector<v1::ModelChunk>
   model.metric_scale = header.scale() == v1::SCALE_METRIC;
   model.travel_distance_mm = header.travel_distance_mm();
   model.distance_from_start_mm = header.distance_from_start_mm();
+  model.trajectory_stride = std::max<int64_t>(header.trajectory_stride(), 1);
+  model.session_pose_count = header.session_pose_count();
   for (const v1::ModelChunk& chunk : chunks) {
     for (const v1::RegisteredFold& pf : chunk.folds()) {
       RegisteredFold f;

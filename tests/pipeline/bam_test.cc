@@ -247,6 +247,58 @@ TEST_F(FastPhantomTest, PosesChainAcrossReferenceSwitches) {
             0.7);  // reaches 0.60
 }
 
+// GetModel's model of a long session: every k-th pose and the last, copied from the session's
+// trajectory, the same poses as the full model strided, and the same folds.
+TEST_F(FastPhantomTest, ModelWithATrajectoryLimitHoldsEveryKthPoseAndTheLast) {
+  std::unique_ptr<Reconstructor> rec;
+  Run(&rec);
+  const ReconstructionModel full = rec->Model();
+  const int64_t n = static_cast<int64_t>(full.trajectory.size());
+  ASSERT_GE(n, 8);
+  EXPECT_EQ(full.trajectory_stride, 1);
+  EXPECT_EQ(full.session_pose_count, n);
+  const int64_t limit = n / 3;
+  const ReconstructionModel strided = rec->Model(limit);
+  const int64_t k = TrajectoryStride(n, limit);
+  ASSERT_GT(k, 1);
+  EXPECT_EQ(strided.trajectory_stride, k);
+  EXPECT_EQ(strided.session_pose_count, n);
+  ASSERT_LE(static_cast<int64_t>(strided.trajectory.size()), limit);
+  const std::vector<int64_t> indices = StridedIndices(n, k);
+  ASSERT_EQ(strided.trajectory.size(), indices.size());
+  for (size_t i = 0; i < indices.size(); ++i) {
+    const TrajectoryPoint& want = full.trajectory[static_cast<size_t>(indices[i])];
+    EXPECT_EQ(strided.trajectory[i].index, want.index);
+    EXPECT_TRUE(strided.trajectory[i].world_from_frame.isApprox(want.world_from_frame, 0.0));
+  }
+  EXPECT_EQ(strided.trajectory.back().index, full.trajectory.back().index);
+  ASSERT_EQ(strided.folds.size(), full.folds.size());
+  for (size_t i = 0; i < full.folds.size(); ++i) EXPECT_EQ(strided.folds[i].label, full.folds[i].label);
+  // The interface's own striding of Model() gives the same.
+  const ReconstructionModel by_default = rec->Reconstructor::Model(limit);
+  ASSERT_EQ(by_default.trajectory.size(), strided.trajectory.size());
+  for (size_t i = 0; i < indices.size(); ++i)
+    EXPECT_EQ(by_default.trajectory[i].index, strided.trajectory[i].index);
+  EXPECT_EQ(rec->Model(n).trajectory.size(), full.trajectory.size());  // within the limit: all
+}
+
+TEST(TrajectoryStrideTest, TheLeastStrideThatFitsAndTheLastPose) {
+  EXPECT_EQ(TrajectoryStride(10, 0), 1);   // no limit
+  EXPECT_EQ(TrajectoryStride(10, 10), 1);  // fits
+  EXPECT_EQ(TrajectoryStride(10, 4), 3);   // 0, 3, 6, 9
+  EXPECT_EQ(TrajectoryStride(11, 4), 4);   // 0, 3, 6, 9 and 10 would be 5: 0, 4, 8, 10
+  EXPECT_EQ(StridedIndices(10, 3), (std::vector<int64_t>{0, 3, 6, 9}));
+  EXPECT_EQ(StridedIndices(11, 4), (std::vector<int64_t>{0, 4, 8, 10}));
+  EXPECT_TRUE(StridedIndices(0, 3).empty());
+  for (int64_t n = 1; n < 200; n += 7) {
+    for (int64_t limit = 2; limit < 40; limit += 5) {
+      const std::vector<int64_t> idx = StridedIndices(n, TrajectoryStride(n, limit));
+      EXPECT_LE(static_cast<int64_t>(idx.size()), std::max<int64_t>(limit, 1)) << n << " " << limit;
+      EXPECT_EQ(idx.back(), n - 1);
+    }
+  }
+}
+
 // The travel distance along the 24 mm pass (a slow yaw, across reference switches): every
 // update carries it, it never shrinks, it is the trajectory's path within the tremor it leaves
 // out, and on a pass forward the distance from the start keeps up with it; the model carries
