@@ -76,7 +76,8 @@ class Session : public std::enable_shared_from_this<Session> {
   void Resend(int64_t last_received_index);
   void ReturnUpdate(const StreamSink* raw);  // write failed: to be written again
 
-  // Runs `task` on the session's queue after every frame accepted so far, with the model.
+  // Runs `task` on the session's queue after every frame accepted so far, with the model (at
+  // most max_trajectory_points poses: Reconstructor::Model).
   void PostModel(int64_t max_trajectory_points,
                  std::function<void(const ReconstructionModel& model, int64_t next_index)> task);
 
