@@ -474,10 +474,11 @@ void FoldMap::EndFrame(size_t registered_frames) {
 void FoldMap::Retire(Ring ring) {
   for (Ring& kept : retired_) {
     const bool stronger = StrongerRing(ring.fold, ring.residual, kept.fold, kept.residual);
-    const Ring& weak = stronger ? kept : ring;
-    const Ring& strong = stronger ? ring : kept;
-    if (!Doubles(weak.fold.points_world_mm, weak.sphere, strong.fold.points_world_mm, strong.sphere,
-                 options_.max_duplicate_distance_fraction)) {
+    const double fraction = options_.max_duplicate_distance_fraction;
+    if (!Doubles(ring.fold.points_world_mm, ring.sphere, kept.fold.points_world_mm, kept.sphere,
+                 fraction) &&
+        !Doubles(kept.fold.points_world_mm, kept.sphere, ring.fold.points_world_mm, ring.sphere,
+                 fraction)) {
       continue;
     }
     // One fold seen twice: the stronger ring's geometry (as DropDoubledRings orders them), the

@@ -177,7 +177,7 @@ class FoldMap {
   // The label's ring when it passes the model's tests.
   std::optional<Ring> Fuse(int label, const History& history, size_t registered_frames) const;
   // Keeps a retired label's ring, merged into a retired ring that it doubles or that doubles it
-  // (the weaker of the two doubling the stronger, as DropDoubledRings tests), so that no two
+  // (either way round: DropDoubledRings tests the weaker against the stronger), so that no two
   // retired rings double each other.
   void Retire(Ring ring);
 
