@@ -252,6 +252,14 @@ absl::Status ContourOptions::Validate() const {
   if (!(level_min_spill >= 1.0 && level_min_spill <= 16.0)) {
     return bad(absl::StrCat("level_min_spill must be in [1, 16], got ", level_min_spill));
   }
+  if (!(doubled_edge_max_gap_fraction >= 0.0 && doubled_edge_max_gap_fraction < 1.0)) {
+    return bad(absl::StrCat("doubled_edge_max_gap_fraction must be in [0, 1), got ",
+                            doubled_edge_max_gap_fraction));
+  }
+  if (!(doubled_edge_min_dip_gray >= 0.0 && doubled_edge_min_dip_gray <= 64.0)) {
+    return bad(absl::StrCat("doubled_edge_min_dip_gray must be in [0, 64], got ",
+                            doubled_edge_min_dip_gray));
+  }
   if (!(level_duplicate_px >= 0.0 && std::isfinite(level_duplicate_px))) {
     return bad(absl::StrCat("level_duplicate_px must be >= 0, got ", level_duplicate_px));
   }
@@ -646,15 +654,21 @@ std::vector<FoldContour2d> LevelSetRings(const cv::Mat& smooth, const cv::Mat& d
   return rings;
 }
 
+// The degree of azimuth, [0, 360), of p about o; its azimuth in [0, 2 pi) in *theta (if given).
+int AzimuthBin(const Eigen::Vector2d& p, const Eigen::Vector2d& o, double* theta) {
+  double a = std::atan2(p.y() - o.y(), p.x() - o.x());
+  if (a < 0) a += kTwoPi;
+  if (theta != nullptr) *theta = a;
+  return std::min(359, static_cast<int>(a / kTwoPi * 360.0));
+}
+
 // A closed contour's radius about o per degree of azimuth (a star-shaped ring; the bins its
 // points miss take the nearest covered bin's radius).
 std::array<double, 360> RadiusByAzimuth(const FoldContour2d& ring, const Eigen::Vector2d& o) {
   std::array<double, 360> radius;
   radius.fill(-1.0);
   for (const Eigen::Vector2d& p : ring.points_px) {
-    double theta = std::atan2(p.y() - o.y(), p.x() - o.x());
-    if (theta < 0) theta += kTwoPi;
-    const int bin = std::min(359, static_cast<int>(theta / kTwoPi * 360.0));
+    const int bin = AzimuthBin(p, o, nullptr);
     radius[bin] = std::max(radius[bin], (p - o).norm());
   }
   for (int pass = 0; pass < 2; ++pass) {  // fill gaps from the neighbours, both directions
@@ -678,15 +692,66 @@ std::vector<FoldContour2d> WithoutDuplicatesOf(const std::vector<FoldContour2d>&
   for (FoldContour2d& c : contours) {
     int near = 0;
     for (const Eigen::Vector2d& p : c.points_px) {
-      double theta = std::atan2(p.y() - o.y(), p.x() - o.x());
-      if (theta < 0) theta += kTwoPi;
-      const int bin = std::min(359, static_cast<int>(theta / kTwoPi * 360.0));
+      const int bin = AzimuthBin(p, o, nullptr);
       const double r = (p - o).norm();
       bool follows = false;
       for (const auto& table : tables) follows |= std::abs(table[bin] - r) <= max_distance_px;
       near += follows;
     }
     if (2 * near < static_cast<int>(c.points_px.size())) kept.push_back(std::move(c));
+  }
+  return kept;
+}
+
+// The largest fall of `smooth` below its running maximum along the ray from o at azimuth
+// theta, walked from radius r0 to r1 in 1 px steps (either direction: the fall is taken going
+// away from o). Pixels off the image end the walk.
+int FallAlongRay(const cv::Mat& smooth, const Eigen::Vector2d& o, double theta, double r0,
+                 double r1) {
+  const double inner = std::min(r0, r1), outer = std::max(r0, r1);
+  const double c = std::cos(theta), s = std::sin(theta);
+  int running_max = -1, fall = 0;
+  for (double r = inner; r <= outer + 1e-9; r += 1.0) {
+    const int x = static_cast<int>(std::lround(o.x() + r * c));
+    const int y = static_cast<int>(std::lround(o.y() + r * s));
+    if (x < 0 || y < 0 || x >= smooth.cols || y >= smooth.rows) break;
+    const int value = smooth.at<uint8_t>(y, x);
+    running_max = std::max(running_max, value);
+    fall = std::max(fall, running_max - value);
+  }
+  return fall;
+}
+
+// Step 7: the contours without the partials that are a second edge of a closed ring's step
+// (ContourOptions::doubled_edge_max_gap_fraction).
+std::vector<FoldContour2d> WithoutDoubledEdges(std::vector<FoldContour2d> contours,
+                                               const cv::Mat& smooth, const Eigen::Vector2d& o,
+                                               const ContourOptions& options) {
+  if (options.doubled_edge_max_gap_fraction <= 0.0) return contours;
+  std::vector<std::array<double, 360>> rings;
+  for (const FoldContour2d& c : contours)
+    if (c.closed) rings.push_back(RadiusByAzimuth(c, o));
+  if (rings.empty()) return contours;
+  std::vector<FoldContour2d> kept;
+  for (FoldContour2d& c : contours) {
+    if (c.closed) {
+      kept.push_back(std::move(c));
+      continue;
+    }
+    int doubled = 0;
+    for (const Eigen::Vector2d& p : c.points_px) {
+      double theta = 0.0;
+      const int bin = AzimuthBin(p, o, &theta);
+      const double r = (p - o).norm();
+      for (const auto& ring : rings) {
+        if (std::abs(ring[bin] - r) > options.doubled_edge_max_gap_fraction * ring[bin]) continue;
+        if (FallAlongRay(smooth, o, theta, r, ring[bin]) < options.doubled_edge_min_dip_gray) {
+          ++doubled;
+          break;
+        }
+      }
+    }
+    if (2 * doubled < static_cast<int>(c.points_px.size())) kept.push_back(std::move(c));
   }
   return kept;
 }
@@ -1031,6 +1096,8 @@ absl::StatusOr<std::vector<FoldContour2d>> ExtractFoldContours(const cv::Mat& gr
     contours = WithoutDuplicatesOf(level_rings, std::move(contours), o, options.level_duplicate_px);
     for (FoldContour2d& ring : level_rings) contours.push_back(std::move(ring));
   }
+  // 7. Without the partials that double a ring's edge.
+  contours = WithoutDoubledEdges(std::move(contours), smooth, o, options);
   std::vector<double> mean_r(contours.size(), 0.0);
   for (size_t i = 0; i < contours.size(); ++i) {
     for (const Eigen::Vector2d& p : contours[i].points_px) mean_r[i] += (p - o).norm();

@@ -35,6 +35,14 @@
 // 5. A chain that closes is a ring (closed = true). One that does not but covers at least
 //    min_partial_coverage_deg of azimuth, with a smooth radius profile (max_partial_roughness),
 //    is an honest partial (closed = false); less is dropped.
+// 6. Level-set rings (ContourOptions::level_set_rings): the outlines of the nested dark
+//    regions around o that hold still over many gray levels and then spill past a crest, each
+//    a closed ring where no closed chain follows the same edge; they replace the partial
+//    chains that follow them.
+// 7. Doubled edges: a partial that runs alongside a closed ring with the gray rising all the
+//    way from the one to the other is the ring's own step seen twice (a shading ramp on the
+//    fold's face ends in a second, weaker edge); between two folds' ridges the gray falls
+//    (ContourOptions::doubled_edge_max_gap_fraction).
 //
 // Pure function of its inputs (no randomness, no state).
 #pragma once
@@ -137,6 +145,15 @@ struct ContourOptions {
   // off), before it reaches the rim.
   int level_spill_gray = 16;
   double level_min_spill = 1.5;
+  // Step 7, doubled edges. A fold's ridge is a step up going away from o, and two folds' ridges
+  // have a fall between them (the inner fold's crest, then the wall behind the outer one). A
+  // partial contour with at least half of its points within doubled_edge_max_gap_fraction of a
+  // closed ring's radius about o ((0, 1); 0 = off), where the smoothed log image rises along
+  // the ray from the one to the other without falling by doubled_edge_min_dip_gray ([0, 64]
+  // gray levels) below its running maximum, is a second edge of that ring's step (a shading
+  // ramp on the fold's face) and is dropped.
+  double doubled_edge_max_gap_fraction = 0.2;
+  double doubled_edge_min_dip_gray = 4.0;
 
   absl::Status Validate() const;
 };

@@ -135,9 +135,12 @@ TEST_F(PhantomSessionTest, BamFallsBackTo3d3dWhenTooFewEpipolarRays) {
 TEST_F(PhantomSessionTest, PaperDepthModelRuns) {
   const eval::EvalReport report = Run("bam", "paper");
   EXPECT_EQ(report.trajectory.frames_reconstructed, 20);
-  EXPECT_GE(report.folds.matched, 5);
-  EXPECT_LT(report.folds.depth_error_pct_mean, 30.0);          // reaches 26.4
-  EXPECT_LT(report.folds.circumference_error_pct_mean, 6.0);   // reaches 4.1 (11.9 as observed)
+  // Four folds, every ring one of them (a fifth match, 85 % off in depth, was a second edge of
+  // the nearest fold's step, ContourOptions::doubled_edge_max_gap_fraction).
+  EXPECT_GE(report.folds.matched, 4);
+  EXPECT_EQ(report.folds.rec_unmatched, 0);
+  EXPECT_LT(report.folds.depth_error_pct_mean, 10.0);          // reaches 6.9
+  EXPECT_LT(report.folds.circumference_error_pct_mean, 6.0);   // reaches 3.3
   ASSERT_TRUE(report.motion.available);
   // The rotation is the flow's (no depth in it); the translation's length comes from the depth.
   // The 3D-3D Omega reached 0.10: over these 20 frames the paper model's depth errs by 25 %.

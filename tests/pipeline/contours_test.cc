@@ -94,6 +94,8 @@ TEST(ContourOptions, ValidateRejectsBadValues) {
   EXPECT_TRUE(bad([](ContourOptions& o) { o.level_duplicate_px = -1; }));
   EXPECT_TRUE(bad([](ContourOptions& o) { o.level_spill_gray = 65; }));
   EXPECT_TRUE(bad([](ContourOptions& o) { o.level_min_spill = 0.9; }));
+  EXPECT_TRUE(bad([](ContourOptions& o) { o.doubled_edge_max_gap_fraction = 1.0; }));
+  EXPECT_TRUE(bad([](ContourOptions& o) { o.doubled_edge_min_dip_gray = -1.0; }));
 }
 
 // Step 6 does not take the wall's shading for a fold: a wall that brightens towards the rim
@@ -158,6 +160,61 @@ TEST(ExtractFoldContours, SoftNestedFoldsAreClosedLevelSetRings) {
       rings_at_radius += std::abs(mean - radius) < 3.0;
     }
     EXPECT_EQ(rings_at_radius, 1) << "fold at " << radius << " px";
+  }
+}
+
+// Step 7. A fold's ridge (a sharp rise of 60 gray at r = 90 px, all round) with, over half of
+// the azimuths, a weaker rise of 25 gray at r = 76 px. Drawn as a ramp climbing on into the
+// ridge, that rise is the ridge's second edge and the partial contour on it is dropped; drawn as
+// a crest that falls back before the ridge (another fold), it stays. Without step 7 the ramp's
+// partial is found too, so the first case tests the step.
+cv::Mat DrawRidgeWithInnerEdge(bool falls_before_ridge) {
+  const cv::Point2d o(160, 160);
+  cv::Mat img(320, 320, CV_8UC1);
+  cv::RNG rng(11);
+  for (int y = 0; y < img.rows; ++y) {
+    for (int x = 0; x < img.cols; ++x) {
+      const double r = std::hypot(x - o.x, y - o.y);
+      double g = 30.0 + 40.0 * std::min(1.0, r / 150.0);
+      g += 60.0 / (1.0 + std::exp(-(r - 90.0) / 1.0));
+      if (y > o.y) {
+        const double rise = 25.0 / (1.0 + std::exp(-(r - 76.0) / 1.0));
+        g += falls_before_ridge ? rise * std::exp(-std::max(0.0, r - 78.0) / 2.0) : rise;
+      }
+      img.at<uint8_t>(y, x) = cv::saturate_cast<uint8_t>(g + rng.gaussian(1.0));
+    }
+  }
+  return img;
+}
+
+int PartialsNearRadius(const std::vector<FoldContour2d>& contours, double radius_px) {
+  int n = 0;
+  for (const FoldContour2d& c : contours) {
+    if (c.closed) continue;
+    double mean = 0.0;
+    for (const Eigen::Vector2d& p : c.points_px) mean += (p - Eigen::Vector2d(160, 160)).norm();
+    n += std::abs(mean / c.points_px.size() - radius_px) < 4.0;
+  }
+  return n;
+}
+
+TEST(ExtractFoldContours, PartialOnARidgesRampIsDroppedButAFoldBeforeItIsKept) {
+  Lumen lumen;
+  lumen.found = true;
+  lumen.centre_px = {160.0, 160.0};
+  ContourOptions off;
+  off.doubled_edge_max_gap_fraction = 0.0;
+  for (const bool falls : {false, true}) {
+    SCOPED_TRACE(falls ? "a crest before the ridge" : "a ramp into the ridge");
+    const cv::Mat img = DrawRidgeWithInnerEdge(falls);
+    auto with = ExtractFoldContours(img, cv::Mat(), lumen, ContourOptions());
+    auto without = ExtractFoldContours(img, cv::Mat(), lumen, off);
+    ASSERT_TRUE(with.ok() && without.ok());
+    int rings = 0;
+    for (const FoldContour2d& c : *with) rings += c.closed;
+    EXPECT_EQ(rings, 1);
+    EXPECT_EQ(PartialsNearRadius(*without, 76.0), 1);
+    EXPECT_EQ(PartialsNearRadius(*with, 76.0), falls ? 1 : 0);
   }
 }
 
