@@ -77,7 +77,7 @@ class ModelReactor final : public grpc::ServerWriteReactor<v1::ModelChunk>,
     });
   }
 
-  void Deliver(std::vector<v1::ModelChunk> chunks) {
+  void Deliver(convert::ModelChunks chunks) {
     {
       std::lock_guard<std::mutex> lock(mu_);
       chunks_ = std::move(chunks);
@@ -113,8 +113,8 @@ class ModelReactor final : public grpc::ServerWriteReactor<v1::ModelChunk>,
       if (finished_ || write_in_flight_) return;
       if (cancelled_) {
         finish = grpc::Status(grpc::StatusCode::CANCELLED, "cancelled");
-      } else if (ready_ && next_ < chunks_.size()) {
-        write = &chunks_[next_];
+      } else if (ready_ && next_ < chunks_.chunks.size()) {
+        write = chunks_.chunks[next_];
         write_in_flight_ = true;
       } else if (ready_) {
         finish = grpc::Status::OK;
@@ -127,7 +127,7 @@ class ModelReactor final : public grpc::ServerWriteReactor<v1::ModelChunk>,
 
   std::shared_ptr<ModelReactor> self_;
   std::mutex mu_;
-  std::vector<v1::ModelChunk> chunks_ ABSL_GUARDED_BY(mu_);
+  convert::ModelChunks chunks_ ABSL_GUARDED_BY(mu_);
   size_t next_ ABSL_GUARDED_BY(mu_) = 0;
   bool ready_ ABSL_GUARDED_BY(mu_) = false;
   bool write_in_flight_ ABSL_GUARDED_BY(mu_) = false;

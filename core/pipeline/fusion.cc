@@ -425,6 +425,7 @@ std::vector<RegisteredFold> FuseModelRings(const std::map<int, std::vector<FoldO
 }
 
 void FoldMap::Add(int label, FoldObservation observation) {
+  fused_.erase(label);
   auto [it, inserted] = live_.try_emplace(label);
   History& h = it->second;
   if (inserted) h.first_frame = observation.frame_index;
@@ -448,14 +449,18 @@ std::optional<FoldMap::Ring> FoldMap::Fuse(int label, const History& history,
   if (static_cast<size_t>(history.observations) < MinModelObservations(registered_frames, options_)) {
     return std::nullopt;
   }
-  auto ring = FuseModelRing(label, history.kept, options_);
-  if (!ring) return std::nullopt;
-  ring->first.first_frame = history.first_frame;
-  ring->first.last_frame = history.last_frame;
-  ring->first.observations = history.observations;
-  ring->first.confidence = RingConfidence(ring->second, history.observations, options_);
-  const RingSphere sphere = RingSphere::Of(ring->first.points_world_mm);
-  return Ring{std::move(ring->first), ring->second, sphere};
+  auto [cached, inserted] = fused_.try_emplace(label);
+  if (inserted) {
+    if (auto ring = FuseModelRing(label, history.kept, options_)) {
+      ring->first.first_frame = history.first_frame;
+      ring->first.last_frame = history.last_frame;
+      ring->first.observations = history.observations;
+      ring->first.confidence = RingConfidence(ring->second, history.observations, options_);
+      const RingSphere sphere = RingSphere::Of(ring->first.points_world_mm);
+      cached->second = Ring{std::move(ring->first), ring->second, sphere};
+    }
+  }
+  return cached->second;
 }
 
 void FoldMap::EndFrame(size_t registered_frames) {
@@ -467,6 +472,7 @@ void FoldMap::EndFrame(size_t registered_frames) {
       continue;
     }
     if (std::optional<Ring> ring = Fuse(it->first, it->second, registered_frames)) Retire(*std::move(ring));
+    fused_.erase(it->first);
     it = live_.erase(it);
   }
 }

@@ -174,6 +174,7 @@ class FoldMap {
     double residual = 0.0;
     RingSphere sphere;  // of fold.points_world_mm
   };
+
   // The label's ring when it passes the model's tests.
   std::optional<Ring> Fuse(int label, const History& history, size_t registered_frames) const;
   // Keeps a retired label's ring, merged into a retired ring that it doubles or that doubles it
@@ -184,6 +185,11 @@ class FoldMap {
   FusionOptions options_;
   size_t registered_ = 0;
   std::map<int, History> live_;
+  // Each live label's fusion of its kept observations (none when the ring fails the model's
+  // tests), kept until the label is observed again or retires: Rings() runs for every GetModel,
+  // and a label out of view is fused once, not at every call. Rings() is const and fills it, so
+  // a FoldMap is used from one thread at a time (as a session's reconstructor is).
+  mutable std::map<int, std::optional<Ring>> fused_;
   std::vector<Ring> retired_;
 };
 

@@ -50,13 +50,17 @@ absl::StatusOr<Eigen::Isometry3d> OptionalTransform(const v1::Transform& t, bool
 
 }  // namespace
 
+void ToProto(const Eigen::Isometry3d& a_from_b, v1::Transform* out) {
+  const Eigen::Matrix4d& m = a_from_b.matrix();
+  out->mutable_m()->Reserve(16);
+  for (int row = 0; row < 4; ++row) {
+    for (int col = 0; col < 4; ++col) out->add_m(m(row, col));
+  }
+}
+
 v1::Transform ToProto(const Eigen::Isometry3d& a_from_b) {
   v1::Transform out;
-  const Eigen::Matrix4d& m = a_from_b.matrix();
-  out.mutable_m()->Reserve(16);
-  for (int row = 0; row < 4; ++row) {
-    for (int col = 0; col < 4; ++col) out.add_m(m(row, col));
-  }
+  ToProto(a_from_b, &out);
   return out;
 }
 
@@ -425,30 +429,38 @@ std::string ToJsonLine(const v1::FrameUpdate& update) {
   return out;
 }
 
+void ToProto(const RegisteredFold& fold, v1::RegisteredFold* out) {
+  out->set_label(fold.label);
+  AddPoints3(fold.points_world_mm, out->mutable_points_world_mm());
+  out->set_circumference_mm(fold.circumference_mm);
+  out->set_closed(fold.closed);
+  out->set_first_frame(fold.first_frame);
+  out->set_last_frame(fold.last_frame);
+  out->set_observations(fold.observations);
+  out->set_confidence(std::max(0.0, fold.confidence));
+}
+
 v1::RegisteredFold ToProto(const RegisteredFold& fold) {
   v1::RegisteredFold out;
-  out.set_label(fold.label);
-  AddPoints3(fold.points_world_mm, out.mutable_points_world_mm());
-  out.set_circumference_mm(fold.circumference_mm);
-  out.set_closed(fold.closed);
-  out.set_first_frame(fold.first_frame);
-  out.set_last_frame(fold.last_frame);
-  out.set_observations(fold.observations);
-  out.set_confidence(std::max(0.0, fold.confidence));
+  ToProto(fold, &out);
   return out;
+}
+
+void ToProto(const TrajectoryPoint& point, v1::TrajectoryPoint* out) {
+  out->set_index(point.index);
+  out->set_timestamp_s(point.timestamp_s);
+  ToProto(point.world_from_frame, out->mutable_world_from_frame());
 }
 
 v1::TrajectoryPoint ToProto(const TrajectoryPoint& point) {
   v1::TrajectoryPoint out;
-  out.set_index(point.index);
-  out.set_timestamp_s(point.timestamp_s);
-  *out.mutable_world_from_frame() = ToProto(point.world_from_frame);
+  ToProto(point, &out);
   return out;
 }
 
-std::vector<v1::ModelChunk> ToChunks(const ReconstructionModel& model,
-                                     const std::string& session_id, int64_t next_frame_index,
-                                     int64_t max_chunk_bytes, int64_t max_trajectory_points) {
+ModelChunks ToChunks(const ReconstructionModel& model, const std::string& session_id,
+                     int64_t next_frame_index, int64_t max_chunk_bytes,
+                     int64_t max_trajectory_points) {
   // The model's trajectory may already be strided (Reconstructor::Model(max_trajectory_points));
   // within the limit, this stride is then 1.
   const int64_t held = static_cast<int64_t>(model.trajectory.size());
@@ -456,8 +468,14 @@ std::vector<v1::ModelChunk> ToChunks(const ReconstructionModel& model,
   const std::vector<int64_t> sent = StridedIndices(held, stride);
   const int64_t poses = std::max(model.session_pose_count, held);
   const int64_t total_stride = std::max<int64_t>(model.trajectory_stride, 1) * stride;
-  std::vector<v1::ModelChunk> chunks(1);
-  v1::ModelHeader* header = chunks[0].mutable_header();
+  ModelChunks out;
+  out.arena = std::make_unique<google::protobuf::Arena>();
+  auto new_chunk = [&]() {
+    out.chunks.push_back(google::protobuf::Arena::CreateMessage<v1::ModelChunk>(out.arena.get()));
+    return out.chunks.back();
+  };
+  v1::ModelChunk* chunk = new_chunk();
+  v1::ModelHeader* header = chunk->mutable_header();
   header->set_session_id(session_id);
   header->set_scale(ScaleOf(model.metric_scale));
   header->set_fold_count(static_cast<int64_t>(model.folds.size()));
@@ -467,29 +485,32 @@ std::vector<v1::ModelChunk> ToChunks(const ReconstructionModel& model,
   header->set_next_frame_index(next_frame_index);
   header->set_travel_distance_mm(model.travel_distance_mm);
   header->set_distance_from_start_mm(model.distance_from_start_mm);
-  int64_t bytes = static_cast<int64_t>(chunks[0].ByteSizeLong());
+  int64_t bytes = static_cast<int64_t>(chunk->ByteSizeLong());
   bool chunk_has_item = false;
-  auto make_room = [&](int64_t item_bytes) {
-    // A few bytes of field tag and length per item on top of its own size.
-    if (chunk_has_item && bytes + item_bytes + 8 > max_chunk_bytes) {
-      chunks.emplace_back();
+  // Each item is built in the current chunk; when it overflows a chunk that holds others, it
+  // moves to a new one (the same arena: the pointer moves, not the message).
+  auto place = [&](auto repeated_of, auto* item) {
+    const int64_t item_bytes = static_cast<int64_t>(item->ByteSizeLong()) + 8;  // + tag, length
+    if (chunk_has_item && bytes + item_bytes > max_chunk_bytes) {
+      auto* moved = repeated_of(chunk)->UnsafeArenaReleaseLast();
+      chunk = new_chunk();
+      repeated_of(chunk)->UnsafeArenaAddAllocated(moved);
       bytes = 0;
-      chunk_has_item = false;
     }
-    bytes += item_bytes + 8;
+    bytes += item_bytes;
     chunk_has_item = true;
   };
   for (const RegisteredFold& fold : model.folds) {
-    v1::RegisteredFold p = ToProto(fold);
-    make_room(static_cast<int64_t>(p.ByteSizeLong()));
-    *chunks.back().add_folds() = std::move(p);
+    v1::RegisteredFold* p = chunk->add_folds();
+    ToProto(fold, p);
+    place([](v1::ModelChunk* c) { return c->mutable_folds(); }, p);
   }
   for (int64_t i : sent) {
-    v1::TrajectoryPoint p = ToProto(model.trajectory[static_cast<size_t>(i)]);
-    make_room(static_cast<int64_t>(p.ByteSizeLong()));
-    *chunks.back().add_trajectory() = std::move(p);
+    v1::TrajectoryPoint* p = chunk->add_trajectory();
+    ToProto(model.trajectory[static_cast<size_t>(i)], p);
+    place([](v1::ModelChunk* c) { return c->mutable_trajectory(); }, p);
   }
-  return chunks;
+  return out;
 }
 
 absl::StatusOr<ReconstructionModel> FromChunks(const std::vector<v1::ModelChunk>& chunks) {

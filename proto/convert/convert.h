@@ -4,10 +4,12 @@
 #pragma once
 
 #include <cstdint>
+#include <memory>
 #include <string>
 #include <vector>
 
 #include <Eigen/Geometry>
+#include <google/protobuf/arena.h>
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
@@ -58,17 +60,28 @@ absl::StatusOr<FrameResult> FromProto(const v1::FrameUpdate& update);
 std::string ToJsonLine(const v1::FrameUpdate& update);
 inline std::string ToJsonLine(const FrameResult& result) { return ToJsonLine(ToProto(result)); }
 
+// A GetModel answer: its chunks and the arena they are built on (tens of thousands of trajectory
+// messages, allocated from a few blocks and released at once).
+struct ModelChunks {
+  std::unique_ptr<google::protobuf::Arena> arena;
+  std::vector<v1::ModelChunk*> chunks;  // on *arena
+};
+
 // The accumulated model in chunks of about max_chunk_bytes each (at least one fold or
 // trajectory point per chunk); the first chunk carries the header. At most
 // max_trajectory_points poses (0: all): beyond, every k-th and the last
 // (ModelHeader.trajectory_stride = k).
-std::vector<v1::ModelChunk> ToChunks(const ReconstructionModel& model, const std::string& session_id,
-                                     int64_t next_frame_index, int64_t max_chunk_bytes,
-                                     int64_t max_trajectory_points = 0);
+ModelChunks ToChunks(const ReconstructionModel& model, const std::string& session_id,
+                     int64_t next_frame_index, int64_t max_chunk_bytes,
+                     int64_t max_trajectory_points = 0);
 // Concatenates chunks back into a model; checks the header's totals.
 absl::StatusOr<ReconstructionModel> FromChunks(const std::vector<v1::ModelChunk>& chunks);
 
 v1::RegisteredFold ToProto(const RegisteredFold& fold);
 v1::TrajectoryPoint ToProto(const TrajectoryPoint& point);
+// The same, filled into *out (which may live on an arena).
+void ToProto(const Eigen::Isometry3d& a_from_b, v1::Transform* out);
+void ToProto(const RegisteredFold& fold, v1::RegisteredFold* out);
+void ToProto(const TrajectoryPoint& point, v1::TrajectoryPoint* out);
 
 }  // namespace haustra::convert

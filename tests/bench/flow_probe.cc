@@ -12,7 +12,7 @@
 // frame-to-frame flow), compose=2 (that composition seeds the direct flow), fill=1 (pixels
 // outside the valid image take the nearest valid pixel's value), warm=1 with chain=1 (the
 // pipeline's estimator: each frame's epipolar motion refined from the previous frame's;
-// warm_iterations, warm_inlier), with the Cauchy cost of its pose and, per ring of
+// warm_iterations, warm_inlier; warm_forward=1 starts it from a forward motion), with the Cauchy cost of its pose and, per ring of
 // image radius, cost(true pose) - cost(its pose): which rays pull it from the truth.
 // compose=3 takes the rim (rays beyond hybrid_deg, default 50) from the composition and the
 // rest from the direct flow; prewarp=1 warps each target onto the reference by the previous
@@ -259,6 +259,13 @@ int main(int argc, char** argv) {
       po.refine_iterations = static_cast<int>(num("warm_iterations", 5));
       po.refine_inlier_rad = num("warm_inlier", po.refine_inlier_rad);
       absl::StatusOr<EpipolarMotion> e = absl::FailedPreconditionError("none");
+      if (!warm_pose && num("warm_forward", 0) != 0) {
+        // warm_forward=1: the chain starts from no rotation and a forward translation, as the
+        // pipeline's lumen start does, where the first frames' RANSAC finds nothing.
+        Eigen::Isometry3d forward = Eigen::Isometry3d::Identity();
+        forward.translation() = Eigen::Vector3d(0.0, 0.0, 1.0);
+        warm_pose = forward;
+      }
       if (warm_pose) e = RefineEpipolarFromStarts(a, b, {*warm_pose}, po);
       if (!e.ok() && e.status().code() != absl::StatusCode::kOutOfRange) e = EstimateEpipolarMotion(a, b, po);
       if (e.ok()) {

@@ -7,7 +7,8 @@
 // colon seen: the same for 1,000 frames as for 100,000.
 //   model_bench [--benchmark_min_time=0.01]   (a build target; run by hand)
 // Counters: live labels, retired rings, kept observations, model rings, chunk bytes.
-// BM_GetModelRevisits: the same over a pass played to and fro with a drifting pose.
+// BM_GetModelWhileStreaming: a frame added before each call. BM_GetModelRevisits: the same as
+// BM_GetModel over a pass played to and fro with a drifting pose.
 #include <algorithm>
 #include <cmath>
 #include <vector>
@@ -50,19 +51,22 @@ struct Session {
   ReconstructionModel model;
 };
 
-void Run(int64_t frames, Session* s) {
-  for (int64_t k = 0; k < frames; ++k) {
-    const double z = kColonMm * static_cast<double>(k) / static_cast<double>(frames) +
-                     kToAndFroMm * std::sin(2 * kPi * static_cast<double>(k) / kToAndFroFrames);
-    const int reference = static_cast<int>(k / kFramesPerReference);
-    for (int f = std::max(0, static_cast<int>(std::ceil((z + 20.0) / kFoldSpacingMm)));
-         f * kFoldSpacingMm <= z + 150.0; ++f) {
-      s->folds.Add(reference * 1000 + f, Observe(k, z, f * kFoldSpacingMm));
-    }
-    s->model.trajectory.push_back(
-        {k, k * 0.2, Eigen::Isometry3d(Eigen::Translation3d(0.0, 0.0, z))});
-    s->folds.EndFrame(static_cast<size_t>(k + 1));
+// Frame k of a session of `frames` frames.
+void AddFrame(int64_t k, int64_t frames, Session* s) {
+  const double z = kColonMm * static_cast<double>(k) / static_cast<double>(frames) +
+                   kToAndFroMm * std::sin(2 * kPi * static_cast<double>(k) / kToAndFroFrames);
+  const int reference = static_cast<int>(k / kFramesPerReference);
+  for (int f = std::max(0, static_cast<int>(std::ceil((z + 20.0) / kFoldSpacingMm)));
+       f * kFoldSpacingMm <= z + 150.0; ++f) {
+    s->folds.Add(reference * 1000 + f, Observe(k, z, f * kFoldSpacingMm));
   }
+  s->model.trajectory.push_back(
+      {k, k * 0.2, Eigen::Isometry3d(Eigen::Translation3d(0.0, 0.0, z))});
+  s->folds.EndFrame(static_cast<size_t>(k + 1));
+}
+
+void Run(int64_t frames, Session* s) {
+  for (int64_t k = 0; k < frames; ++k) AddFrame(k, frames, s);
 }
 
 // The session's frames, then Rings() and ToChunks timed: what GetModel costs.
@@ -73,10 +77,10 @@ void BM_GetModel(benchmark::State& state) {
   size_t bytes = 0, rings = 0;
   for (auto _ : state) {
     s.model.folds = s.folds.Rings(static_cast<size_t>(frames));
-    const std::vector<v1::ModelChunk> chunks =
+    const convert::ModelChunks chunks =
         convert::ToChunks(s.model, "bench", frames, 1 << 20, kMaxTrajectoryPoints);
     bytes = 0;
-    for (const v1::ModelChunk& c : chunks) bytes += c.ByteSizeLong();
+    for (const v1::ModelChunk* c : chunks.chunks) bytes += c->ByteSizeLong();
     rings = s.model.folds.size();
     benchmark::DoNotOptimize(bytes);
   }
@@ -85,6 +89,38 @@ void BM_GetModel(benchmark::State& state) {
   state.counters["kept_observations"] = static_cast<double>(s.folds.kept_observations());
   state.counters["model_rings"] = static_cast<double>(rings);
   state.counters["chunk_bytes"] = static_cast<double>(bytes);
+}
+
+// GetModel while the session streams: one more frame before each call (not timed), so the
+// labels in view have a new observation each time and the live labels out of view do not.
+void BM_GetModelWhileStreaming(benchmark::State& state) {
+  const int64_t frames = state.range(0);
+  Session s;
+  Run(frames, &s);
+  int64_t k = frames;
+  for (auto _ : state) {
+    state.PauseTiming();
+    AddFrame(k, frames, &s);
+    ++k;
+    state.ResumeTiming();
+    s.model.folds = s.folds.Rings(static_cast<size_t>(k));
+    const convert::ModelChunks chunks =
+        convert::ToChunks(s.model, "bench", k, 1 << 20, kMaxTrajectoryPoints);
+    benchmark::DoNotOptimize(chunks.chunks.size());
+  }
+  state.counters["live_labels"] = static_cast<double>(s.folds.live_labels());
+}
+
+// ToChunks alone, on the 100,000-frame session's model (its trajectory strided to the limit).
+void BM_ToChunks(benchmark::State& state) {
+  Session s;
+  Run(state.range(0), &s);
+  s.model.folds = s.folds.Rings(static_cast<size_t>(state.range(0)));
+  for (auto _ : state) {
+    const auto chunks =
+        convert::ToChunks(s.model, "bench", state.range(0), 1 << 20, kMaxTrajectoryPoints);
+    benchmark::DoNotOptimize(chunks.chunks.size());
+  }
 }
 
 // A capsule going to and fro over the same 120 mm (a 2,000-frame pass, played again and again)
@@ -120,10 +156,10 @@ void BM_GetModelRevisits(benchmark::State& state) {
   size_t rings = 0;
   for (auto _ : state) {
     s.model.folds = s.folds.Rings(static_cast<size_t>(frames));
-    const std::vector<v1::ModelChunk> chunks =
+    const convert::ModelChunks chunks =
         convert::ToChunks(s.model, "bench", frames, 1 << 20, kMaxTrajectoryPoints);
     rings = s.model.folds.size();
-    benchmark::DoNotOptimize(chunks.size());
+    benchmark::DoNotOptimize(chunks.chunks.size());
   }
   state.counters["retired_rings"] = static_cast<double>(s.folds.retired_rings());
   state.counters["model_rings"] = static_cast<double>(rings);
@@ -140,6 +176,8 @@ void BM_FoldMapFrames(benchmark::State& state) {
 }
 
 BENCHMARK(BM_GetModel)->Arg(1000)->Arg(100000)->Unit(benchmark::kMillisecond)->Iterations(3);
+BENCHMARK(BM_GetModelWhileStreaming)->Arg(100000)->Unit(benchmark::kMillisecond)->Iterations(5);
+BENCHMARK(BM_ToChunks)->Arg(100000)->Unit(benchmark::kMillisecond)->Iterations(20);
 BENCHMARK(BM_GetModelRevisits)->Arg(100000)->Unit(benchmark::kMillisecond)->Iterations(3);
 BENCHMARK(BM_FoldMapFrames)->Arg(1000)->Arg(10000)->Unit(benchmark::kMillisecond)->Iterations(1);
 

@@ -66,6 +66,17 @@ void BM_Lumen(benchmark::State& state) {
   for (auto _ : state) benchmark::DoNotOptimize(DetectLumen(fx.gray[0], mask, LumenOptions{}));
 }
 
+// As the pipeline calls it: with the previous frame's lumen as the prior.
+void BM_LumenWithPrior(benchmark::State& state) {
+  SingleThread();
+  const Fixture& fx = GetFixture(state.range(0), state.range(1));
+  const cv::Mat mask = fx.camera.ValidMask();
+  const Lumen prior = *DetectLumen(fx.gray[0], mask, LumenOptions{});
+  for (auto _ : state) {
+    benchmark::DoNotOptimize(DetectLumen(fx.gray[1], mask, LumenOptions{}, &prior));
+  }
+}
+
 void BM_Contours(benchmark::State& state) {
   SingleThread();
   const Fixture& fx = GetFixture(state.range(0), state.range(1));
@@ -134,6 +145,7 @@ void BM_Frame(benchmark::State& state) {
 
 #define SIZES Args({320, 320})->Args({960, 720})
 BENCHMARK(BM_Lumen)->SIZES->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_LumenWithPrior)->SIZES->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_Contours)->SIZES->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_Depth)->Args({320, 320, 0})->Args({320, 320, 1})->Args({960, 720, 0})->Args({960, 720, 1})->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_Flow)->SIZES->Unit(benchmark::kMillisecond);

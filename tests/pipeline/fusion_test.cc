@@ -254,6 +254,41 @@ TEST(FoldMapTest, ShortSessionsGiveFuseModelRingsRings) {
   }
 }
 
+// Rings() keeps each live label's fusion until the label is observed again: asked after every
+// frame, with label 0 in view throughout and label 1 out of view after frame 10 (live, not yet
+// retired), it gives what a map asked only at the end gives, and label 0's ring follows its
+// newest observations (its fold moves from 80 to 90 mm at frame 20).
+TEST(FoldMapTest, RingsAskedEveryFrameEqualRingsAskedOnce) {
+  FoldMap asked(FusionOptions{}), once(FusionOptions{});
+  std::vector<RegisteredFold> before_move;
+  for (int64_t k = 0; k < 40; ++k) {
+    std::vector<std::pair<int, FoldObservation>> seen = {{0, RingAt(k, k < 20 ? 80.0 : 90.0, 0.3, 1)}};
+    if (k <= 10) seen.push_back({1, RingAt(k, 130.0, 0.3, 2)});
+    for (auto& [label, o] : seen) {
+      asked.Add(label, o);
+      once.Add(label, std::move(o));
+    }
+    asked.EndFrame(static_cast<size_t>(k + 1));
+    once.EndFrame(static_cast<size_t>(k + 1));
+    const std::vector<RegisteredFold> rings = asked.Rings(static_cast<size_t>(k + 1));
+    if (k == 19) before_move = rings;
+  }
+  const std::vector<RegisteredFold> a = asked.Rings(40), b = once.Rings(40);
+  ASSERT_EQ(a.size(), 2u);
+  ASSERT_EQ(a.size(), b.size());
+  for (size_t i = 0; i < a.size(); ++i) {
+    EXPECT_EQ(a[i].label, b[i].label);
+    EXPECT_EQ(a[i].observations, b[i].observations);
+    EXPECT_EQ(a[i].last_frame, b[i].last_frame);
+    EXPECT_EQ(a[i].confidence, b[i].confidence);
+    EXPECT_EQ(a[i].points_world_mm, b[i].points_world_mm);
+  }
+  ASSERT_FALSE(before_move.empty());
+  EXPECT_EQ(before_move[0].label, 0);
+  EXPECT_NE(before_move[0].points_world_mm, a[0].points_world_mm);
+  EXPECT_EQ(a[0].last_frame, 39);
+}
+
 // A pass forward and back: fold A (label 0) is passed, retired, and seen again on the way back
 // under a new label (5): one ring, the first label, the counts of both passes; fold B, elsewhere,
 // stays a ring of its own; a label seen too rarely is freed without a ring.
