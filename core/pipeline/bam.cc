@@ -681,12 +681,7 @@ ReconstructionModel BamReconstructor::Model(int64_t max_trajectory_points) const
   const int64_t poses = static_cast<int64_t>(trajectory_.size());
   m.session_pose_count = poses;
   m.trajectory_stride = TrajectoryStride(poses, max_trajectory_points);
-  if (m.trajectory_stride == 1) {
-    m.trajectory.assign(trajectory_.begin(), trajectory_.end());
-  } else {
-    for (int64_t i : StridedIndices(poses, m.trajectory_stride))
-      m.trajectory.push_back(trajectory_[static_cast<size_t>(i)]);
-  }
+  m.trajectory = StridedPoses(trajectory_, m.trajectory_stride);
   if (travel_) {
     m.travel_distance_mm = travel_->travel();
     m.distance_from_start_mm = travel_->distance_from_start();

@@ -479,7 +479,6 @@ void FoldMap::EndFrame(size_t registered_frames) {
 
 void FoldMap::Retire(Ring ring) {
   for (Ring& kept : retired_) {
-    const bool stronger = StrongerRing(ring.fold, ring.residual, kept.fold, kept.residual);
     const double fraction = options_.max_duplicate_distance_fraction;
     if (!Doubles(ring.fold.points_world_mm, ring.sphere, kept.fold.points_world_mm, kept.sphere,
                  fraction) &&
@@ -493,7 +492,7 @@ void FoldMap::Retire(Ring ring) {
     const int64_t first = std::min(ring.fold.first_frame, kept.fold.first_frame);
     const int64_t last = std::max(ring.fold.last_frame, kept.fold.last_frame);
     const int observations = ring.fold.observations + kept.fold.observations;
-    if (stronger) kept = std::move(ring);
+    if (StrongerRing(ring.fold, ring.residual, kept.fold, kept.residual)) kept = std::move(ring);
     kept.fold.label = label;
     kept.fold.first_frame = first;
     kept.fold.last_frame = last;

@@ -11,11 +11,7 @@ ReconstructionModel Reconstructor::Model(int64_t max_trajectory_points) const {
   const int64_t stride = TrajectoryStride(poses, max_trajectory_points);
   model.session_pose_count = poses;
   model.trajectory_stride = stride;
-  if (stride > 1) {
-    std::vector<TrajectoryPoint> sent;
-    for (int64_t i : StridedIndices(poses, stride)) sent.push_back(model.trajectory[static_cast<size_t>(i)]);
-    model.trajectory = std::move(sent);
-  }
+  if (stride > 1) model.trajectory = StridedPoses(model.trajectory, stride);
   return model;
 }
 

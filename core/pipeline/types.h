@@ -175,6 +175,17 @@ struct ReconstructionModel {
 int64_t TrajectoryStride(int64_t count, int64_t max_points);
 // The indices, in [0, count), of every stride-th pose and the last.
 std::vector<int64_t> StridedIndices(int64_t count, int64_t stride);
+// Those poses of `poses` (any random-access container of TrajectoryPoint), all of them when
+// stride is 1.
+template <typename Poses>
+std::vector<TrajectoryPoint> StridedPoses(const Poses& poses, int64_t stride) {
+  if (stride <= 1) return std::vector<TrajectoryPoint>(poses.begin(), poses.end());
+  std::vector<TrajectoryPoint> out;
+  for (int64_t i : StridedIndices(static_cast<int64_t>(poses.size()), stride)) {
+    out.push_back(poses[static_cast<size_t>(i)]);
+  }
+  return out;
+}
 
 // Options shared by every pipeline; each pipeline reads the ones it needs.
 struct PipelineOptions {
