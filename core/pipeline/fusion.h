@@ -121,7 +121,7 @@ bool StrongerRing(const RegisteredFold& a, double residual_a, const RegisteredFo
                   double residual_b);
 
 // The doubled-ring test of the model (FusionOptions::max_duplicate_distance_fraction): strongest
-// first (closed before open, then the least fusion residual, residuals[i] of folds[i]), a ring
+// first (StrongerRing, with residuals[i] the fusion residual of folds[i]), a ring
 // whose points lie, in the median, within max_distance_fraction of a kept ring's mean radius
 // of that ring is dropped. 0 keeps every ring. Returns the kept rings ordered by label.
 // The first `settled` rings are known not to double one another (FoldMap's retired rings, tested

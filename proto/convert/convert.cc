@@ -440,22 +440,10 @@ void ToProto(const RegisteredFold& fold, v1::RegisteredFold* out) {
   out->set_confidence(std::max(0.0, fold.confidence));
 }
 
-v1::RegisteredFold ToProto(const RegisteredFold& fold) {
-  v1::RegisteredFold out;
-  ToProto(fold, &out);
-  return out;
-}
-
 void ToProto(const TrajectoryPoint& point, v1::TrajectoryPoint* out) {
   out->set_index(point.index);
   out->set_timestamp_s(point.timestamp_s);
   ToProto(point.world_from_frame, out->mutable_world_from_frame());
-}
-
-v1::TrajectoryPoint ToProto(const TrajectoryPoint& point) {
-  v1::TrajectoryPoint out;
-  ToProto(point, &out);
-  return out;
 }
 
 ModelChunks ToChunks(const ReconstructionModel& model, const std::string& session_id,

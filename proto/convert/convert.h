@@ -77,9 +77,7 @@ ModelChunks ToChunks(const ReconstructionModel& model, const std::string& sessio
 // Concatenates chunks back into a model; checks the header's totals.
 absl::StatusOr<ReconstructionModel> FromChunks(const std::vector<v1::ModelChunk>& chunks);
 
-v1::RegisteredFold ToProto(const RegisteredFold& fold);
-v1::TrajectoryPoint ToProto(const TrajectoryPoint& point);
-// The same, filled into *out (which may live on an arena).
+// A model's fold and pose, and a transform, filled into *out (which may live on an arena).
 void ToProto(const Eigen::Isometry3d& a_from_b, v1::Transform* out);
 void ToProto(const RegisteredFold& fold, v1::RegisteredFold* out);
 void ToProto(const TrajectoryPoint& point, v1::TrajectoryPoint* out);
