@@ -489,67 +489,83 @@ std::vector<FoldContour2d> LevelSetRings(const cv::Mat& smooth, const cv::Mat& d
   const Eigen::Vector2d o_flood((o.x() + 0.5) / factor - 0.5, (o.y() + 0.5) / factor - 0.5);
   const int ox = static_cast<int>(std::lround(o_flood.x()));
   const int oy = static_cast<int>(std::lround(o_flood.y()));
-  // inside: the edge area (every full-resolution pixel under a flood pixel in it), with a
-  // one-pixel frame of 0 so that no neighbour leaves the image.
-  cv::Mat inside(height, width, CV_8UC1, cv::Scalar(0));
+  // state: 0 = outside the edge area (every full-resolution pixel under a flood pixel in it),
+  // with a one-pixel frame of 0 so that no neighbour leaves the image; 1 = inside, not yet
+  // queued; 2 = queued. One byte read per neighbour.
+  if (ox < 0 || oy < 0 || ox >= width || oy >= height) return {};
+  std::vector<uint8_t> state(static_cast<size_t>(width) * height, 0);
   if (factor == 1) {
     const int m = std::max(1, area.margin_px);
     for (int y = m; y < height - m; ++y) {
-      uint8_t* row = inside.ptr<uint8_t>(y);
-      const uint8_t* valid = area.valid.empty() ? nullptr : area.valid.ptr<uint8_t>(y);
-      for (int x = m; x < width - m; ++x) row[x] = valid == nullptr || valid[x] != 0;
+      uint8_t* row = state.data() + static_cast<size_t>(y) * width;
+      if (area.valid.empty()) {
+        std::fill(row + m, row + width - m, uint8_t{1});
+      } else {
+        const uint8_t* valid = area.valid.ptr<uint8_t>(y);
+        for (int x = m; x < width - m; ++x) row[x] = valid[x] != 0;
+      }
     }
   } else {
     for (int y = 1; y + 1 < height; ++y) {
-      uint8_t* row = inside.ptr<uint8_t>(y);
+      uint8_t* row = state.data() + static_cast<size_t>(y) * width;
       for (int x = 1; x + 1 < width; ++x) {
         row[x] = area.Contains(x * factor, y * factor) &&
                  area.Contains(x * factor + factor - 1, y * factor + factor - 1);
       }
     }
   }
-  if (ox < 0 || oy < 0 || ox >= width || oy >= height) return {};
-  const uint8_t* in = inside.data;
+  uint8_t* st = state.data();
   const uint8_t* gray = flood_gray.data;
   cv::Mat level(height, width, CV_8UC1, cv::Scalar(255));  // 255 = not flooded
   uint8_t* lv = level.data;
-  std::vector<uint8_t> queued(width * height, 0);
   std::array<std::vector<int>, 256> buckets;
   std::array<int, 256> count{};
   const int seed = oy * width + ox;
-  if (!in[seed]) return {};
+  if (st[seed] == 0) return {};
   buckets[gray[seed]].push_back(seed);
-  queued[seed] = 1;
+  st[seed] = 2;
   const int neighbours[4] = {-1, 1, -width, width};
   int rim_level = 256;  // the least level at which the region touches the rim (or grows too big)
   std::array<cv::Rect, 256> boxes;  // the region's box after each level
   int box_min_x = ox, box_max_x = ox, box_min_y = oy, box_max_y = oy;
   const int max_flooded = static_cast<int>(0.5 * width * height);
+  // A pixel's row p / width as a multiply and a shift (Granlund and Montgomery's division by
+  // an invariant integer): exact for every p < 2^kIndexBits with shift kIndexBits + ceil(log2
+  // width) and multiplier ceil(2^shift / width).
+  constexpr int kIndexBits = 24;
+  if (static_cast<int64_t>(width) * height >= (int64_t{1} << kIndexBits)) return {};
+  int width_bits = 0;
+  while ((1 << width_bits) < width) ++width_bits;
+  const int row_shift = kIndexBits + width_bits;
+  const uint64_t row_multiplier = ((uint64_t{1} << row_shift) + width - 1) / width;
   int flooded = 0;
   for (int l = 0; l < 256 && l < rim_level; ++l) {
     std::vector<int>& bucket = buckets[l];
+    int at_level = 0;
     while (!bucket.empty()) {
       const int p = bucket.back();
       bucket.pop_back();
       lv[p] = static_cast<uint8_t>(l);
-      ++count[l];
-      if (++flooded > max_flooded) rim_level = std::min(rim_level, l);
-      const int px = p % width, py = p / width;
+      if (flooded + ++at_level > max_flooded) rim_level = std::min(rim_level, l);
+      const int py = static_cast<int>((static_cast<uint64_t>(p) * row_multiplier) >> row_shift);
+      const int px = p - py * width;
       box_min_x = std::min(box_min_x, px);
       box_max_x = std::max(box_max_x, px);
       box_min_y = std::min(box_min_y, py);
       box_max_y = std::max(box_max_y, py);
       for (const int d : neighbours) {
         const int q = p + d;
-        if (!in[q]) {
+        const uint8_t s_q = st[q];
+        if (s_q == 0) {
           rim_level = std::min(rim_level, l);
-          continue;
+        } else if (s_q == 1) {
+          st[q] = 2;
+          buckets[std::max<int>(l, gray[q])].push_back(q);
         }
-        if (queued[q]) continue;
-        queued[q] = 1;
-        buckets[std::max<int>(l, gray[q])].push_back(q);
       }
     }
+    count[l] = at_level;
+    flooded += at_level;
     boxes[l] = cv::Rect(box_min_x, box_min_y, box_max_x - box_min_x + 1, box_max_y - box_min_y + 1);
   }
   if (rim_level > 255) rim_level = 255;
