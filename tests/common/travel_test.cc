@@ -1,5 +1,6 @@
 // The travel meter: path length robust to tremor, and the distance from the start along the
 // way in, which a return leg brings back down.
+#include <algorithm>
 #include <cmath>
 #include <random>
 
@@ -33,13 +34,23 @@ TEST(TravelMeter, PassForwardAndBackWithTheCameraLookingAhead) {
   EXPECT_NEAR(bend.distance_from_start(), 25.0 * M_PI, 0.05);
 }
 
-TEST(TravelMeter, TremorBelowTheStepAddsNothing) {
+TEST(TravelMeter, TremorBelowTheStepDoesNotAccumulate) {
   TravelMeter meter(1.0);
   std::mt19937 rng(5);
   std::uniform_real_distribution<double> jitter(-0.3, 0.3);
-  for (int i = 0; i < 1000; ++i) meter.Add(Eigen::Vector3d(jitter(rng), jitter(rng), jitter(rng)), kAhead);
-  EXPECT_EQ(meter.travel(), 0.0);
-  EXPECT_EQ(meter.distance_from_start(), 0.0);
+  Eigen::Vector3d first = Eigen::Vector3d::Zero(), latest = Eigen::Vector3d::Zero();
+  double farthest = 0.0;
+  for (int i = 0; i < 1000; ++i) {
+    latest = Eigen::Vector3d(jitter(rng), jitter(rng), jitter(rng));
+    if (i == 0) first = latest;
+    meter.Add(latest, kAhead);
+    // Nothing is counted: the reading is the step under way, the farthest the tremor has gone
+    // from the first position, and stays under a step however long it goes on.
+    farthest = std::max(farthest, (latest - first).norm());
+    ASSERT_NEAR(meter.travel(), farthest, 1e-12) << "after " << i + 1 << " positions";
+    ASSERT_LT(meter.travel(), 1.0);
+  }
+  EXPECT_NEAR(meter.distance_from_start(), (latest - first).z(), 1e-12);
   // The same tremor on a 20 mm pass forward: the path is still about 20 mm (each counted step
   // is at least 1 mm; the jitter adds at most its amplitude per step).
   TravelMeter pass(1.0);
@@ -49,6 +60,25 @@ TEST(TravelMeter, TremorBelowTheStepAddsNothing) {
   EXPECT_GT(pass.travel(), 19.0);
   EXPECT_LT(pass.travel(), 24.0);
   EXPECT_NEAR(pass.distance_from_start(), 20.0, 1.0);
+}
+
+// The step under way counts as far as it has come, so the reading does not lag the capsule.
+TEST(TravelMeter, TheStepUnderWayCounts) {
+  TravelMeter meter(1.0);
+  meter.Add(Eigen::Vector3d::Zero(), kAhead);
+  meter.Add(Eigen::Vector3d(0.0, 0.0, 0.4), kAhead);
+  EXPECT_NEAR(meter.travel(), 0.4, 1e-12);
+  EXPECT_NEAR(meter.distance_from_start(), 0.4, 1e-12);
+  meter.Add(Eigen::Vector3d(0.0, 0.0, 0.8), kAhead);
+  EXPECT_NEAR(meter.travel(), 0.8, 1e-12);
+  meter.Add(Eigen::Vector3d(0.0, 0.0, 1.2), kAhead);  // counted: the next step starts here
+  EXPECT_NEAR(meter.travel(), 1.2, 1e-12);
+  meter.Add(Eigen::Vector3d(0.0, 0.0, 1.0), kAhead);  // 0.2 back, under way
+  EXPECT_NEAR(meter.travel(), 1.4, 1e-12);
+  EXPECT_NEAR(meter.distance_from_start(), 1.0, 1e-12);
+  meter.Add(Eigen::Vector3d(0.0, 0.0, 1.1), kAhead);  // nearer the counted position again:
+  EXPECT_NEAR(meter.travel(), 1.4, 1e-12);             // the reading does not fall
+  EXPECT_NEAR(meter.distance_from_start(), 1.1, 1e-12);
 }
 
 TEST(TravelMeter, NonFinitePositionsAreIgnored) {
