@@ -7,7 +7,8 @@
 // LM, EstimateEpipolarMotion) and of the LM refinement started from the true pose. chain=1 seeds
 // each flow with the previous target's flow (every frame is computed). FlowOptions keys:
 // preset, side, refine_side, fixed_point, sor, alpha, delta, gamma, iterations, stride, patch,
-// finest.
+// finest; shade=F runs the flow on both images shading-normalised first (NormaliseShading, sigma
+// F of the shorter side).
 // Other modes: compose=1 (the flow from the reference is the previous one composed with a
 // frame-to-frame flow), compose=2 (that composition seeds the direct flow), fill=1 (pixels
 // outside the valid image take the nearest valid pixel's value), warm=1 with chain=1 (the
@@ -53,6 +54,7 @@
 #include "core/io/sequence_reader.h"
 #include "core/pipeline/flow.h"
 #include "core/pipeline/epipolar.h"
+#include "core/pipeline/tracks.h"
 #include "tests/bench/args.h"
 
 namespace {
@@ -138,6 +140,7 @@ int main(int argc, char** argv) {
       cv::remap(g, f, fill_map, cv::noArray(), cv::INTER_NEAREST);
       g = f;
     }
+    if (const double shade = num("shade", 0.0); shade > 0.0) g = NormaliseShading(g, shade);
     return g;
   };
   const cv::Mat ref = gray(0);
