@@ -512,6 +512,7 @@ absl::StatusOr<Lumen> DetectLumen(const cv::Mat& gray, const cv::Mat& valid_mask
           (have_best && estimate * kEstimateSlack * max_prior <= best.choice_score)) {
         continue;
       }
+      ++sum.scored;
       const cv::Mat component = components.MaskOf(root, box);
       Candidate candidate;
       if (!ScoreCandidate(work, component, box, area, level, options,

@@ -97,6 +97,7 @@ struct LumenSummary {
   int working_rows = 0;
   int levels = 0;       // threshold levels tried
   int candidates = 0;   // components within the area bounds, over all levels
+  int scored = 0;       // candidates whose estimated contrast could win, scored exactly
   double best_score = 0.0;  // the chosen lumen's score; 0 when none was found
   // The chosen lumen's terms (see above); all 0 when none was found.
   double level_gray = 0.0;

@@ -5,7 +5,10 @@
 // max_area, band, min_solidity, min_aspect, min_score, core, prior_weight, prior_sigma; prior=0 runs
 // every frame without the previous frame's lumen. Prints, per frame: found, centre (px), the
 // distance to gt/lumen.csv's point where the sequence has one, area (% of the image),
-// confidence and the terms.
+// confidence and the terms, the candidates in the area bounds and those scored exactly.
+// repeat=N times each frame (the fastest of N runs, ms).
+#include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <fstream>
@@ -47,6 +50,10 @@ int main(int argc, char** argv) {
   o.prior_weight = num("prior_weight", o.prior_weight);
   o.prior_sigma_fraction = num("prior_sigma", o.prior_sigma_fraction);
   const bool use_prior = Arg(argc, argv, "prior", "1") != "0";
+  // repeat=N: each frame's DetectLumen runs N times (the same prior), the fastest run's time
+  // printed (ms, one thread).
+  const int repeat = std::max(1, static_cast<int>(num("repeat", 1)));
+  cv::setNumThreads(1);
 
   std::map<int, cv::Point2d> truth;
   std::ifstream csv(std::string(argv[1]) + "/gt/lumen.csv");
@@ -65,7 +72,14 @@ int main(int argc, char** argv) {
     cv::Mat gray = *image;
     if (gray.channels() == 3) cv::cvtColor(gray, gray, cv::COLOR_BGR2GRAY);
     haustra::LumenSummary s;
-    auto lumen = haustra::DetectLumen(gray, mask, o, use_prior ? &prior : nullptr, &s);
+    const haustra::Lumen frame_prior = prior;
+    double best_ms = 1e9;
+    absl::StatusOr<haustra::Lumen> lumen;
+    for (int r = 0; r < repeat; ++r) {
+      const auto t0 = std::chrono::steady_clock::now();
+      lumen = haustra::DetectLumen(gray, mask, o, use_prior ? &frame_prior : nullptr, &s);
+      best_ms = std::min(best_ms, std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+    }
     if (!lumen.ok()) return 1;
     prior = *lumen;
     found += lumen->found;
@@ -75,11 +89,11 @@ int main(int argc, char** argv) {
       dist = std::to_string(static_cast<int>(std::lround(std::hypot(d.x, d.y))));
     }
     std::printf("%3d %s (%6.1f %6.1f) d=%4s area %5.1f%% conf %.2f | best %.2f lvl %5.1f in %5.1f "
-                "sur %5.1f med %5.1f con %.2f clo %.2f sol %.2f asp %.2f cand %d\n",
+                "sur %5.1f med %5.1f con %.2f clo %.2f sol %.2f asp %.2f cand %d scored %d %.2f ms\n",
                 i, lumen->found ? "L" : "-", lumen->centre_px.x(), lumen->centre_px.y(), dist.c_str(),
                 100.0 * lumen->area_px / gray.total(), lumen->confidence, s.best_score, s.level_gray,
                 s.inside_gray, s.surround_gray, s.median_gray, s.contrast, s.closed, s.solidity,
-                s.aspect, s.candidates);
+                s.aspect, s.candidates, s.scored, best_ms);
   }
   std::printf("found %d of %zu\n", found, seq->frames.size());
   return 0;
