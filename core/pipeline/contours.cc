@@ -532,6 +532,8 @@ std::vector<FoldContour2d> LevelSetRings(const cv::Mat& smooth, const cv::Mat& d
   // A pixel's row p / width as a multiply and a shift (Granlund and Montgomery's division by
   // an invariant integer): exact for every p < 2^kIndexBits with shift kIndexBits + ceil(log2
   // width) and multiplier ceil(2^shift / width).
+  // (A flood image of 2^24 pixels, kFloodSidePx on its shorter side, would be over 23,000 px
+  // long; such a frame gets no level-set rings.)
   constexpr int kIndexBits = 24;
   if (static_cast<int64_t>(width) * height >= (int64_t{1} << kIndexBits)) return {};
   int width_bits = 0;
