@@ -305,9 +305,11 @@ TEST_P(ContoursOnDrawnScene, ContoursAreDeterministic) {
 // ---------------------------------------------------------------------------------------------
 // Soft folds: a fold drawn as a shading ramp (no step edge), a specular crest on it, and a
 // textured wall with no fold, around a known centre (issue 13, item 2). DISABLED: the detector
-// of today fails them (an extra ring near the centre from noise on one seed of the ramp, two
-// rings on the crest, two to six chains on the textured wall); they are the target of the
-// fold detector's rework, see docs/experiments.md.
+// of today fails them. On the ramp's first seed it finds the ring and four more contours (two
+// tiny rings 4-15 px from the centre, from the noise of its dark gray, and two partials); with
+// the crest, the same four and two rings, one on the rise and one on the crest; on the textured
+// wall, six to nine contours, closed rings among them, each chained from 5-24 texture segments. They are the target of the fold detector's rework; what
+// was tried is in docs/experiments.md (a higher Canny floor clears the ramp, not the rest).
 namespace soft_folds {
 
 constexpr int kSize = 320;
