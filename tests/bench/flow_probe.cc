@@ -13,8 +13,9 @@
 // frame-to-frame flow), compose=2 (that composition seeds the direct flow), fill=1 (pixels
 // outside the valid image take the nearest valid pixel's value), warm=1 with chain=1 (the
 // pipeline's estimator: each frame's epipolar motion refined from the previous frame's;
-// warm_iterations, warm_inlier; warm_forward=1 starts it from a forward motion), with the Cauchy cost of its pose and, per ring of
-// image radius, cost(true pose) - cost(its pose): which rays pull it from the truth.
+// warm_iterations, warm_inlier; warm_forward=1 starts it from a forward motion), with the
+// Cauchy cost of its pose and, per ring of image radius, cost(true pose) - cost(its pose):
+// which rays pull it from the truth.
 // compose=3 takes the rim (rays beyond hybrid_deg, default 50) from the composition and the
 // rest from the direct flow; prewarp=1 warps each target onto the reference by the previous
 // flow before the flow; maxang=DEG keeps only grid rays within DEG of the axis. oracle=DEG (with
