@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <cmath>
 
+#include <Eigen/SVD>
+
 namespace haustra {
 
 Eigen::Isometry3d MakeIsometry(const Eigen::Vector3d& rotation_vector_rad,
@@ -21,6 +23,17 @@ Eigen::Vector3d RotationVector(const Eigen::Matrix3d& rotation) {
 
 double RotationAngleDeg(const Eigen::Matrix3d& rotation) {
   return Eigen::AngleAxisd(rotation).angle() * 180.0 / M_PI;
+}
+
+Eigen::Matrix3d RotationBetweenRays(const Points3d& a, const Points3d& b) {
+  const size_t n = std::min(a.size(), b.size());
+  if (n < 2) return Eigen::Matrix3d::Identity();
+  Eigen::Matrix3d h = Eigen::Matrix3d::Zero();
+  for (size_t i = 0; i < n; ++i) h += a[i].normalized() * b[i].normalized().transpose();
+  const Eigen::JacobiSVD<Eigen::Matrix3d> svd(h, Eigen::ComputeFullU | Eigen::ComputeFullV);
+  Eigen::Matrix3d d = Eigen::Matrix3d::Identity();
+  d(2, 2) = (svd.matrixU() * svd.matrixV().transpose()).determinant() < 0.0 ? -1.0 : 1.0;
+  return svd.matrixU() * d * svd.matrixV().transpose();
 }
 
 double PolylineLength(const Points3d& points, bool closed) {

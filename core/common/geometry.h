@@ -21,6 +21,11 @@ Eigen::Vector3d RotationVector(const Eigen::Matrix3d& rotation);
 // Angle of a rotation in degrees.
 double RotationAngleDeg(const Eigen::Matrix3d& rotation);
 
+// The rotation a_from_b that best turns the directions b_i onto a_i (least sum of |a_i - R b_i|^2
+// over the normalised vectors: Wahba's problem, solved by the SVD of sum a_i b_i^T with the
+// determinant kept at +1). The identity for fewer than 2 pairs.
+Eigen::Matrix3d RotationBetweenRays(const Points3d& a, const Points3d& b);
+
 // Length of a polyline; closed adds the segment from the last point back to the first.
 double PolylineLength(const Points3d& points, bool closed);
 

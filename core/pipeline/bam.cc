@@ -40,6 +40,8 @@ absl::Status BamOptions::Validate() const {
     return absl::InvalidArgumentError("min_common_label_fraction must be in [0, 1]");
   if (!(travel_step_fraction > 0.0 && travel_step_fraction <= 1.0))
     return absl::InvalidArgumentError("travel_step_fraction must be in (0, 1]");
+  if (!(max_registration_disagreement_deg > 0.0 && max_registration_disagreement_deg <= 180.0))
+    return absl::InvalidArgumentError("max_registration_disagreement_deg must be in (0, 180]");
   if (pose_smoothing_frames < 1) return absl::InvalidArgumentError("pose_smoothing_frames must be >= 1");
   if (!(pose_confidence_sigma_deg > 0.0 && std::isfinite(pose_confidence_sigma_deg)))
     return absl::InvalidArgumentError("pose_confidence_sigma_deg must be > 0");
@@ -430,6 +432,24 @@ FrameMotion BamReconstructor::MotionFromRays(const Points3d& ref_rays, const Poi
     out.epipolar_failure_text = "too few contour points for the translation's length";
   }
   if (!registration) registration = Registration3d(matches);
+  // The flow's rotation: the epipolar one, or where the parallax is too small for a direction of
+  // translation, the rotation that carries the target rays onto the reference rays.
+  std::optional<Eigen::Matrix3d> flow_rotation;
+  if (epipolar.ok()) {
+    flow_rotation = epipolar->ref_from_target_unit.linear();
+  } else if (epipolar_failure == MotionFailure::kParallaxTooSmall) {
+    flow_rotation = RotationBetweenRays(ref_rays, target_rays);
+  }
+  if (registration->ok() && flow_rotation) {
+    const double disagreement_deg =
+        Eigen::AngleAxisd(flow_rotation->transpose() * (**registration).ref_from_target.linear()).angle() * 180.0 / M_PI;
+    if (disagreement_deg > options_.max_registration_disagreement_deg) {
+      out.registration_failure = MotionFailure::kRegistrationDisagrees;
+      out.registration_failure_text =
+          absl::StrCat("the 3D-3D rotation is ", absl::SixDigits(disagreement_deg), " deg from the optical flow's");
+      return out;
+    }
+  }
   if (registration->ok()) {
     out.estimate = **registration;
     out.source = MotionSource::kRegistration3d;

@@ -62,6 +62,15 @@ struct BamOptions {
   // (180 = all): near the fisheye rim the near wall is stretched radially as the capsule
   // approaches it, which the patch flow does not follow.
   double epipolar_grid_max_off_axis_deg = 50.0;
+  // Where the optical flow gives the rotation but no epipolar motion (too few contour points for
+  // the translation's length, or too little parallax for its direction: then the rotation that
+  // turns the grid's target rays onto the reference rays), the 3D-3D Omega (Eq. 10-11) poses the
+  // frame only if its rotation is within this of the flow's, deg, (0, 180] (180 = always): the
+  // flow's rotation rests on hundreds of rays, the 3D-3D one on the brightness depths of the few
+  // contour points in common, and a registration of one spurious contour can turn the capsule
+  // round. Beyond it the frame has no pose (kRegistrationDisagrees). Where both are sane they
+  // differ by < 0.5 deg on the phantom and by up to 4.4 deg on a path-traced narrow tube.
+  double max_registration_disagreement_deg = 5.0;
   // Every this many reference contour points is carried by the flow for the translation's
   // length when too few contour points match (>= 1; neighbours are ~1 px apart).
   int epipolar_contour_stride = 3;

@@ -37,6 +37,7 @@ std::string_view MotionFailureName(MotionFailure failure) {
     case MotionFailure::kTooFewEpipolarInliers: return "too_few_epipolar_inliers";
     case MotionFailure::kTooFewScalePoints: return "too_few_scale_points";
     case MotionFailure::kInlierFractionTooLow: return "inlier_fraction_too_low";
+    case MotionFailure::kRegistrationDisagrees: return "registration_disagrees";
   }
   return "unknown";
 }

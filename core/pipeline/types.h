@@ -55,6 +55,8 @@ enum class MotionFailure {
   kTooFewScalePoints = 6,        // epipolar: too few contour points for the translation's length
   kInlierFractionTooLow = 7,     // epipolar: the RANSAC's best inlier fraction is below what its
                                  // iteration cap can trust (EpipolarOptions::ransac_max_iterations)
+  kRegistrationDisagrees = 8,    // 3D-3D: its rotation is farther from the optical flow's rotation
+                                 // than BamOptions::max_registration_disagreement_deg
 };
 std::string_view MotionFailureName(MotionFailure failure);
 

@@ -218,6 +218,7 @@ v1::MotionFailure ToProto(MotionFailure failure) {
     case MotionFailure::kTooFewEpipolarInliers: return v1::MOTION_FAILURE_TOO_FEW_EPIPOLAR_INLIERS;
     case MotionFailure::kTooFewScalePoints: return v1::MOTION_FAILURE_TOO_FEW_SCALE_POINTS;
     case MotionFailure::kInlierFractionTooLow: return v1::MOTION_FAILURE_INLIER_FRACTION_TOO_LOW;
+    case MotionFailure::kRegistrationDisagrees: return v1::MOTION_FAILURE_REGISTRATION_DISAGREES;
   }
   return v1::MOTION_FAILURE_UNSPECIFIED;
 }
@@ -250,6 +251,7 @@ MotionFailure MotionFailureFromProto(v1::MotionFailure failure) {
     case v1::MOTION_FAILURE_TOO_FEW_EPIPOLAR_INLIERS: return MotionFailure::kTooFewEpipolarInliers;
     case v1::MOTION_FAILURE_TOO_FEW_SCALE_POINTS: return MotionFailure::kTooFewScalePoints;
     case v1::MOTION_FAILURE_INLIER_FRACTION_TOO_LOW: return MotionFailure::kInlierFractionTooLow;
+    case v1::MOTION_FAILURE_REGISTRATION_DISAGREES: return MotionFailure::kRegistrationDisagrees;
     default: return MotionFailure::kNone;
   }
 }

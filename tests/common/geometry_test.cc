@@ -15,6 +15,22 @@ TEST(Geometry, RotationVectorRoundTrip) {
   EXPECT_TRUE(t.translation().isApprox(Eigen::Vector3d(1, 2, 3)));
 }
 
+TEST(Geometry, RotationBetweenRaysRecoversTheRotation) {
+  const Eigen::Matrix3d truth = MakeIsometry(Eigen::Vector3d(0.02, -0.05, 0.3), Eigen::Vector3d::Zero()).linear();
+  Points3d a, b;
+  for (int i = 0; i < 50; ++i) {
+    const Eigen::Vector3d ray = Eigen::Vector3d(std::sin(i * 0.7), std::cos(i * 1.3), 2.0 + std::sin(i * 0.3)).normalized();
+    b.push_back(ray * (1.0 + i));  // lengths do not matter
+    a.push_back(truth * ray);
+  }
+  EXPECT_LT(RotationAngleDeg(RotationBetweenRays(a, b).transpose() * truth), 1e-9);
+  // A proper rotation even when the directions are mirrored (the best reflection excluded).
+  Points3d mirrored = b;
+  for (auto& p : mirrored) p.x() = -p.x();
+  EXPECT_NEAR(RotationBetweenRays(a, mirrored).determinant(), 1.0, 1e-9);
+  EXPECT_TRUE(RotationBetweenRays({a[0]}, {b[0]}).isIdentity());
+}
+
 TEST(Geometry, CircleLengthAndCentroid) {
   // A regular 1000-gon of radius 10 centred at (1, 2, 3): length -> 2 pi r.
   Points3d ring;

@@ -32,6 +32,11 @@ TEST(BamOptions, ValidateRejectsBadReferenceRules) {
   BamOptions lost;
   lost.relocalise_after_lost_frames = 0;
   EXPECT_FALSE(lost.Validate().ok());
+  for (const double bound_deg : {0.0, -1.0, 181.0}) {
+    BamOptions disagreement;
+    disagreement.max_registration_disagreement_deg = bound_deg;
+    EXPECT_FALSE(disagreement.Validate().ok()) << bound_deg;
+  }
 }
 
 TEST_F(PhantomSessionTest, BamRegistersEveryFrameAndMeasuresFoldsAndMotion) {

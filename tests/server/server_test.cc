@@ -1600,7 +1600,7 @@ TEST(ConvertTest, MotionDiagnosisRoundTrips) {
   EXPECT_EQ(update.epipolar_failure(), v1::MOTION_FAILURE_TOO_FEW_SCALE_POINTS);
   EXPECT_EQ(update.reference_reason(), v1::REFERENCE_REASON_EPIPOLAR_LOST);
   EXPECT_THAT(convert::ToJsonLine(update), HasSubstr("\"motion_source\":\"MOTION_SOURCE_REGISTRATION_3D\""));
-  for (int f = 0; f <= static_cast<int>(MotionFailure::kInlierFractionTooLow); ++f) {
+  for (int f = 0; f <= static_cast<int>(MotionFailure::kRegistrationDisagrees); ++f) {
     const auto failure = static_cast<MotionFailure>(f);
     EXPECT_EQ(convert::MotionFailureFromProto(convert::ToProto(failure)), failure) << MotionFailureName(failure);
   }
