@@ -260,6 +260,9 @@ absl::Status ContourOptions::Validate() const {
     return bad(absl::StrCat("doubled_edge_min_dip_gray must be in [0, 64], got ",
                             doubled_edge_min_dip_gray));
   }
+  if (working_max_side_px != 0 && working_max_side_px < 64) {
+    return bad(absl::StrCat("working_max_side_px must be 0 or >= 64, got ", working_max_side_px));
+  }
   if (!(level_duplicate_px >= 0.0 && std::isfinite(level_duplicate_px))) {
     return bad(absl::StrCat("level_duplicate_px must be >= 0, got ", level_duplicate_px));
   }
@@ -1069,6 +1072,32 @@ absl::StatusOr<std::vector<FoldContour2d>> ExtractFoldContours(const cv::Mat& gr
   ContourSummary& sum = summary != nullptr ? *summary : local_summary;
   sum = ContourSummary();
   if (!lumen.found || !lumen.centre_px.allFinite()) return std::vector<FoldContour2d>();
+  const int side = std::max(gray.cols, gray.rows);
+  if (options.working_max_side_px > 0 && side > options.working_max_side_px) {
+    // Steps 1-7 on the area-downsampled image (a working pixel is valid only where all of its
+    // input pixels are), the contours mapped back to input pixel centres.
+    const double factor = static_cast<double>(options.working_max_side_px) / side;
+    const cv::Size working(std::max(1, static_cast<int>(std::lround(gray.cols * factor))),
+                           std::max(1, static_cast<int>(std::lround(gray.rows * factor))));
+    const double sx = static_cast<double>(gray.cols) / working.width;
+    const double sy = static_cast<double>(gray.rows) / working.height;
+    cv::Mat small_gray, small_mask;
+    cv::resize(gray, small_gray, working, 0, 0, cv::INTER_AREA);
+    if (!valid_mask.empty()) {
+      cv::resize(valid_mask, small_mask, working, 0, 0, cv::INTER_AREA);
+      cv::compare(small_mask, 255, small_mask, cv::CMP_GE);
+    }
+    Lumen small_lumen = lumen;
+    small_lumen.centre_px = {(lumen.centre_px.x() + 0.5) / sx - 0.5, (lumen.centre_px.y() + 0.5) / sy - 0.5};
+    ContourOptions small_options = options;
+    small_options.working_max_side_px = 0;
+    small_options.resample_step_px = options.resample_step_px / std::max(sx, sy);
+    auto contours = ExtractFoldContours(small_gray, small_mask, small_lumen, small_options, &sum);
+    if (!contours.ok()) return contours;
+    for (auto& c : *contours)
+      for (auto& p : c.points_px) p = {(p.x() + 0.5) * sx - 0.5, (p.y() + 0.5) * sy - 0.5};
+    return contours;
+  }
   const Eigen::Vector2d o = lumen.centre_px;
   const ContourScales scales = ResolveScales(options, gray.size());
   const EdgeArea area = MakeEdgeArea(valid_mask, scales.margin_px, gray.size());

@@ -154,6 +154,13 @@ struct ContourOptions {
   // ramp on the fold's face) and is dropped.
   double doubled_edge_max_gap_fraction = 0.2;
   double doubled_edge_min_dip_gray = 4.0;
+  // Working resolution: an image whose longer side exceeds this is area-downsampled by the
+  // factor that brings it to this, px, and steps 1-7 run there; the contours come back in input
+  // pixels, resampled at resample_step_px input pixels. The automatic scales above follow the
+  // working image's size, so a fold's edge is found the same at any input resolution, and the
+  // explicit px options (min_radius_px, level_duplicate_px and those set by hand) are working
+  // pixels. 0 = the input resolution.
+  int working_max_side_px = 480;
 
   absl::Status Validate() const;
 };

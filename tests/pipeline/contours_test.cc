@@ -409,8 +409,43 @@ TEST(ContoursOnSoftFolds, DISABLED_TexturedWallWithoutFoldGivesNoRing) {
 
 // Speed is measured by tests/bench (pipeline_bench), not asserted here.
 
+// Above ContourOptions::working_max_side_px the steps run on the downsampled image: the rings
+// come back in input pixels, where the full-resolution detector puts them.
+TEST(ExtractFoldContours, WorkingResolutionFindsTheFullResolutionRings) {
+  const Scene s = DefaultScene(960, 720);
+  cv::Mat mask;
+  const cv::Mat img = DrawScene(s, &mask);
+  auto lumen = DetectLumen(img, mask, LumenOptions());
+  ASSERT_TRUE(lumen.ok() && lumen->found);
+  ContourOptions full_options;
+  full_options.working_max_side_px = 0;
+  ContourOptions working_options;
+  ASSERT_EQ(working_options.working_max_side_px, 480);
+  auto full = ExtractFoldContours(img, mask, *lumen, full_options);
+  auto working = ExtractFoldContours(img, mask, *lumen, working_options);
+  ASSERT_TRUE(full.ok() && working.ok());
+  ASSERT_EQ(working->size(), full->size());
+  auto mean_radius = [&](const FoldContour2d& c) {
+    double sum = 0.0;
+    for (const auto& p : c.points_px) sum += (p - s.centre_px).norm();
+    return sum / std::max<size_t>(1, c.points_px.size());
+  };
+  for (size_t i = 0; i < full->size(); ++i) {
+    const FoldContour2d& a = (*full)[i];
+    const FoldContour2d& b = (*working)[i];
+    EXPECT_EQ(b.closed, a.closed) << "contour " << i;
+    EXPECT_NEAR(mean_radius(b), mean_radius(a), 1.5) << "contour " << i;
+    // Resampled at resample_step_px input pixels: about as many points.
+    EXPECT_NEAR(static_cast<double>(b.points_px.size()), static_cast<double>(a.points_px.size()),
+                0.1 * a.points_px.size()) << "contour " << i;
+    for (const auto& p : b.points_px) {
+      EXPECT_TRUE(p.x() >= 0.0 && p.y() >= 0.0 && p.x() <= img.cols - 1.0 && p.y() <= img.rows - 1.0);
+    }
+  }
+}
+
 INSTANTIATE_TEST_SUITE_P(Resolutions, ContoursOnDrawnScene,
-                         ::testing::Values(cv::Size(320, 320), cv::Size(960, 720)),
+                         ::testing::Values(cv::Size(320, 320), cv::Size(960, 720), cv::Size(1920, 1080)),
                          [](const auto& info) {
                            return std::to_string(info.param.width) + "x" +
                                   std::to_string(info.param.height);

@@ -1,15 +1,21 @@
 // The bam pipeline, default options, on images we did not render (issue 13): a Blender Cycles
-// sequence with pose, fold and lumen truth (../shared/data/blender-dev/dev-roll) and a real
+// sequence with pose, fold and lumen truth (../shared/data/blender-dev/dev-roll), a real
 // colonoscope recording of C3VD's silicone colon (../shared/data/real/c3vd-desc-19, no truth;
-// every frame shows the lumen). The bounds sit at the figures reached, so that a regression
+// every frame shows the lumen) and real sinus endoscopy (../shared/data/real/sinus-endoscopy-35,
+// with the rotations of a structure-from-motion run). The bounds sit at the figures reached, so that a regression
 // shows; skipped when the shared data is not there.
 #include <gtest/gtest.h>
 
 #include <algorithm>
 #include <cstdio>
 #include <filesystem>
+#include <fstream>
+#include <regex>
+#include <sstream>
 #include <string>
 #include <vector>
+
+#include <Eigen/Geometry>
 
 #include "core/eval/metrics.h"
 #include "core/io/sequence_reader.h"
@@ -111,6 +117,51 @@ TEST(SharedSets, BamOnC3vdFindsTheLumenOnEveryFrameAndPosesThem) {
   EXPECT_EQ(found, 19);
   EXPECT_EQ(posed, 19);
   EXPECT_LT(max_jump_px, 0.15 * min_side_px);  // reaches 32 px = 0.12 of 270
+}
+
+// The rotations (world_from_cam, quaternions x y z w after the positions) of the SfM poses in a
+// ROS-style motion.yaml; empty when the file is missing.
+std::vector<Eigen::Matrix3d> ReadSfmRotations(const std::string& path) {
+  std::ifstream in(path);
+  std::stringstream text;
+  text << in.rdbuf();
+  const std::string s = text.str();
+  const std::regex number(R"(\b[xyzw]: (-?[0-9.eE+-]+))");
+  std::vector<double> values;
+  for (auto it = std::sregex_iterator(s.begin(), s.end(), number); it != std::sregex_iterator(); ++it)
+    values.push_back(std::stod((*it)[1].str()));
+  std::vector<Eigen::Matrix3d> out;
+  for (size_t i = 0; i + 7 <= values.size(); i += 7)
+    out.push_back(Eigen::Quaterniond(values[i + 6], values[i + 3], values[i + 4], values[i + 5]).normalized().toRotationMatrix());
+  return out;
+}
+
+// sinus-endoscopy-35: 35 real in-vivo frames at 1920 x 1080 with specularities and blur, and no
+// colon folds (the contours found are the tissue's own edges). extra/motion.yaml holds an SfM
+// run's poses of unknown scale, whose rotations are a scale-free check: each posed frame's
+// rotation from frame 0 stays near the SfM's (5 deg over the sequence). A 3D-3D registration of
+// one spurious contour once turned the capsule by 170 deg here.
+TEST(SharedSets, BamOnSinusKeepsEveryPoseNearTheSfmRotation) {
+  SessionRun run;
+  if (!RunShared("real/sinus-endoscopy-35", &run)) GTEST_SKIP() << "shared data not found";
+  const std::vector<Eigen::Matrix3d> sfm = ReadSfmRotations(
+      (std::filesystem::path(HAUSTRA_SHARED_DATA_DIR) / "real/sinus-endoscopy-35/extra/motion.yaml").string());
+  ASSERT_EQ(sfm.size(), run.results.size());
+  ASSERT_TRUE(run.results[0].has_pose);
+  int posed = 0;
+  double max_error_deg = 0.0;
+  for (size_t i = 0; i < run.results.size(); ++i) {
+    const FrameResult& r = run.results[i];
+    if (!r.has_pose) continue;
+    ++posed;
+    const Eigen::Matrix3d sfm_rel = sfm[0].transpose() * sfm[i];
+    const Eigen::Matrix3d est_rel = run.results[0].world_from_frame.linear().transpose() * r.world_from_frame.linear();
+    max_error_deg = std::max(max_error_deg, Eigen::AngleAxisd(sfm_rel.transpose() * est_rel).angle() * 180.0 / M_PI);
+  }
+  std::printf("sinus-endoscopy-35: posed %d of 35, largest rotation error against the SfM %.2f deg\n", posed,
+              max_error_deg);
+  EXPECT_GE(posed, 30);            // reaches 30
+  EXPECT_LT(max_error_deg, 5.0);   // reaches 3.1
 }
 
 }  // namespace
