@@ -9,6 +9,7 @@ add_library(haustra_pipeline
   depth.cc
   frame_stages.cc
   flow.cc
+  flow_field.cc
   registry.cc
   registration.cc
   epipolar.cc

@@ -142,18 +142,18 @@ class BamReconstructor : public Reconstructor {
 
  private:
   // The steps of ProcessFrame.
-  absl::StatusOr<cv::Mat> FlowFromReference(const cv::Mat& gray, FrameResult* result);
-  void AssignLabels(const cv::Mat& flow, FrameResult* result);
-  FoldMatches MatchFolds(const FrameResult& result, const cv::Mat& flow) const;
+  absl::StatusOr<FlowField> FlowFromReference(const cv::Mat& gray, FrameResult* result);
+  void AssignLabels(const FlowField& flow, FrameResult* result);
+  FoldMatches MatchFolds(const FrameResult& result, const FlowField& flow) const;
   // The motion and its uncertainty on the epipolar grid.
-  FrameMotion EstimateFrameMotion(const FoldMatches& matches, const cv::Mat& flow);
+  FrameMotion EstimateFrameMotion(const FoldMatches& matches, const FlowField& flow);
   FrameMotion MotionFromRays(const Points3d& ref_rays, const Points3d& target_rays,
-                             const FoldMatches& matches, const cv::Mat& flow);
+                             const FoldMatches& matches, const FlowField& flow);
   // Eq. 10-11 on the fold matches (draws from the session's generator).
   absl::StatusOr<MotionEstimate> Registration3d(const FoldMatches& matches);
   // *failure: why there is no epipolar motion (kNone when there is one).
   // The epipolar grid's rays and their targets carried by the flow.
-  void GridRays(const cv::Mat& flow, Points3d* ref_rays, Points3d* target_rays) const;
+  void GridRays(const FlowField& flow, Points3d* ref_rays, Points3d* target_rays) const;
   absl::StatusOr<EpipolarMotion> EpipolarFromFlow(const Points3d& ref_rays, const Points3d& target_rays,
                                                   const FoldMatches& matches,
                                                   std::optional<absl::StatusOr<MotionEstimate>>* registration,
@@ -161,7 +161,7 @@ class BamReconstructor : public Reconstructor {
   // The pose's confidence (BamOptions::pose_confidence_sigma_deg) and sigmas into *result.
   void SetPoseConfidence(const FrameMotion& motion, FrameResult* result) const;
   std::optional<double> TranslationScale(const EpipolarMotion& epipolar, const FoldMatches& matches,
-                                         const cv::Mat& flow) const;
+                                         const FlowField& flow) const;
   void ApplyMotion(const FrameInput& frame, const FrameMotion& motion, const FoldMatches& matches,
                    FrameResult* result);
   // The last frame posed by the epipolar motion becomes the reference (its pose and labels kept).
@@ -169,7 +169,7 @@ class BamReconstructor : public Reconstructor {
   // A frame without a lumen or contours: its pose from the flow's epipolar motion, if any.
   absl::Status PoseFromFlowAlone(const FrameInput& frame, const FrameFolds& folds, FrameResult* result);
   void SwitchReferenceIfNeeded(const FrameFolds& folds, const FoldMatches& matches, const FrameMotion& motion,
-                               const cv::Mat& flow, FrameResult* result);
+                               const FlowField& flow, FrameResult* result);
   void MakeReference(const FrameFolds& folds, FrameResult* result);
   // The travel meter, its step from the first reference's contours (BamOptions::travel_step_fraction).
   void StartTravel(const std::vector<FoldContour>& contours);
@@ -215,7 +215,7 @@ class BamReconstructor : public Reconstructor {
   bool epipolar_registered_ = false;
   // The last flow from the current reference: the next flow's start (ComputeFlow's
   // initial_flow), since the displacement grows frame by frame.
-  cv::Mat last_flow_;
+  FlowField last_flow_;
   FlowWorkspace flow_workspace_;
   PoseSmoother pose_smoother_;
 
@@ -343,15 +343,15 @@ void BamReconstructor::RetreatReference() {
 }
 
 // Eq. 8-9: the flow from the reference, started from the previous frame's flow from it.
-absl::StatusOr<cv::Mat> BamReconstructor::FlowFromReference(const cv::Mat& gray, FrameResult* result) {
+absl::StatusOr<FlowField> BamReconstructor::FlowFromReference(const cv::Mat& gray, FrameResult* result) {
   const StageTimer timer;
-  auto flow = ComputeFlow(reference_gray_, gray, options_.flow, last_flow_, &flow_workspace_);
+  auto flow = ComputeFlowField(reference_gray_, gray, options_.flow, last_flow_, &flow_workspace_);
   result->timings.push_back({"flow", timer.ms()});
   if (flow.ok()) last_flow_ = *flow;
   return flow;
 }
 
-void BamReconstructor::AssignLabels(const cv::Mat& flow, FrameResult* result) {
+void BamReconstructor::AssignLabels(const FlowField& flow, FrameResult* result) {
   const StageTimer timer;
   std::vector<std::vector<Eigen::Vector2d>> target_px;
   for (const auto& c : result->contours) target_px.push_back(c.points_px);
@@ -360,7 +360,7 @@ void BamReconstructor::AssignLabels(const cv::Mat& flow, FrameResult* result) {
   result->timings.push_back({"registry", timer.ms()});
 }
 
-FoldMatches BamReconstructor::MatchFolds(const FrameResult& result, const cv::Mat& flow) const {
+FoldMatches BamReconstructor::MatchFolds(const FrameResult& result, const FlowField& flow) const {
   FoldMatches matches;
   CorrespondenceOptions correspondence;
   correspondence.max_distance_px = options_.correspondence_distance_fraction * min_side_px_;
@@ -383,7 +383,7 @@ absl::StatusOr<MotionEstimate> BamReconstructor::Registration3d(const FoldMatche
   return EstimateMotion(matches.ref_mm, matches.target_mm, options_.motion, rng_);
 }
 
-FrameMotion BamReconstructor::EstimateFrameMotion(const FoldMatches& matches, const cv::Mat& flow) {
+FrameMotion BamReconstructor::EstimateFrameMotion(const FoldMatches& matches, const FlowField& flow) {
   Points3d ref_rays, target_rays;
   GridRays(flow, &ref_rays, &target_rays);
   FrameMotion out = MotionFromRays(ref_rays, target_rays, matches, flow);
@@ -396,7 +396,7 @@ FrameMotion BamReconstructor::EstimateFrameMotion(const FoldMatches& matches, co
 }
 
 FrameMotion BamReconstructor::MotionFromRays(const Points3d& ref_rays, const Points3d& target_rays,
-                                             const FoldMatches& matches, const cv::Mat& flow) {
+                                             const FoldMatches& matches, const FlowField& flow) {
   FrameMotion out;
   // The 3D-3D Omega (Eq. 10-11), computed when first needed (a start of the epipolar motion, or
   // the fallback), so that the RANSAC draws from the session's generator only then.
@@ -467,7 +467,7 @@ FrameMotion BamReconstructor::MotionFromRays(const Points3d& ref_rays, const Poi
 // the valley of the cost that the later frames' starts stay in). The RANSAC only when the starts
 // fail for another reason than too little parallax (the rays' property, which the RANSAC would
 // meet too); its work is capped at options_.epipolar.ransac_max_iterations minimal sets.
-void BamReconstructor::GridRays(const cv::Mat& flow, Points3d* ref_rays, Points3d* target_rays) const {
+void BamReconstructor::GridRays(const FlowField& flow, Points3d* ref_rays, Points3d* target_rays) const {
   for (size_t g = 0; g < grid_px_.size(); ++g) {
     const auto target_ray = camera_.Unproject(grid_px_[g] + FlowAt(flow, grid_px_[g]));
     if (!target_ray) continue;
@@ -510,7 +510,7 @@ absl::StatusOr<EpipolarMotion> BamReconstructor::EpipolarFromFlow(
 // epipolar inliers, over the reference contour points carried by the flow. nullopt when those
 // are too few too.
 std::optional<double> BamReconstructor::TranslationScale(const EpipolarMotion& epipolar,
-                                                         const FoldMatches& matches, const cv::Mat& flow) const {
+                                                         const FoldMatches& matches, const FlowField& flow) const {
   const Eigen::Isometry3d& unit = epipolar.ref_from_target_unit;
   // (brightness / triangulated distance, parallax^exponent) of one pair of rays.
   auto add_ratio = [&](const Eigen::Vector3d& ref_mm, const Eigen::Vector3d& ref_ray,
@@ -619,7 +619,7 @@ absl::Status BamReconstructor::PoseFromFlowAlone(const FrameInput& frame, const 
 // or when the epipolar motion was lost: the flow from a reference left far behind fails, and the
 // next frames are registered against this one.
 void BamReconstructor::SwitchReferenceIfNeeded(const FrameFolds& folds, const FoldMatches& matches,
-                                               const FrameMotion& motion, const cv::Mat& flow, FrameResult* r) {
+                                               const FrameMotion& motion, const FlowField& flow, FrameResult* r) {
   const double common_fraction =
       reference_folds_.empty() ? 0.0 : static_cast<double>(matches.common_folds) / reference_folds_.size();
   ReferenceReason reason = ReferenceReason::kNone;
@@ -665,7 +665,7 @@ void BamReconstructor::MakeReference(const FrameFolds& folds, FrameResult* r) {
   last_good_.reset();
   last_epipolar_unit_.reset();
   epipolar_registered_ = false;
-  last_flow_.release();
+  last_flow_ = FlowField();
   pose_smoother_.Restart(r->timestamp_s);
   r->status = FrameStatus::kReference;
   r->reference_index = r->index;

@@ -96,13 +96,23 @@ void RefineVariational(const FlowOptions& options, const cv::Mat& ref, const cv:
 absl::StatusOr<cv::Mat> ComputeFlow(const cv::Mat& reference_gray, const cv::Mat& target_gray,
                                     const FlowOptions& options, const cv::Mat& initial_flow,
                                     FlowWorkspace* workspace) {
+  if (!initial_flow.empty() && (initial_flow.type() != CV_32FC2 || initial_flow.size() != reference_gray.size()))
+    return absl::InvalidArgumentError("ComputeFlow: the initial flow must be CV_32FC2 of the images' size");
+  auto flow = ComputeFlowField(reference_gray, target_gray, options, FlowField(initial_flow), workspace);
+  if (!flow.ok()) return flow.status();
+  return flow->AtInputResolution();
+}
+
+absl::StatusOr<FlowField> ComputeFlowField(const cv::Mat& reference_gray, const cv::Mat& target_gray,
+                                           const FlowOptions& options, const FlowField& initial_flow,
+                                           FlowWorkspace* workspace) {
   if (auto s = options.Validate(); !s.ok()) return s;
   if (reference_gray.empty() || reference_gray.type() != CV_8UC1 || target_gray.type() != CV_8UC1 ||
       reference_gray.size() != target_gray.size()) {
     return absl::InvalidArgumentError("ComputeFlow needs two CV_8UC1 images of the same size");
   }
-  if (!initial_flow.empty() && (initial_flow.type() != CV_32FC2 || initial_flow.size() != reference_gray.size()))
-    return absl::InvalidArgumentError("ComputeFlow: the initial flow must be CV_32FC2 of the images' size");
+  if (!initial_flow.empty() && (initial_flow.field.type() != CV_32FC2 || initial_flow.input_size != reference_gray.size()))
+    return absl::InvalidArgumentError("ComputeFlow: the initial flow must be a CV_32FC2 flow of the images' size");
   const cv::Size dis_size = WorkingSize(reference_gray.size(), options.max_side_px);
   cv::Mat ref, tgt;
   if (dis_size != reference_gray.size()) {
@@ -118,27 +128,23 @@ absl::StatusOr<cv::Mat> ComputeFlow(const cv::Mat& reference_gray, const cv::Mat
   cv::DISOpticalFlow* dis = ConfiguredDis(options, &cache);
   cv::Mat flow;
   if (!initial_flow.empty()) {
-    // DIS takes a CV_32FC2 flow of the working size as its start (downsampled internally).
-    if (dis_size != initial_flow.size()) {
-      cv::resize(initial_flow, flow, dis_size, 0, 0, cv::INTER_AREA);
-      ScaleFlow(dis_size, initial_flow.size(), &flow);
+    // DIS takes a CV_32FC2 flow of the working size, in working px, as its start (downsampled
+    // internally).
+    if (dis_size != initial_flow.field.size()) {
+      const bool larger = dis_size.width > initial_flow.field.cols;
+      cv::resize(initial_flow.field, flow, dis_size, 0, 0, larger ? cv::INTER_LINEAR : cv::INTER_AREA);
     } else {
-      flow = initial_flow.clone();
+      flow = initial_flow.field.clone();
     }
+    ScaleFlow(dis_size, initial_flow.input_size, &flow);
   }
   dis->calc(ref, tgt, flow);
   if (options.refinement_fixed_point_iterations > 0) {
     RefineVariational(options, ref, tgt, &cache, &flow);
   }
-
-  if (flow.size() != reference_gray.size()) {
-    // Scaled at the working size (fewer pixels), then interpolated to the input size.
-    ScaleFlow(reference_gray.size(), flow.size(), &flow);
-    cv::Mat full;
-    cv::resize(flow, full, reference_gray.size(), 0, 0, cv::INTER_LINEAR);
-    return full;
-  }
-  return flow;
+  // Displacements in input px, the field at its working size.
+  if (flow.size() != reference_gray.size()) ScaleFlow(reference_gray.size(), flow.size(), &flow);
+  return FlowField(std::move(flow), reference_gray.size());
 }
 
 }  // namespace haustra

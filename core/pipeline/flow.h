@@ -13,6 +13,7 @@
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
+#include "core/pipeline/flow_field.h"
 
 namespace haustra {
 
@@ -71,5 +72,12 @@ struct FlowWorkspace {
 absl::StatusOr<cv::Mat> ComputeFlow(const cv::Mat& reference_gray, const cv::Mat& target_gray,
                                     const FlowOptions& options, const cv::Mat& initial_flow = cv::Mat(),
                                     FlowWorkspace* workspace = nullptr);
+
+// The same flow at the resolution it is computed at (the refinement's working size, or DIS's
+// without a refinement), read at input pixels (FlowField::At); ComputeFlow is this upsampled.
+// initial_flow: a FlowField of the same input size (e.g. the previous target's), or empty.
+absl::StatusOr<FlowField> ComputeFlowField(const cv::Mat& reference_gray, const cv::Mat& target_gray,
+                                           const FlowOptions& options, const FlowField& initial_flow,
+                                           FlowWorkspace* workspace = nullptr);
 
 }  // namespace haustra

@@ -99,7 +99,7 @@ absl::StatusOr<MotionEstimate> EstimateMotion(const Points3d& q, const Points3d&
 void FoldCorrespondences(const std::vector<Eigen::Vector2d>& ref_px, const Points3d& ref_3d,
                          const std::vector<bool>& ref_valid,
                          const std::vector<Eigen::Vector2d>& target_px, const Points3d& target_3d,
-                         const std::vector<bool>& target_valid, const cv::Mat& flow,
+                         const std::vector<bool>& target_valid, const FlowField& flow,
                          const CorrespondenceOptions& options, Points3d* q_ref, Points3d* p_target,
                          const Camera* camera, Points3d* target_rays, std::vector<int>* ref_indices) {
   if (target_px.size() < 2) return;

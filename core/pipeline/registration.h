@@ -17,6 +17,7 @@
 #include "absl/status/statusor.h"
 #include "core/common/camera.h"
 #include "core/common/geometry.h"
+#include "core/pipeline/flow_field.h"
 
 namespace haustra {
 
@@ -58,7 +59,7 @@ struct CorrespondenceOptions {
 void FoldCorrespondences(const std::vector<Eigen::Vector2d>& ref_px, const Points3d& ref_3d,
                          const std::vector<bool>& ref_valid,
                          const std::vector<Eigen::Vector2d>& target_px, const Points3d& target_3d,
-                         const std::vector<bool>& target_valid, const cv::Mat& flow,
+                         const std::vector<bool>& target_valid, const FlowField& flow,
                          const CorrespondenceOptions& options, Points3d* q_ref, Points3d* p_target,
                          const Camera* camera = nullptr, Points3d* target_rays = nullptr,
                          std::vector<int>* ref_indices = nullptr);

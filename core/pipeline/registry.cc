@@ -22,22 +22,6 @@ absl::Status RegistryOptions::Validate() const {
   return absl::OkStatus();
 }
 
-Eigen::Vector2d FlowAt(const cv::Mat& flow, const Eigen::Vector2d& p) {
-  if (flow.empty()) return Eigen::Vector2d::Zero();
-  const double x = std::clamp(p.x(), 0.0, flow.cols - 1.0), y = std::clamp(p.y(), 0.0, flow.rows - 1.0);
-  const int x0 = std::min(static_cast<int>(x), std::max(0, flow.cols - 2));
-  const int y0 = std::min(static_cast<int>(y), std::max(0, flow.rows - 2));
-  const int x1 = std::min(x0 + 1, flow.cols - 1), y1 = std::min(y0 + 1, flow.rows - 1);
-  const double ax = x - x0, ay = y - y0;
-  const auto& f00 = flow.at<cv::Vec2f>(y0, x0);
-  const auto& f01 = flow.at<cv::Vec2f>(y0, x1);
-  const auto& f10 = flow.at<cv::Vec2f>(y1, x0);
-  const auto& f11 = flow.at<cv::Vec2f>(y1, x1);
-  Eigen::Vector2d out;
-  for (int c = 0; c < 2; ++c)
-    out[c] = (1 - ay) * ((1 - ax) * f00[c] + ax * f01[c]) + ay * ((1 - ax) * f10[c] + ax * f11[c]);
-  return out;
-}
 
 double LongestSegment(const std::vector<Eigen::Vector2d>& line) {
   double longest_squared = 0.0;
@@ -150,7 +134,7 @@ bool ContourMatchCost(const std::vector<Eigen::Vector2d>& warped_reference,
 
 std::vector<int> MatchContours(const std::vector<std::vector<Eigen::Vector2d>>& reference,
                                const std::vector<std::vector<Eigen::Vector2d>>& target,
-                               const cv::Mat& flow, double max_mean_distance_px,
+                               const FlowField& flow, double max_mean_distance_px,
                                const RegistryOptions& options) {
   std::vector<int> match(target.size(), -1);
   std::vector<std::tuple<double, int, int>> candidates;  // cost, ref, target
@@ -198,7 +182,7 @@ std::vector<int> LabelRegistry::SetReference(int64_t frame_index, std::vector<La
 
 std::vector<int> LabelRegistry::Assign(int64_t frame_index,
                                        const std::vector<std::vector<Eigen::Vector2d>>& target,
-                                       const cv::Mat& flow, int image_min_side_px) {
+                                       const FlowField& flow, int image_min_side_px) {
   const double threshold_px = options_.max_mean_distance_fraction * image_min_side_px;
   std::vector<int> labels(target.size(), -1);
   std::vector<bool> used_label;

@@ -16,6 +16,7 @@
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
+#include "core/pipeline/flow_field.h"
 
 namespace haustra {
 
@@ -41,8 +42,6 @@ struct RegistryOptions {
   absl::Status Validate() const;
 };
 
-// Bilinear flow at a pixel (zero outside the image).
-Eigen::Vector2d FlowAt(const cv::Mat& flow, const Eigen::Vector2d& p);
 
 // Distance from a point to a polyline (open), and the index of the nearest vertex.
 double DistanceToPolyline(const Eigen::Vector2d& p, const std::vector<Eigen::Vector2d>& line,
@@ -70,7 +69,7 @@ bool ContourMatchCost(const std::vector<Eigen::Vector2d>& warped_reference,
 // target contour, the index of its reference contour or -1.
 std::vector<int> MatchContours(const std::vector<std::vector<Eigen::Vector2d>>& reference,
                                const std::vector<std::vector<Eigen::Vector2d>>& target,
-                               const cv::Mat& flow, double max_mean_distance_px,
+                               const FlowField& flow, double max_mean_distance_px,
                                const RegistryOptions& options);
 
 // The session's registry. Not thread-safe (one per session).
@@ -85,7 +84,7 @@ class LabelRegistry {
   // Labels for a target frame's contours given the reference->target flow (empty flow: only the
   // previous-frame matching). image_min_side_px scales the distance threshold.
   std::vector<int> Assign(int64_t frame_index, const std::vector<std::vector<Eigen::Vector2d>>& target,
-                          const cv::Mat& reference_to_target_flow, int image_min_side_px);
+                          const FlowField& reference_to_target_flow, int image_min_side_px);
 
   const std::vector<LabelledContour2d>& reference() const { return reference_; }
   int64_t reference_index() const { return reference_index_; }

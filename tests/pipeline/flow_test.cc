@@ -95,5 +95,41 @@ TEST(FlowTest, AnInitialFlowNearTheTruthRecoversALargeShift) {
   EXPECT_GT(std::hypot(m0[0] - 40.0, m0[1] + 28.0), 10.0);
 }
 
+// The field at its working size, read at input pixels, is what the upsampled field holds.
+TEST(FlowField, ReadsTheWorkingFieldAtInputPixels) {
+  cv::Mat working(30, 40, CV_32FC2);
+  for (int y = 0; y < working.rows; ++y)
+    for (int x = 0; x < working.cols; ++x)
+      working.at<cv::Vec2f>(y, x) = cv::Vec2f(static_cast<float>(std::sin(0.3 * x) + 0.1 * y),
+                                              static_cast<float>(std::cos(0.2 * y) - 0.05 * x));
+  const FlowField field(working, cv::Size(160, 120));
+  const cv::Mat full = field.AtInputResolution();
+  ASSERT_EQ(full.size(), cv::Size(160, 120));
+  for (int y = 0; y < full.rows; y += 7) {
+    for (int x = 0; x < full.cols; x += 5) {
+      const Eigen::Vector2d v = field.At(Eigen::Vector2d(x, y));
+      EXPECT_NEAR(v.x(), full.at<cv::Vec2f>(y, x)[0], 1e-3) << x << ", " << y;
+      EXPECT_NEAR(v.y(), full.at<cv::Vec2f>(y, x)[1], 1e-3) << x << ", " << y;
+    }
+  }
+  // A field at the input size is read as it is; an empty one is zero.
+  const FlowField same(full);
+  EXPECT_NEAR(same.At(Eigen::Vector2d(17, 23)).x(), full.at<cv::Vec2f>(23, 17)[0], 1e-9);
+  EXPECT_TRUE(FlowField().At(Eigen::Vector2d(3, 4)).isZero());
+}
+
+// ComputeFlow is ComputeFlowField at the input resolution.
+TEST(FlowTest, ComputeFlowIsTheFieldUpsampled) {
+  const cv::Mat ref = Texture(320, 240, 5);
+  const cv::Mat tgt = Shift(ref, 3.0, -2.0);
+  const auto field = ComputeFlowField(ref, tgt, FlowOptions{}, FlowField());
+  const auto full = ComputeFlow(ref, tgt, FlowOptions{});
+  ASSERT_TRUE(field.ok() && full.ok());
+  EXPECT_LT(field->field.cols, ref.cols);  // the refinement's working size
+  EXPECT_EQ(field->input_size, ref.size());
+  const cv::Mat upsampled = field->AtInputResolution();
+  EXPECT_LT(cv::norm(upsampled, *full, cv::NORM_INF), 1e-4);
+}
+
 }  // namespace
 }  // namespace haustra
