@@ -213,7 +213,7 @@ class BamReconstructor : public Reconstructor {
   std::optional<Eigen::Isometry3d> last_epipolar_unit_;
   // A frame has been registered by the epipolar motion against the current reference.
   bool epipolar_registered_ = false;
-  // The last flow from the current reference: the next flow's start (ComputeFlow's
+  // The last flow from the current reference: the next flow's start (ComputeFlowField's
   // initial_flow), since the displacement grows frame by frame.
   FlowField last_flow_;
   FlowWorkspace flow_workspace_;

@@ -5,6 +5,8 @@
 // downsampled again.
 #pragma once
 
+#include <utility>
+
 #include <Eigen/Core>
 #include <opencv2/core.hpp>
 
