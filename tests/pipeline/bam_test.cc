@@ -132,6 +132,46 @@ TEST_F(PhantomSessionTest, BamFallsBackTo3d3dWhenTooFewEpipolarRays) {
   EXPECT_EQ(registered, 5);
 }
 
+// A frame whose flow gives the rotation but no epipolar motion (too little parallax for the
+// translation's direction, or too few contour points for its length) takes the 3D-3D Omega only
+// if its rotation is within max_registration_disagreement_deg of the flow's. With a parallax
+// floor of 0.05 rad the phantom's first targets are such frames, their two rotations a fraction
+// of a degree apart: the default bound keeps them, a bound below that refuses the first with
+// kRegistrationDisagrees.
+TEST_F(PhantomSessionTest, ThreeDThreeDOmegaNeedsTheFlowsRotation) {
+  auto first_guarded = [&](const BamOptions& options, FrameResult* out) {
+    auto rec = MakeBamReconstructor(seq_->camera, LightCalibration{}, options);
+    ASSERT_TRUE(rec.ok()) << rec.status();
+    for (int i = 0; i < 10; ++i) {
+      auto r = (*rec)->ProcessFrame({(*frames_)[i], i, seq_->frames[i].timestamp_s});
+      ASSERT_TRUE(r.ok()) << r.status();
+      const bool flow_rotation = r->epipolar_failure == MotionFailure::kParallaxTooSmall ||
+                                 r->epipolar_failure == MotionFailure::kTooFewScalePoints;
+      if (i > 0 && flow_rotation) {
+        *out = *std::move(r);
+        return;
+      }
+    }
+    FAIL() << "no frame of the first 10 lacked only the epipolar motion's direction or length";
+  };
+  FrameResult kept, refused;
+  BamOptions defaults = *BamOptionsFrom(PipelineOptions{});
+  defaults.epipolar.min_median_parallax_rad = 0.05;
+  first_guarded(defaults, &kept);
+  EXPECT_EQ(kept.status, FrameStatus::kOk) << kept.message;
+  EXPECT_EQ(kept.motion_source, MotionSource::kRegistration3d);
+  EXPECT_EQ(kept.epipolar_failure, MotionFailure::kParallaxTooSmall);
+  EXPECT_TRUE(kept.has_pose);
+  BamOptions strict = defaults;
+  strict.max_registration_disagreement_deg = 1e-6;
+  first_guarded(strict, &refused);
+  EXPECT_EQ(refused.index, kept.index);
+  EXPECT_EQ(refused.status, FrameStatus::kTrackingLost);
+  EXPECT_FALSE(refused.has_pose);
+  EXPECT_EQ(refused.registration_failure, MotionFailure::kRegistrationDisagrees);
+  EXPECT_NE(refused.message.find("deg from the optical flow's"), std::string::npos) << refused.message;
+}
+
 // A fast forward motion (24 mm in 30 frames, 3x the suite's speed): the flow from a reference
 // left far behind loses the epipolar motion. With BamOptions::new_reference_when_tracking_lost
 // the frame where it is lost becomes the next reference, and no frame falls back to the 3D-3D
