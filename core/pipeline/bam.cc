@@ -469,7 +469,7 @@ FrameMotion BamReconstructor::MotionFromRays(const Points3d& ref_rays, const Poi
 // meet too); its work is capped at options_.epipolar.ransac_max_iterations minimal sets.
 void BamReconstructor::GridRays(const FlowField& flow, Points3d* ref_rays, Points3d* target_rays) const {
   for (size_t g = 0; g < grid_px_.size(); ++g) {
-    const auto target_ray = camera_.Unproject(grid_px_[g] + FlowAt(flow, grid_px_[g]));
+    const auto target_ray = camera_.Unproject(grid_px_[g] + flow.At(grid_px_[g]));
     if (!target_ray) continue;
     ref_rays->push_back(grid_rays_[g]);
     target_rays->push_back(*target_ray);
@@ -535,7 +535,7 @@ std::optional<double> BamReconstructor::TranslationScale(const EpipolarMotion& e
     Points3d flow_ref, flow_target;
     for (const auto& [label, ref] : reference_folds_) {
       for (size_t i = 0; i < ref.points_px.size(); i += options_.epipolar_contour_stride) {
-        const auto target_ray = camera_.Unproject(ref.points_px[i] + FlowAt(flow, ref.points_px[i]));
+        const auto target_ray = camera_.Unproject(ref.points_px[i] + flow.At(ref.points_px[i]));
         if (!target_ray) continue;
         flow_rays.push_back({ref.points_cam_mm[i], ref.points_cam_mm[i].normalized(), *target_ray});
         flow_ref.push_back(flow_rays.back().ref_ray);
@@ -634,7 +634,7 @@ void BamReconstructor::SwitchReferenceIfNeeded(const FrameFolds& folds, const Fo
   // The median flow of the reference's contour points, for the message.
   std::vector<double> flow_px;
   for (const auto& [label, ref] : reference_folds_)
-    for (const auto& px : ref.points_px) flow_px.push_back(FlowAt(flow, px).norm());
+    for (const auto& px : ref.points_px) flow_px.push_back(flow.At(px).norm());
   double median_flow_px = 0.0;
   if (!flow_px.empty()) {
     std::nth_element(flow_px.begin(), flow_px.begin() + flow_px.size() / 2, flow_px.end());

@@ -96,8 +96,6 @@ void RefineVariational(const FlowOptions& options, const cv::Mat& ref, const cv:
 absl::StatusOr<cv::Mat> ComputeFlow(const cv::Mat& reference_gray, const cv::Mat& target_gray,
                                     const FlowOptions& options, const cv::Mat& initial_flow,
                                     FlowWorkspace* workspace) {
-  if (!initial_flow.empty() && (initial_flow.type() != CV_32FC2 || initial_flow.size() != reference_gray.size()))
-    return absl::InvalidArgumentError("ComputeFlow: the initial flow must be CV_32FC2 of the images' size");
   auto flow = ComputeFlowField(reference_gray, target_gray, options, FlowField(initial_flow), workspace);
   if (!flow.ok()) return flow.status();
   return flow->AtInputResolution();

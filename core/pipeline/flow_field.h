@@ -33,7 +33,4 @@ struct FlowField {
   cv::Mat AtInputResolution() const;
 };
 
-// flow.At(p).
-inline Eigen::Vector2d FlowAt(const FlowField& flow, const Eigen::Vector2d& p) { return flow.At(p); }
-
 }  // namespace haustra

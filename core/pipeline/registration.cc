@@ -107,7 +107,7 @@ void FoldCorrespondences(const std::vector<Eigen::Vector2d>& ref_px, const Point
   const double longest_px = LongestSegment(target_px);
   for (int i = 0; i < n; ++i) {
     if (!ref_valid[i]) continue;
-    const Eigen::Vector2d warped = ref_px[i] + FlowAt(flow, ref_px[i]);
+    const Eigen::Vector2d warped = ref_px[i] + flow.At(ref_px[i]);
     int j = -1;
     const double d = DistanceToPolylineWithin(warped, target_px, longest_px, options.max_distance_px, &j);
     if (j < 0 || d > options.max_distance_px || !target_valid[j]) continue;

@@ -142,7 +142,7 @@ std::vector<int> MatchContours(const std::vector<std::vector<Eigen::Vector2d>>& 
   for (size_t r = 0; r < reference.size(); ++r) {
     std::vector<Eigen::Vector2d> warped;
     warped.reserve(reference[r].size());
-    for (const auto& p : reference[r]) warped.push_back(p + FlowAt(flow, p));
+    for (const auto& p : reference[r]) warped.push_back(p + flow.At(p));
     for (size_t t = 0; t < target.size(); ++t) {
       double cost, overlap;
       if (!ContourMatchCost(warped, target[t], overlap_px, &cost, &overlap)) continue;
