@@ -8,6 +8,14 @@ if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
   set(CMAKE_BUILD_TYPE RelWithDebInfo CACHE STRING "Build type" FORCE)
 endif()
 
+# Debug sections compressed (zlib) in every build type that has them: the build tree takes about
+# a third of the disk, which matters on CI hosts with little free space; gdb reads them as before.
+foreach(config DEBUG RELWITHDEBINFO)
+  string(APPEND CMAKE_CXX_FLAGS_${config} " -gz")
+  string(APPEND CMAKE_EXE_LINKER_FLAGS_${config} " -gz")
+  string(APPEND CMAKE_SHARED_LINKER_FLAGS_${config} " -gz")
+endforeach()
+
 find_package(OpenCV 4.6 REQUIRED COMPONENTS core imgproc imgcodecs video videoio calib3d optflow)
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(absl CONFIG REQUIRED)
@@ -22,11 +30,16 @@ function(haustra_target_defaults target)
 endfunction()
 
 # The core's libraries (several files each, all on OpenCV, Eigen and Abseil's status types)
-# parse those headers once per library instead of once per file.
+# parse those headers once: haustra_common builds the precompiled header and the others, with the
+# same compile options, reuse it (one PCH of ~190 MB with debug information instead of five).
 function(haustra_core_precompiled_headers target)
-  target_precompile_headers(${target} PRIVATE <opencv2/core.hpp> <opencv2/imgproc.hpp>
-                            <Eigen/Core> <Eigen/Geometry> <string> <vector>
-                            <absl/status/statusor.h>)
+  if(target STREQUAL "haustra_common")
+    target_precompile_headers(${target} PRIVATE <opencv2/core.hpp> <opencv2/imgproc.hpp>
+                              <Eigen/Core> <Eigen/Geometry> <string> <vector>
+                              <absl/status/statusor.h>)
+  else()
+    target_precompile_headers(${target} REUSE_FROM haustra_common)
+  endif()
 endfunction()
 
 # Eigen and OpenCV as SYSTEM includes: GCC 12 false positives inside Eigen::umeyama.

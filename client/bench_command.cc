@@ -27,6 +27,12 @@ void AddBenchCommand(CLI::App& app) {
                   "capsules) or aligned (all at once: bursts of N frames, the worst case)")
       ->capture_default_str()
       ->check(CLI::IsMember({"spread", "aligned"}));
+  cmd->add_option("--settle-s", args->settle_s,
+                  "after rendering the phantom, wait this long before opening the sessions, s: "
+                  "the server's admission counts the CPU other processes used lately, the "
+                  "render included")
+      ->capture_default_str()
+      ->check(CLI::NonNegativeNumber);
   client::AddClientSecurityFlags(*cmd, &args->security);
   cmd->callback([args] {
     const int rc = client::RunBench(*args);

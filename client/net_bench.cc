@@ -3,6 +3,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -86,7 +87,14 @@ int RunBench(const BenchArgs& args) {
     }
     encoded.push_back({*std::move(bytes), i, seq->frames[i].timestamp_s});
   }
-  if (!temp_dir.empty()) std::filesystem::remove_all(temp_dir);
+  if (!temp_dir.empty()) {
+    std::filesystem::remove_all(temp_dir);
+    if (args.settle_s > 0.0) {
+      std::fprintf(stderr, "waiting %.1f s for the render's CPU to leave the server's admission...\n",
+                   args.settle_s);
+      std::this_thread::sleep_for(std::chrono::duration<double>(args.settle_s));
+    }
+  }
 
   absl::StatusOr<std::unique_ptr<v1::Reconstruction::Stub>> stub =
       ConnectReconstruction(args.server, args.security);

@@ -36,6 +36,11 @@ struct BenchArgs {
   // seconds in), as independent capsules are; "aligned" = all at once, so every session's frame
   // arrives in the same instant (the worst case: bursts of N frames).
   std::string phase = "spread";
+  // After rendering the phantom (no `sequence`), wait this long before the sessions open, s >= 0:
+  // the server's admission counts the CPU other processes used over its last sampling intervals
+  // (2.5 s each by default), and on the server's machine the render is such a process (it
+  // halved the sessions admitted). 0 = open at once.
+  double settle_s = 6.0;
   ClientSecurityOptions security;
 };
 

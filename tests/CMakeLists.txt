@@ -15,11 +15,18 @@ function(haustra_add_test)
   target_compile_options(${T_NAME} PRIVATE $<$<CONFIG:RelWithDebInfo>:-g1>)
   target_link_libraries(${T_NAME} PRIVATE ${T_LIBS} GTest::gtest GTest::gmock GTest::gtest_main)
   # A binary of several files (the core modules' tests, all on OpenCV and Eigen) parses the
-  # headers every test includes once instead of once per file.
+  # headers every test includes once instead of once per file: the first such binary builds the
+  # precompiled header and the others (same options and definitions) reuse it.
   list(LENGTH T_SOURCES n_sources)
   if(n_sources GREATER 1)
-    target_precompile_headers(${T_NAME} PRIVATE <gtest/gtest.h> <gmock/gmock.h> <opencv2/core.hpp>
-                              <Eigen/Core> <Eigen/Geometry> <string> <vector>)
+    get_property(pch_owner GLOBAL PROPERTY HAUSTRA_TEST_PCH_OWNER)
+    if(pch_owner)
+      target_precompile_headers(${T_NAME} REUSE_FROM ${pch_owner})
+    else()
+      target_precompile_headers(${T_NAME} PRIVATE <gtest/gtest.h> <gmock/gmock.h>
+                                <opencv2/core.hpp> <Eigen/Core> <Eigen/Geometry> <string> <vector>)
+      set_property(GLOBAL PROPERTY HAUSTRA_TEST_PCH_OWNER ${T_NAME})
+    endif()
   endif()
   target_compile_definitions(${T_NAME} PRIVATE
     HAUSTRA_SHARED_DATA_DIR="${HAUSTRA_SHARED_DATA_DIR}"
