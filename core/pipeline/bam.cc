@@ -46,6 +46,7 @@ absl::Status BamOptions::Validate() const {
   if (!(pose_confidence_sigma_deg > 0.0 && std::isfinite(pose_confidence_sigma_deg)))
     return absl::InvalidArgumentError("pose_confidence_sigma_deg must be > 0");
   if (min_reference_folds < 1) return absl::InvalidArgumentError("min_reference_folds must be >= 1");
+  if (ransac_retry_frames < 1) return absl::InvalidArgumentError("ransac_retry_frames must be >= 1");
   if (relocalise_after_lost_frames < 1)
     return absl::InvalidArgumentError("relocalise_after_lost_frames must be >= 1");
   return absl::OkStatus();
@@ -146,16 +147,18 @@ class BamReconstructor : public Reconstructor {
   void AssignLabels(const FlowField& flow, FrameResult* result);
   FoldMatches MatchFolds(const FrameResult& result, const FlowField& flow) const;
   // The motion and its uncertainty on the epipolar grid.
-  FrameMotion EstimateFrameMotion(const FoldMatches& matches, const FlowField& flow);
+  // ransac: the epipolar RANSAC runs where the warm starts fail (false: the frame's epipolar
+  // motion is then lost at once, for the caller's retreat to a nearer reference).
+  FrameMotion EstimateFrameMotion(const FoldMatches& matches, const FlowField& flow, bool ransac = true);
   FrameMotion MotionFromRays(const Points3d& ref_rays, const Points3d& target_rays,
-                             const FoldMatches& matches, const FlowField& flow);
+                             const FoldMatches& matches, const FlowField& flow, bool ransac);
   // Eq. 10-11 on the fold matches (draws from the session's generator).
   absl::StatusOr<MotionEstimate> Registration3d(const FoldMatches& matches);
   // *failure: why there is no epipolar motion (kNone when there is one).
   // The epipolar grid's rays and their targets carried by the flow.
   void GridRays(const FlowField& flow, Points3d* ref_rays, Points3d* target_rays) const;
   absl::StatusOr<EpipolarMotion> EpipolarFromFlow(const Points3d& ref_rays, const Points3d& target_rays,
-                                                  const FoldMatches& matches,
+                                                  const FoldMatches& matches, bool ransac,
                                                   std::optional<absl::StatusOr<MotionEstimate>>* registration,
                                                   MotionFailure* failure);
   // The pose's confidence (BamOptions::pose_confidence_sigma_deg) and sigmas into *result.
@@ -213,6 +216,10 @@ class BamReconstructor : public Reconstructor {
   std::optional<Eigen::Isometry3d> last_epipolar_unit_;
   // A frame has been registered by the epipolar motion against the current reference.
   bool epipolar_registered_ = false;
+  // The frame whose epipolar RANSAC against the current reference last failed, and why
+  // (BamOptions::ransac_retry_frames).
+  std::optional<int64_t> ransac_failed_index_;
+  MotionFailure ransac_failure_ = MotionFailure::kNone;
   // The last flow from the current reference: the next flow's start (ComputeFlowField's
   // initial_flow), since the displacement grows frame by frame.
   FlowField last_flow_;
@@ -293,9 +300,11 @@ absl::StatusOr<FrameResult> BamReconstructor::ProcessFrame(const FrameInput& fra
   AssignLabels(*flow, &r);
   StageTimer motion_timer;
   FoldMatches matches = MatchFolds(r, *flow);
-  FrameMotion motion = EstimateFrameMotion(matches, *flow);
+  // Where the warm start fails, the retreat below replaces the RANSAC on the long flow.
+  const bool can_retreat = epipolar_registered_ && last_good_ && last_good_->index != reference_index_;
+  FrameMotion motion = EstimateFrameMotion(matches, *flow, /*ransac=*/!can_retreat);
   r.timings.push_back({"motion", motion_timer.ms()});
-  if (motion.epipolar_lost && last_good_ && last_good_->index != reference_index_) {
+  if (motion.epipolar_lost && can_retreat) {
     // The flow from the reference, left behind, no longer gives the epipolar motion: the last
     // frame that it did pose becomes the reference, and this frame is registered against it
     // (a short flow) instead of falling back on the 3D-3D Omega.
@@ -383,10 +392,11 @@ absl::StatusOr<MotionEstimate> BamReconstructor::Registration3d(const FoldMatche
   return EstimateMotion(matches.ref_mm, matches.target_mm, options_.motion, rng_);
 }
 
-FrameMotion BamReconstructor::EstimateFrameMotion(const FoldMatches& matches, const FlowField& flow) {
+FrameMotion BamReconstructor::EstimateFrameMotion(const FoldMatches& matches, const FlowField& flow,
+                                                  bool ransac) {
   Points3d ref_rays, target_rays;
   GridRays(flow, &ref_rays, &target_rays);
-  FrameMotion out = MotionFromRays(ref_rays, target_rays, matches, flow);
+  FrameMotion out = MotionFromRays(ref_rays, target_rays, matches, flow, ransac);
   if (out.estimate) {
     Eigen::Isometry3d unit = out.estimate->ref_from_target;
     if (unit.translation().norm() > 0.0) unit.translation().normalize();
@@ -396,16 +406,22 @@ FrameMotion BamReconstructor::EstimateFrameMotion(const FoldMatches& matches, co
 }
 
 FrameMotion BamReconstructor::MotionFromRays(const Points3d& ref_rays, const Points3d& target_rays,
-                                             const FoldMatches& matches, const FlowField& flow) {
+                                             const FoldMatches& matches, const FlowField& flow, bool ransac) {
   FrameMotion out;
   // The 3D-3D Omega (Eq. 10-11), computed when first needed (a start of the epipolar motion, or
   // the fallback), so that the RANSAC draws from the session's generator only then.
   std::optional<absl::StatusOr<MotionEstimate>> registration;
   MotionFailure epipolar_failure = MotionFailure::kNone;
-  auto epipolar = EpipolarFromFlow(ref_rays, target_rays, matches, &registration, &epipolar_failure);
+  auto epipolar = EpipolarFromFlow(ref_rays, target_rays, matches, ransac, &registration, &epipolar_failure);
   // Lost unless it works (cleared below) or there was too little parallax.
   out.epipolar_lost = epipolar_registered_ &&
                       (epipolar.ok() || epipolar.status().code() != absl::StatusCode::kOutOfRange);
+  if (!ransac && !epipolar.ok() && out.epipolar_lost) {
+    // The caller retreats to a nearer reference and estimates the motion again.
+    out.epipolar_failure = epipolar_failure;
+    out.epipolar_failure_text = std::string(epipolar.status().message());
+    return out;
+  }
   if (!epipolar.ok()) {
     out.epipolar_failure = epipolar_failure;
     out.epipolar_failure_text = std::string(epipolar.status().message());
@@ -477,7 +493,7 @@ void BamReconstructor::GridRays(const FlowField& flow, Points3d* ref_rays, Point
 }
 
 absl::StatusOr<EpipolarMotion> BamReconstructor::EpipolarFromFlow(
-    const Points3d& ref_rays, const Points3d& target_rays, const FoldMatches& matches,
+    const Points3d& ref_rays, const Points3d& target_rays, const FoldMatches& matches, bool ransac,
     std::optional<absl::StatusOr<MotionEstimate>>* registration, MotionFailure* failure) {
   std::vector<Eigen::Isometry3d> starts;
   if (last_epipolar_unit_) {
@@ -495,10 +511,27 @@ absl::StatusOr<EpipolarMotion> BamReconstructor::EpipolarFromFlow(
     *failure = MotionFailure::kParallaxTooSmall;
     return epipolar;
   }
+  if (!ransac) {
+    *failure = MotionFailure::kTooFewEpipolarInliers;
+    return absl::FailedPreconditionError(
+        absl::StrCat("the warm start did not fit (", epipolar.status().message(), ")"));
+  }
+  if (ransac_failed_index_ && *last_index_ - *ransac_failed_index_ < options_.ransac_retry_frames) {
+    *failure = ransac_failure_;
+    return absl::FailedPreconditionError(absl::StrCat(
+        "the epipolar RANSAC against this reference failed at frame ", *ransac_failed_index_,
+        " and runs again from frame ", *ransac_failed_index_ + options_.ransac_retry_frames));
+  }
   EpipolarRansacSummary summary;
   epipolar = EstimateEpipolarMotion(ref_rays, target_rays, options_.epipolar, &summary);
   *failure = summary.failure;
   if (!epipolar.ok() && *failure == MotionFailure::kNone) *failure = MotionFailure::kTooFewEpipolarInliers;
+  if (epipolar.ok()) {
+    ransac_failed_index_.reset();
+  } else {
+    ransac_failed_index_ = *last_index_;
+    ransac_failure_ = *failure;
+  }
   return epipolar;
 }
 
@@ -665,6 +698,7 @@ void BamReconstructor::MakeReference(const FrameFolds& folds, FrameResult* r) {
   last_good_.reset();
   last_epipolar_unit_.reset();
   epipolar_registered_ = false;
+  ransac_failed_index_.reset();
   last_flow_ = FlowField();
   pose_smoother_.Restart(r->timestamp_s);
   r->status = FrameStatus::kReference;

@@ -93,6 +93,12 @@ struct BamOptions {
   // fold gives the next frames' translation length too few points. The first reference and a
   // relocalisation need only one.
   int min_reference_folds = 2;
+  // An epipolar RANSAC that failed against the reference (the warm starts had failed too) runs
+  // against it again only this many frames later, frames, >= 1 (1 = on every frame whose warm
+  // starts fail): its 60 five-point sets cost ~10 ms at 320 x 320, and on the frames between, the
+  // flow from the same reference is no better. The frames between are posed as a failed RANSAC
+  // leaves them (the 3D-3D Omega, kept to the flow's rotation where that is known).
+  int ransac_retry_frames = 3;
   // After this many frames in a row without a pose (tracking lost, >= 1), the next frame with
   // folds becomes a new reference, posed where the last posed frame was (kRelocalised).
   int relocalise_after_lost_frames = 2;

@@ -19,6 +19,7 @@
 
 #include "core/eval/metrics.h"
 #include "core/io/sequence_reader.h"
+#include "core/pipeline/bam.h"
 #include "core/pipeline/pipelines.h"
 
 namespace haustra {
@@ -30,16 +31,17 @@ struct SessionRun {
   eval::Reconstruction reconstruction;
 };
 
-// Streams every frame of the shared set `name` through a default bam session; false (with a
-// skip) when the set is missing.
-bool RunShared(const std::string& name, SessionRun* run) {
+// Streams every frame of the shared set `name` through a bam session (default options, or
+// *options); false when the set is missing.
+bool RunShared(const std::string& name, SessionRun* run, const BamOptions* options = nullptr) {
   const std::string dir = (std::filesystem::path(HAUSTRA_SHARED_DATA_DIR) / name).string();
   if (!std::filesystem::exists(dir + "/camera.yaml")) return false;
   auto seq = io::ReadSequence(dir);
   EXPECT_TRUE(seq.ok()) << seq.status();
   if (!seq.ok()) return false;
   run->sequence = *seq;
-  auto rec = MakeReconstructor("bam", seq->camera, LightCalibration{}, PipelineOptions{});
+  auto rec = options != nullptr ? MakeBamReconstructor(seq->camera, LightCalibration{}, *options)
+                                : MakeReconstructor("bam", seq->camera, LightCalibration{}, PipelineOptions{});
   EXPECT_TRUE(rec.ok()) << rec.status();
   if (!rec.ok()) return false;
   for (size_t i = 0; i < seq->frames.size(); ++i) {
@@ -162,6 +164,51 @@ TEST(SharedSets, BamOnSinusKeepsEveryPoseNearTheSfmRotation) {
               max_error_deg);
   EXPECT_GE(posed, 30);            // reaches 30
   EXPECT_LT(max_error_deg, 5.0);   // reaches 3.1
+}
+
+// On dev-back's return leg the epipolar RANSAC against one reference fails frame after frame
+// (its flow has too few rays that agree). A failed RANSAC runs against the same reference again
+// only ransac_retry_frames later: the frames between say so, carry the failure's reason and are
+// posed as the failed RANSAC left them (the 3D-3D Omega), so on this set every pose is the one
+// that running the RANSAC on every frame gives.
+TEST(SharedSets, FailedRansacRunsAgainAfterRetryFrames) {
+  BamOptions options = *BamOptionsFrom(PipelineOptions{});
+  const int retry = options.ransac_retry_frames;
+  ASSERT_GE(retry, 2);
+  SessionRun deferred_run, every_run;
+  if (!RunShared("blender-dev/dev-back", &deferred_run, &options)) GTEST_SKIP() << "dev-back not in the shared data";
+  options.ransac_retry_frames = 1;
+  ASSERT_TRUE(RunShared("blender-dev/dev-back", &every_run, &options));
+  const std::vector<FrameResult>& deferred = deferred_run.results;
+  const std::vector<FrameResult>& every = every_run.results;
+  ASSERT_EQ(deferred.size(), every.size());
+  ASSERT_FALSE(deferred.empty());
+  int skipped = 0;
+  for (size_t i = 0; i < deferred.size(); ++i) {
+    const FrameResult& d = deferred[i];
+    const FrameResult& e = every[i];
+    EXPECT_EQ(e.message.find("runs again from frame"), std::string::npos) << e.message;
+    if (d.message.find("runs again from frame") != std::string::npos) {
+      ++skipped;
+      // The last RANSAC against this reference failed at most ransac_retry_frames - 1 frames ago.
+      bool failed_recently = false;
+      for (size_t k = i - 1; k > 0 && k + retry > i; --k) {
+        if (deferred[k].reference_index != d.reference_index) break;
+        if (deferred[k].epipolar_failure == d.epipolar_failure &&
+            deferred[k].message.find("runs again") == std::string::npos)
+          failed_recently = true;
+      }
+      EXPECT_TRUE(failed_recently) << "frame " << d.index << ": " << d.message;
+      EXPECT_NE(d.epipolar_failure, MotionFailure::kNone);
+      EXPECT_EQ(d.motion_source, MotionSource::kRegistration3d) << d.message;
+    }
+    ASSERT_EQ(d.has_pose, e.has_pose) << "frame " << d.index;
+    EXPECT_EQ(d.reference_index, e.reference_index) << "frame " << d.index;
+    if (d.has_pose) {
+      EXPECT_TRUE(d.world_from_frame.isApprox(e.world_from_frame, 1e-9)) << "frame " << d.index;
+    }
+  }
+  EXPECT_GE(skipped, 2);
 }
 
 }  // namespace
