@@ -13,6 +13,7 @@
 #include <string>
 
 #include <CLI/CLI.hpp>
+#include <opencv2/core/utility.hpp>
 
 #include "client/commands.h"
 #include "client/results_writer.h"
@@ -29,10 +30,14 @@ struct EvalArgs {
   std::string depth_model = "near_light";
   std::string light = "auto";
   uint64_t seed = 1;
+  // OpenCV's threads for the run (0 = OpenCV's default, every core): 1, as the server's workers
+  // run (its --opencv-threads), so the frame times in report.json are one thread's.
+  int opencv_threads = 1;
   bool quiet = false;
 };
 
 int RunEval(const EvalArgs& args) {
+  if (args.opencv_threads > 0) cv::setNumThreads(args.opencv_threads);
   auto seq = io::ReadSequence(args.sequence);
   if (!seq.ok()) {
     std::cerr << "haustra eval: " << seq.status() << "\n";
@@ -129,6 +134,10 @@ void AddEvalCommand(CLI::App& app) {
                   "auto: use light.yaml when present (metric near-light depth); ignore: relative scale")
       ->check(CLI::IsMember({"auto", "ignore"}));
   cmd->add_option("--seed", args->seed, "seed of the session's random number generator");
+  cmd->add_option("--opencv-threads", args->opencv_threads,
+                  "OpenCV's threads (0 = its default, every core); 1, as the server's workers, so the "
+                  "frame times are one thread's")
+      ->check(CLI::Range(0, 256));
   cmd->add_flag("--quiet", args->quiet, "print only the tables");
   cmd->callback([args] {
     const int rc = RunEval(*args);
