@@ -469,6 +469,18 @@ FrameMotion BamReconstructor::MotionFromRays(const Points3d& ref_rays, const Poi
   if (registration->ok()) {
     out.estimate = **registration;
     out.source = MotionSource::kRegistration3d;
+    if (epipolar.ok()) {
+      // Only the length is missing: the flow's rotation and direction (hundreds of rays) with the
+      // length the 3D-3D Omega (a few contour points) has along that direction. A 3D-3D
+      // translation against the flow's direction leaves the 3D-3D Omega as it is.
+      const Eigen::Vector3d direction = epipolar->ref_from_target_unit.translation().normalized();
+      const double along_mm = direction.dot(out.estimate->ref_from_target.translation());
+      if (along_mm > 0.0) {
+        out.estimate->ref_from_target.linear() = epipolar->ref_from_target_unit.linear();
+        out.estimate->ref_from_target.translation() = along_mm * direction;
+        out.source = MotionSource::kEpipolarRegistrationLength;
+      }
+    }
   } else {
     out.registration_failure = RegistrationFailureOf(matches, options_.motion);
     out.registration_failure_text = std::string(registration->status().message());
@@ -604,8 +616,10 @@ void BamReconstructor::ApplyMotion(const FrameInput& frame, const FrameMotion& m
   r->status = FrameStatus::kOk;
   const std::string source =
       motion.source == MotionSource::kEpipolar ? ", epipolar motion"
-      : motion.epipolar_failure_text.empty()   ? ", 3D-3D motion"
-                                               : absl::StrCat(", 3D-3D motion (epipolar: ", motion.epipolar_failure_text, ")");
+      : motion.source == MotionSource::kEpipolarRegistrationLength
+          ? absl::StrCat(", epipolar rotation and direction, 3D-3D length (epipolar: ", motion.epipolar_failure_text, ")")
+      : motion.epipolar_failure_text.empty() ? ", 3D-3D motion"
+                                             : absl::StrCat(", 3D-3D motion (epipolar: ", motion.epipolar_failure_text, ")");
   r->message = absl::StrCat(matches.common_folds, " of ", reference_folds_.size(), " reference folds in common", source);
 }
 

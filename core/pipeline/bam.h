@@ -69,7 +69,9 @@ struct BamOptions {
   // flow's rotation rests on hundreds of rays, the 3D-3D one on the brightness depths of the few
   // contour points in common, and a registration of one spurious contour can turn the capsule
   // round. Beyond it the frame has no pose (kRegistrationDisagrees). Where both are sane they
-  // differ by < 0.5 deg on the phantom and by up to 4.4 deg on a path-traced narrow tube.
+  // differ by < 0.5 deg on the phantom and by up to 4.4 deg on a path-traced narrow tube. Where
+  // only the length is missing, the frame keeps the flow's rotation and direction and takes the
+  // 3D-3D Omega's length along it (MotionSource::kEpipolarRegistrationLength).
   double max_registration_disagreement_deg = 5.0;
   // Every this many reference contour points is carried by the flow for the translation's
   // length when too few contour points match (>= 1; neighbours are ~1 px apart).

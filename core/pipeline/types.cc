@@ -23,6 +23,7 @@ std::string_view MotionSourceName(MotionSource source) {
     case MotionSource::kNone: return "none";
     case MotionSource::kEpipolar: return "epipolar";
     case MotionSource::kRegistration3d: return "registration_3d";
+    case MotionSource::kEpipolarRegistrationLength: return "epipolar_registration_length";
   }
   return "unknown";
 }

@@ -41,6 +41,10 @@ enum class MotionSource {
   kNone = 0,            // no motion: a frame without pose, or the session's first reference
   kEpipolar = 1,        // the flow's epipolar geometry, its length from the brightness depth
   kRegistration3d = 2,  // the 3D-3D registration of same-label contour points (Eq. 10-11)
+  // The flow's epipolar rotation and translation direction, the translation's length that of the
+  // 3D-3D registration along that direction: where too few contour points triangulate for the
+  // brightness depth's length (MotionFailure::kTooFewScalePoints).
+  kEpipolarRegistrationLength = 3,
 };
 std::string_view MotionSourceName(MotionSource source);
 

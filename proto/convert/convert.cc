@@ -204,6 +204,7 @@ v1::MotionSource ToProto(MotionSource source) {
     case MotionSource::kNone: return v1::MOTION_SOURCE_UNSPECIFIED;
     case MotionSource::kEpipolar: return v1::MOTION_SOURCE_EPIPOLAR;
     case MotionSource::kRegistration3d: return v1::MOTION_SOURCE_REGISTRATION_3D;
+    case MotionSource::kEpipolarRegistrationLength: return v1::MOTION_SOURCE_EPIPOLAR_REGISTRATION_LENGTH;
   }
   return v1::MOTION_SOURCE_UNSPECIFIED;
 }
@@ -238,6 +239,7 @@ MotionSource MotionSourceFromProto(v1::MotionSource source) {
   switch (source) {
     case v1::MOTION_SOURCE_EPIPOLAR: return MotionSource::kEpipolar;
     case v1::MOTION_SOURCE_REGISTRATION_3D: return MotionSource::kRegistration3d;
+    case v1::MOTION_SOURCE_EPIPOLAR_REGISTRATION_LENGTH: return MotionSource::kEpipolarRegistrationLength;
     default: return MotionSource::kNone;
   }
 }

@@ -172,6 +172,41 @@ TEST_F(PhantomSessionTest, ThreeDThreeDOmegaNeedsTheFlowsRotation) {
   EXPECT_NE(refused.message.find("deg from the optical flow's"), std::string::npos) << refused.message;
 }
 
+// Where the flow gives the rotation and the translation's direction but too few contour points
+// triangulate for its length (here: a triangulation parallax floor no ray reaches), the frame
+// takes the flow's rotation and direction with the 3D-3D Omega's length along that direction
+// (kEpipolarRegistrationLength): its rotation is the epipolar motion's of the same frame with the
+// length found (the same flow, refined from the same start). The translations are not compared:
+// the pose smoother blends each with the previous frames', whose lengths differ.
+TEST_F(PhantomSessionTest, MissingLengthTakesTheFlowsRotationAndTheRegistrationsLength) {
+  BamOptions defaults = *BamOptionsFrom(PipelineOptions{});
+  BamOptions no_length = defaults;
+  no_length.min_triangulation_parallax_rad = 10.0;
+  auto with = MakeBamReconstructor(seq_->camera, LightCalibration{}, defaults);
+  auto without = MakeBamReconstructor(seq_->camera, LightCalibration{}, no_length);
+  ASSERT_TRUE(with.ok()) << with.status();
+  ASSERT_TRUE(without.ok()) << without.status();
+  int hybrid = 0;
+  for (int i = 0; i < 10; ++i) {
+    auto a = (*with)->ProcessFrame({(*frames_)[i], i, seq_->frames[i].timestamp_s});
+    auto b = (*without)->ProcessFrame({(*frames_)[i], i, seq_->frames[i].timestamp_s});
+    ASSERT_TRUE(a.ok()) << a.status();
+    ASSERT_TRUE(b.ok()) << b.status();
+    if (i == 0) continue;
+    EXPECT_EQ(b->epipolar_failure, MotionFailure::kTooFewScalePoints) << b->message;
+    if (b->motion_source != MotionSource::kEpipolarRegistrationLength) continue;
+    ++hybrid;
+    EXPECT_EQ(b->status, FrameStatus::kOk) << b->message;
+    EXPECT_NE(b->message.find("3D-3D length"), std::string::npos) << b->message;
+    ASSERT_EQ(a->motion_source, MotionSource::kEpipolar) << a->message;
+    const double rotation_deg =
+        Eigen::AngleAxisd(a->ref_from_frame.linear().transpose() * b->ref_from_frame.linear()).angle() * 180.0 / M_PI;
+    EXPECT_LT(rotation_deg, 1e-6) << "frame " << i;
+    EXPECT_GT(b->ref_from_frame.translation().norm(), 0.0) << "frame " << i;
+  }
+  EXPECT_GE(hybrid, 5);
+}
+
 // A fast forward motion (24 mm in 30 frames, 3x the suite's speed): the flow from a reference
 // left far behind loses the epipolar motion. With BamOptions::new_reference_when_tracking_lost
 // the frame where it is lost becomes the next reference, and no frame falls back to the 3D-3D

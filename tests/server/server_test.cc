@@ -1604,7 +1604,7 @@ TEST(ConvertTest, MotionDiagnosisRoundTrips) {
     const auto failure = static_cast<MotionFailure>(f);
     EXPECT_EQ(convert::MotionFailureFromProto(convert::ToProto(failure)), failure) << MotionFailureName(failure);
   }
-  for (int s = 0; s <= static_cast<int>(MotionSource::kRegistration3d); ++s) {
+  for (int s = 0; s <= static_cast<int>(MotionSource::kEpipolarRegistrationLength); ++s) {
     const auto source = static_cast<MotionSource>(s);
     EXPECT_EQ(convert::MotionSourceFromProto(convert::ToProto(source)), source) << MotionSourceName(source);
   }
