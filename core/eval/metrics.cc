@@ -494,6 +494,28 @@ absl::StatusOr<AlignedFrames> AlignFrames(const GroundTruth& truth, const Recons
 
 // ---- folds ----
 
+// FoldRow::image_separation_px of every ring (points in the reference camera).
+std::vector<std::optional<double>> ImageSeparationsPx(const std::vector<FoldRing>& rings, const Camera& camera) {
+  std::vector<std::vector<Eigen::Vector2d>> projected(rings.size());
+  for (size_t g = 0; g < rings.size(); ++g)
+    for (const Eigen::Vector3d& p : rings[g].points_world_mm)
+      if (auto px = camera.Project(p)) projected[g].push_back(*px);
+  std::vector<std::optional<double>> out(rings.size());
+  for (size_t g = 0; g < rings.size(); ++g) {
+    std::vector<double> nearest;
+    for (const Eigen::Vector2d& a : projected[g]) {
+      double best2 = std::numeric_limits<double>::infinity();
+      for (size_t h = 0; h < rings.size(); ++h) {
+        if (h == g) continue;
+        for (const Eigen::Vector2d& b : projected[h]) best2 = std::min(best2, (a - b).squaredNorm());
+      }
+      if (std::isfinite(best2)) nearest.push_back(std::sqrt(best2));
+    }
+    if (!nearest.empty()) out[g] = Median(std::move(nearest));
+  }
+  return out;
+}
+
 // One row per GT ring (visibility, depth, circumference, its match); raw_rec_depth /
 // raw_rec_circ get the matched rings' unscaled depth and circumference (0 when unmatched).
 void FoldRows(const std::vector<FoldRing>& gt_rings, const std::vector<FoldRing>& rec_rings,
@@ -505,9 +527,11 @@ void FoldRows(const std::vector<FoldRing>& gt_rings, const std::vector<FoldRing>
   fo->rec_unmatched = fo->rec_rings - static_cast<int>(matches.size());
   raw_rec_depth->assign(gt_rings.size(), 0.0);
   raw_rec_circ->assign(gt_rings.size(), 0.0);
+  const std::vector<std::optional<double>> separation_px = ImageSeparationsPx(gt_rings, camera);
   for (size_t g = 0; g < gt_rings.size(); ++g) {
     const FoldRing& gt = gt_rings[g];
     FoldRow row;
+    row.image_separation_px = separation_px[g];
     row.gt_id = gt.label;
     row.visible = IsRingVisible(camera, gt.points_world_mm, options.visible_min_fraction);
     row.matchable = IsMatchable(gt.points_world_mm, gt.closed, options);

@@ -216,6 +216,11 @@ struct FoldRow {
   bool scale_reference = false;  // the 0# fold (used for the scale, not scored)
   bool scored = false;           // counted in the means
   double match_angle_deg = 0.0;
+  // How far apart the reference image holds this GT ring from the others: the median over its
+  // points (projected into the reference image) of the distance to the nearest projected point
+  // of another GT ring, px; unset when no other GT ring projects. A few px or less, and no
+  // detector can tell the two folds apart in that image (beyond evaluation.md: a diagnostic).
+  std::optional<double> image_separation_px;
   double depth_gt_mm = 0.0;
   double depth_rec_mm = 0.0;  // after scaling by s
   double depth_abs_diff_mm = 0.0;

@@ -55,6 +55,9 @@ std::string FoldRowLine(const FoldRow& row) {
   if (row.rec_id)
     absl::StrAppend(&note, note.empty() ? "" : "; ",
                     absl::StrFormat("angle %.2f deg", row.match_angle_deg));
+  if (row.image_separation_px)
+    absl::StrAppend(&note, note.empty() ? "" : "; ",
+                    absl::StrFormat("%.1f px from another GT ring", *row.image_separation_px));
   if (!row.rec_id) {
     absl::StrAppend(
         &out, absl::StrFormat("  %-6d %-5s %-5s | %9.2f %9s %8s %7s | %9.2f %9s %8s %7s | %s\n",
@@ -396,6 +399,8 @@ nlohmann::json FoldsJson(const FoldMetrics& f) {
                     {"scale_reference", row.scale_reference},
                     {"scored", row.scored},
                     {"match_angle_deg", row.match_angle_deg},
+                    {"image_separation_px", row.image_separation_px ? nlohmann::json(*row.image_separation_px)
+                                                                     : nlohmann::json(nullptr)},
                     {"depth_gt_mm", row.depth_gt_mm},
                     {"depth_rec_mm", row.depth_rec_mm},
                     {"depth_abs_diff_mm", row.depth_abs_diff_mm},

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <limits>
 #include <filesystem>
 #include <fstream>
 #include <optional>
@@ -403,6 +404,33 @@ TEST(EvaluateFolds, HalfScaleReconstructionHasZeroErrorAfterFoldScale) {
   EXPECT_NEAR(t.travel_gt_mm, 8.0, 1e-9);
   EXPECT_NEAR(t.travel_error_mm, 0.0, 1e-9);
   EXPECT_NEAR(t.rpe_translation_rmse_mm, 0.0, 1e-9);
+}
+
+// Each GT ring's separation in the reference image from the nearest other GT ring: the four
+// coaxial circles sampled at the same angles project (equidistant: f = 2 x 200 px / 170 deg) to
+// circles of radius f atan(R / z), so each one's separation is the gap to the nearest other radius.
+TEST(EvaluateFolds, ImageSeparationIsTheGapToTheNearestGtRing) {
+  const auto motion = Forward(3, 2.0);
+  const GroundTruth truth = MakeTruth(motion, kGtRings);
+  Reconstruction rec;
+  rec.trajectory = Trajectory(motion, 1.0);
+  rec.folds = RecFolds(kGtRings);
+  absl::StatusOr<EvalReport> report = Evaluate(truth, rec);
+  ASSERT_TRUE(report.ok()) << report.status();
+  const double f_px = 2.0 * 200.0 / (170.0 * M_PI / 180.0);
+  std::vector<double> radius_px;
+  for (const Points3d& ring : kGtRings) radius_px.push_back(f_px * std::atan(ring[0].head<2>().norm() / ring[0].z()));
+  ASSERT_EQ(report->folds.rows.size(), kGtRings.size());
+  for (size_t g = 0; g < kGtRings.size(); ++g) {
+    double gap = std::numeric_limits<double>::infinity();
+    for (size_t h = 0; h < kGtRings.size(); ++h)
+      if (h != g) gap = std::min(gap, std::abs(radius_px[g] - radius_px[h]));
+    ASSERT_TRUE(report->folds.rows[g].image_separation_px.has_value()) << "gt " << g;
+    EXPECT_NEAR(*report->folds.rows[g].image_separation_px, gap, 1e-6) << "gt " << g;
+  }
+  // Rings 2 and 3 (18 mm at 70 mm, 25 mm at 90 mm) lie 2.6 px apart; ring 0 is 23.4 px from ring 1.
+  EXPECT_NEAR(*report->folds.rows[2].image_separation_px, 2.60, 0.01);
+  EXPECT_NEAR(*report->folds.rows[0].image_separation_px, 23.39, 0.01);
 }
 
 TEST(EvaluateFolds, RingTenPercentTooDeepGivesTenPercent) {
