@@ -394,7 +394,9 @@ TEST_P(PhotometricTest, IntensityFollowsTheNearLightModel) {
       const float dl = f.depth_mm.at<float>(v, u - 1), dr = f.depth_mm.at<float>(v, u + 1);
       const float du = f.depth_mm.at<float>(v - 1, u), dd = f.depth_mm.at<float>(v + 1, u);
       if (std::min({dl, dr, du, dd}) > 0 && std::max({dl, dr, du, dd}) < 1.01 * std::min({dl, dr, du, dd})) {
-        auto point = [&](int uu, int vv, float dist) {
+        // Returns a Vector3d, not the Eigen expression, which would hold a reference to the
+        // optional that Unproject returns (gone when the lambda returns).
+        auto point = [&](int uu, int vv, float dist) -> Eigen::Vector3d {
           return static_cast<double>(dist) * *camera.Unproject(Eigen::Vector2d(uu, vv));
         };
         const Eigen::Vector3d gx = point(u + 1, v, dr) - point(u - 1, v, dl);
