@@ -416,15 +416,11 @@ FrameMotion BamReconstructor::MotionFromRays(const Points3d& ref_rays, const Poi
   // Lost unless it works (cleared below) or there was too little parallax.
   out.epipolar_lost = epipolar_registered_ &&
                       (epipolar.ok() || epipolar.status().code() != absl::StatusCode::kOutOfRange);
-  if (!ransac && !epipolar.ok() && out.epipolar_lost) {
-    // The caller retreats to a nearer reference and estimates the motion again.
-    out.epipolar_failure = epipolar_failure;
-    out.epipolar_failure_text = std::string(epipolar.status().message());
-    return out;
-  }
   if (!epipolar.ok()) {
     out.epipolar_failure = epipolar_failure;
     out.epipolar_failure_text = std::string(epipolar.status().message());
+    // Without the RANSAC the caller retreats to a nearer reference and estimates it again.
+    if (!ransac && out.epipolar_lost) return out;
   } else {
     last_epipolar_unit_ = epipolar->ref_from_target_unit;
     if (const auto scale = TranslationScale(*epipolar, matches, flow)) {
