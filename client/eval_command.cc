@@ -17,6 +17,7 @@
 
 #include "client/commands.h"
 #include "client/results_writer.h"
+#include "core/common/heap.h"
 #include "core/io/sequence_reader.h"
 #include "core/pipeline/pipelines.h"
 
@@ -33,11 +34,16 @@ struct EvalArgs {
   // OpenCV's threads for the run (0 = OpenCV's default, every core): 1, as the server's workers
   // run (its --opencv-threads), so the frame times in report.json are one thread's.
   int opencv_threads = 1;
+  // Freed heap memory kept for reuse, MiB (RetainFreedHeap; 0 = glibc's defaults): the server's
+  // default (its --malloc-retain-mib), so that the frame times do not include the page faults
+  // of memory the server would not have handed back.
+  int malloc_retain_mib = kDefaultMallocRetainMib;
   bool quiet = false;
 };
 
 int RunEval(const EvalArgs& args) {
   if (args.opencv_threads > 0) cv::setNumThreads(args.opencv_threads);
+  RetainFreedHeap(args.malloc_retain_mib);
   auto seq = io::ReadSequence(args.sequence);
   if (!seq.ok()) {
     std::cerr << "haustra eval: " << seq.status() << "\n";
@@ -138,6 +144,11 @@ void AddEvalCommand(CLI::App& app) {
                   "OpenCV's threads (0 = its default, every core); 1, as the server's workers, so the "
                   "frame times are one thread's")
       ->check(CLI::Range(0, 256));
+  cmd->add_option("--malloc-retain-mib", args->malloc_retain_mib,
+                  "MiB of freed heap kept for reuse rather than returned to the kernel (0: glibc's "
+                  "default); the server's default, so the frame times are the server's")
+      ->check(CLI::Range(0, 2047))
+      ->capture_default_str();
   cmd->add_flag("--quiet", args->quiet, "print only the tables");
   cmd->callback([args] {
     const int rc = RunEval(*args);

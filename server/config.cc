@@ -74,9 +74,9 @@ absl::Status ServerConfig::Validate() const {
     return absl::InvalidArgumentError(
         absl::StrCat("worker_threads must be in [0, 256], got ", worker_threads));
   }
-  if (malloc_retain_mib < 0 || malloc_retain_mib > 4096) {
+  if (malloc_retain_mib < 0 || malloc_retain_mib > 2047) {  // mallopt takes the bytes as an int
     return absl::InvalidArgumentError(
-        absl::StrCat("malloc_retain_mib must be in [0, 4096], got ", malloc_retain_mib));
+        absl::StrCat("malloc_retain_mib must be in [0, 2047], got ", malloc_retain_mib));
   }
   if (malloc_arenas < 0 || malloc_arenas > 256) {
     return absl::InvalidArgumentError(

@@ -6,6 +6,7 @@
 #include <string>
 
 #include "absl/status/status.h"
+#include "core/common/heap.h"
 #include "server/security.h"
 
 namespace haustra::server {
@@ -77,8 +78,9 @@ struct ServerConfig {
   // M_TRIM_THRESHOLD and M_MMAP_THRESHOLD, process-wide, applied once at start by main), in MiB.
   // The pipelines allocate and free image-sized buffers every frame; returned to the kernel,
   // they page-fault back in on the next frame, which in this VM cost more than the computation
-  // (issue 4). 0 = glibc's defaults.
-  int malloc_retain_mib = 64;
+  // (issue 4). [0, 2047]; 0 = glibc's defaults. RetainFreedHeap (core/common/heap.h) applies it;
+  // `haustra eval` does the same, so its frame times are the server's.
+  int malloc_retain_mib = kDefaultMallocRetainMib;
   // Heap arenas glibc may spread the process's threads over (mallopt M_ARENA_MAX, process-wide,
   // applied once at start by main), [0, 256]; 0 = one per worker thread. malloc_trim hands back
   // the free pages inside each arena, but the free top of a thread arena only when it passes

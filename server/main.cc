@@ -19,6 +19,7 @@
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
 
+#include "core/common/heap.h"
 #include "core/pipeline/pipelines.h"
 #include "server/config.h"
 #include "server/cpu_share.h"
@@ -169,11 +170,7 @@ std::shared_ptr<spdlog::logger> MakeLogger() {
 void ApplyProcessSettings(const ServerConfig& config) {
   mallopt(M_ARENA_MAX, config.malloc_arenas > 0 ? config.malloc_arenas : config.ResolvedWorkerThreads());
   if (config.opencv_threads > 0) cv::setNumThreads(config.opencv_threads);
-  if (config.malloc_retain_mib > 0) {
-    const int bytes = config.malloc_retain_mib * 1024 * 1024;
-    mallopt(M_MMAP_THRESHOLD, std::min(bytes, 32 * 1024 * 1024));  // glibc's upper bound
-    mallopt(M_TRIM_THRESHOLD, bytes);
-  }
+  haustra::RetainFreedHeap(config.malloc_retain_mib);
 }
 
 // The process's resident set, MiB (/proc/self/statm), for the log; 0 when unreadable.

@@ -1,6 +1,7 @@
 add_library(haustra_common
   camera.cc
   geometry.cc
+  heap.cc
   light.cc
   statistics.cc
   travel.cc

@@ -24,6 +24,7 @@
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_split.h"
 #include "client/results_writer.h"
+#include "core/common/heap.h"
 #include "core/eval/metrics.h"
 #include "core/io/sequence_reader.h"
 #include "core/pipeline/bam.h"
@@ -85,6 +86,7 @@ int main(int argc, char** argv) {
   if (argc < 2) { std::fprintf(stderr, "usage: bam_tune CACHE_DIR [key=value...]\n"); return 2; }
   const std::string cache = argv[1];
   cv::setNumThreads(std::stoi(Arg(argc, argv, "threads", "1")));
+  RetainFreedHeap(kDefaultMallocRetainMib);  // as the server and `haustra eval` run
   const std::string motions = Arg(argc, argv, "motions", "1234");
   const std::vector<std::string> sizes = absl::StrSplit(Arg(argc, argv, "sizes", "320,960"), ',');
   const std::vector<std::string> pipelines = absl::StrSplit(Arg(argc, argv, "pipelines", "bam,single-frame"), ',');

@@ -51,6 +51,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "absl/strings/str_split.h"
+#include "core/common/heap.h"
 #include "core/common/geometry.h"
 #include "core/io/sequence_reader.h"
 #include "core/pipeline/flow.h"
@@ -84,6 +85,7 @@ int main(int argc, char** argv) {
   using namespace haustra;
   if (argc < 2) { std::fprintf(stderr, "usage: flow_probe SEQUENCE_DIR [key=value...]\n"); return 2; }
   cv::setNumThreads(1);
+  RetainFreedHeap(kDefaultMallocRetainMib);  // as the server and `haustra eval` run
   auto seq = io::ReadSequence(argv[1]);
   if (!seq.ok() || !seq->gt_poses) { std::fprintf(stderr, "no sequence with poses at %s\n", argv[1]); return 1; }
   auto num = [&](const char* key, double def) { return std::stod(Arg(argc, argv, key, std::to_string(def))); };

@@ -18,6 +18,7 @@
 
 #include <opencv2/imgproc.hpp>
 
+#include "core/common/heap.h"
 #include "core/io/sequence_reader.h"
 #include "core/pipeline/lumen.h"
 #include "tests/bench/args.h"
@@ -54,6 +55,7 @@ int main(int argc, char** argv) {
   // printed (ms, one thread).
   const int repeat = std::max(1, static_cast<int>(num("repeat", 1)));
   cv::setNumThreads(1);
+  haustra::RetainFreedHeap(haustra::kDefaultMallocRetainMib);  // as the server and `haustra eval` run
 
   std::map<int, cv::Point2d> truth;
   std::ifstream csv(std::string(argv[1]) + "/gt/lumen.csv");

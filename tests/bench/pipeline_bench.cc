@@ -11,6 +11,7 @@
 #include <opencv2/core.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "core/common/heap.h"
 #include "core/pipeline/bam.h"
 #include "core/pipeline/contours.h"
 #include "core/pipeline/depth.h"
@@ -57,7 +58,11 @@ const Fixture& GetFixture(int width, int height) {
   return *slot;
 }
 
-void SingleThread() { cv::setNumThreads(1); }
+// One OpenCV thread and the freed heap kept, as the server runs its frames.
+void SingleThread() {
+  cv::setNumThreads(1);
+  RetainFreedHeap(kDefaultMallocRetainMib);
+}
 
 void BM_Lumen(benchmark::State& state) {
   SingleThread();
