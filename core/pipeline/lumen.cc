@@ -220,6 +220,7 @@ class PixelComponents {
   struct Stats {
     int area = 0;
     double gray_sum = 0.0;
+    int64_t x_sum = 0, y_sum = 0;  // of the pixels' coordinates: the centroid without the mask
     int min_x = 0, min_y = 0, max_x = 0, max_y = 0;
   };
   PixelComponents(int width, int height, const float* gray)
@@ -235,6 +236,8 @@ class PixelComponents {
     s.min_x = s.max_x = p % width_;
     s.min_y = s.max_y = p / width_;
     const int x = p % width_, y = p / width_;
+    s.x_sum = x;
+    s.y_sum = y;
     bool joined = false;
     for (int dy = -1; dy <= 1; ++dy) {
       for (int dx = -1; dx <= 1; ++dx) {
@@ -280,6 +283,8 @@ class PixelComponents {
     const Stats& t = stats_[b];
     s.area += t.area;
     s.gray_sum += t.gray_sum;
+    s.x_sum += t.x_sum;
+    s.y_sum += t.y_sum;
     s.min_x = std::min(s.min_x, t.min_x);
     s.min_y = std::min(s.min_y, t.min_y);
     s.max_x = std::max(s.max_x, t.max_x);
@@ -292,17 +297,27 @@ class PixelComponents {
   std::vector<Stats> stats_;
 };
 
+// The prior factor of a candidate whose centroid is centre (working px): 1 + prior_weight
+// exp(-d^2 / (2 sigma^2)), d its distance from the previous frame's lumen (prior_working); 1
+// without a prior.
+double PriorFactor(const Eigen::Vector2d& centre, const Eigen::Vector2d* prior_working,
+                   double prior_sigma_px, const LumenOptions& options) {
+  if (prior_working == nullptr) return 1.0;
+  const double d2 = (centre - *prior_working).squaredNorm();
+  return 1.0 + options.prior_weight * std::exp(-d2 / (2.0 * prior_sigma_px * prior_sigma_px));
+}
+
 // The surround band's width, working px: band_fraction of a component's equivalent radius.
 int BandPx(int area, const LumenOptions& options) {
   return std::max(2, static_cast<int>(std::lround(options.band_fraction * std::sqrt(area / M_PI))));
 }
 
 // Scores one component (its box-sized mask) at one level; false when it cannot be the lumen.
-// Candidates whose contrast cannot beat min_score, or best_choice (the best choice score so
-// far) with the largest prior, are rejected before their outline and shape are measured.
+// prior: the component's prior factor (PriorFactor of its centroid). Candidates whose contrast
+// cannot beat min_score, or best_choice (the best choice score so far) with their prior, are
+// rejected before their outline and shape are measured.
 bool ScoreCandidate(const WorkingImage& work, const cv::Mat& component, const cv::Rect& box,
-                    int area, float level_gray, const LumenOptions& options,
-                    const Eigen::Vector2d* prior_working, double prior_sigma_px,
+                    int area, float level_gray, const LumenOptions& options, double prior,
                     double best_choice, Candidate* out) {
   const int band = BandPx(area, options);
   const cv::Rect image_rect(0, 0, work.smooth.cols, work.smooth.rows);
@@ -322,8 +337,7 @@ bool ScoreCandidate(const WorkingImage& work, const cv::Mat& component, const cv
   const double around = cv::mean(smooth_outer, surround)[0];
   if (!(around > 0.0)) return false;
   const double contrast = std::max(0.0, (around - inside) / around);
-  const double max_prior = prior_working != nullptr ? 1.0 + options.prior_weight : 1.0;
-  if (contrast < options.min_score || contrast * max_prior <= best_choice) return false;
+  if (contrast < options.min_score || contrast * prior <= best_choice) return false;
 
   // The outline's pixels (in the component, with a 4-neighbour outside it): open when that
   // neighbour is off the image or invalid.
@@ -371,12 +385,6 @@ bool ScoreCandidate(const WorkingImage& work, const cv::Mat& component, const cv
       (options.min_aspect > 0.0 ? std::pow(std::min(1.0, aspect / options.min_aspect), 2) : 1.0);
 
   out->score = contrast * closed * shape;
-  double prior = 1.0;
-  if (prior_working != nullptr) {
-    const Eigen::Vector2d centre(box.x + m.m10 / m.m00, box.y + m.m01 / m.m00);
-    const double d2 = (centre - *prior_working).squaredNorm();
-    prior += options.prior_weight * std::exp(-d2 / (2.0 * prior_sigma_px * prior_sigma_px));
-  }
   out->choice_score = out->score * prior;
   out->level_gray = level_gray;
   out->box = box;
@@ -477,7 +485,6 @@ absl::StatusOr<Lumen> DetectLumen(const cv::Mat& gray, const cv::Mat& valid_mask
            integral.at<double>(r.y + r.height, r.x) + integral.at<double>(r.y, r.x);
   };
   const cv::Rect image_rect(0, 0, work.smooth.cols, work.smooth.rows);
-  const double max_prior = has_prior ? 1.0 + options.prior_weight : 1.0;
   // The components of every level at once: the valid pixels are added in increasing gray to a
   // union-find (8-neighbours) that keeps each component's area, gray sum and box; after the
   // pixels of a level, its components are the roots.
@@ -508,15 +515,18 @@ absl::StatusOr<Lumen> DetectLumen(const cv::Mat& gray, const cv::Mat& valid_mask
       const double inside = c.gray_sum / area;
       const double around = (box_sum(integral_gray, outer) - c.gray_sum) / around_pixels;
       const double estimate = around > 0.0 ? (around - inside) / around : 0.0;
+      // The candidate's own prior (its centroid from the component's sums), not the largest.
+      const double prior_factor =
+          PriorFactor(Eigen::Vector2d(static_cast<double>(c.x_sum) / area, static_cast<double>(c.y_sum) / area),
+                      has_prior ? &prior_working : nullptr, prior_sigma_px, options);
       if (estimate * kEstimateSlack < options.min_score ||
-          (have_best && estimate * kEstimateSlack * max_prior <= best.choice_score)) {
+          (have_best && estimate * kEstimateSlack * prior_factor <= best.choice_score)) {
         continue;
       }
       ++sum.scored;
       const cv::Mat component = components.MaskOf(root, box);
       Candidate candidate;
-      if (!ScoreCandidate(work, component, box, area, level, options,
-                          has_prior ? &prior_working : nullptr, prior_sigma_px,
+      if (!ScoreCandidate(work, component, box, area, level, options, prior_factor,
                           have_best ? best.choice_score : 0.0, &candidate)) {
         continue;
       }
