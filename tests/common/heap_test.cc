@@ -14,6 +14,9 @@ namespace {
 // threshold has risen in this process, and below the 32 MiB cap) comes from the heap, and once
 // freed stays there for the next frame instead of going back to the kernel.
 TEST(RetainFreedHeap, KeepsAFreedImageSizedBlockForReuse) {
+#if defined(__SANITIZE_ADDRESS__)
+  GTEST_SKIP() << "AddressSanitizer's allocator stands in for glibc's malloc";
+#endif
   ASSERT_TRUE(RetainFreedHeap(kDefaultMallocRetainMib));
   constexpr size_t kBytes = size_t{24} << 20;
   const struct mallinfo2 before = mallinfo2();
