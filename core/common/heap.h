@@ -4,8 +4,9 @@
 // lumen's union-find, the flow's resized copies). With glibc's defaults, blocks above the mmap
 // threshold (128 KiB at start) are mapped and unmapped on each call, and the free top of the heap
 // is trimmed back to the kernel, so the next frame page-faults the same memory in again. In this
-// VM that cost ~2.4 ms of dev-roll's 10.6 ms median frame at 320 x 320 (`haustra eval`), which is
-// why the server keeps freed memory up to a bound and trims it explicitly when sessions close.
+// VM dev-roll's median frame at 320 x 320 (`haustra eval`) took 12.3 ms so against 8.4 ms with
+// the memory kept, which is why the server keeps freed memory up to a bound and trims it
+// explicitly when sessions close.
 #pragma once
 
 namespace haustra {
