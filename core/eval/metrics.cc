@@ -660,10 +660,11 @@ ModelPassMetrics ScoreModelPass(const AlignedFrames& frames, const EvalOptions& 
       }
     }
   }
-  std::vector<int> holders(gt.size(), 0);
+  std::vector<std::vector<int>> holders(gt.size());
   const int frame_count = static_cast<int>(frames.line_of_frame.size());
   for (const FoldRing& r : frames.rec->folds.folds) {
     const int64_t f = r.first_frame;
+    mp.ring_matches.push_back({r.label, f, std::nullopt});
     if (f < 0 || f >= frame_count || frames.line_of_frame[f] < 0) {
       ++mp.rings_not_scored;
       continue;
@@ -677,14 +678,16 @@ ModelPassMetrics ScoreModelPass(const AlignedFrames& frames, const EvalOptions& 
     if (match.empty()) {
       ++mp.rings_unmatched;
     } else {
-      ++holders[match.front().gt];
+      holders[match.front().gt].push_back(r.label);
+      mp.ring_matches.back().gt_id = gt[match.front().gt].label;
     }
   }
   for (size_t g = 0; g < gt.size(); ++g) {
     if (!seen[g]) continue;
-    if (holders[g] == 0) ++mp.not_held;
-    if (holders[g] == 1) ++mp.held_once;
-    if (holders[g] >= 2) ++mp.held_more;
+    mp.seen_folds.push_back({gt[g].label, holders[g]});
+    if (holders[g].empty()) ++mp.not_held;
+    if (holders[g].size() == 1) ++mp.held_once;
+    if (holders[g].size() >= 2) ++mp.held_more;
   }
   return mp;
 }

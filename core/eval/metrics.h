@@ -419,6 +419,20 @@ struct ModelPassMetrics {
   int rings = 0;           // model rings scored (first frame known and posed)
   int rings_unmatched = 0;  // of those, matching no GT fold at their first frame
   int rings_not_scored = 0;  // first frame unknown or without a pose
+  // Per model ring (in the model's order): its label, first frame and the GT fold it matched
+  // (its id), if it was scored and matched one.
+  struct Ring {
+    int label = -1;
+    int64_t first_frame = -1;
+    std::optional<int> gt_id;
+  };
+  std::vector<Ring> ring_matches;
+  // Per GT fold seen: its id and the labels of the model rings that matched it.
+  struct Fold {
+    int gt_id = -1;
+    std::vector<int> held_by;
+  };
+  std::vector<Fold> seen_folds;
 };
 
 struct EvalReport {

@@ -6,6 +6,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "absl/strings/str_join.h"
 
 namespace haustra::eval {
 namespace {
@@ -337,6 +338,19 @@ std::string ModelPassSection(const EvalReport& r) {
       "held %d\n  model rings %d, matching no GT fold %d (%d without a posed first frame)\n",
       r.options.recall_max_depth_mm, mp.gt_seen, mp.held_once, mp.held_more, mp.not_held, mp.rings,
       mp.rings_unmatched, mp.rings_not_scored));
+  std::vector<std::string> doubled, missing, unmatched;
+  for (const ModelPassMetrics::Fold& f : mp.seen_folds) {
+    if (f.held_by.empty()) missing.push_back(absl::StrCat(f.gt_id));
+    if (f.held_by.size() >= 2) {
+      doubled.push_back(absl::StrCat(f.gt_id, " (rings ", absl::StrJoin(f.held_by, ", "), ")"));
+    }
+  }
+  for (const ModelPassMetrics::Ring& ring : mp.ring_matches) {
+    if (!ring.gt_id) unmatched.push_back(absl::StrCat(ring.label));
+  }
+  if (!doubled.empty()) absl::StrAppend(&out, "  GT folds held more than once: ", absl::StrJoin(doubled, "; "), "\n");
+  if (!missing.empty()) absl::StrAppend(&out, "  GT folds not held: ", absl::StrJoin(missing, ", "), "\n");
+  if (!unmatched.empty()) absl::StrAppend(&out, "  model rings matching no GT fold (or not scored): ", absl::StrJoin(unmatched, ", "), "\n");
   return out;
 }
 
@@ -540,6 +554,18 @@ std::string ReportToJson(const EvalReport& r) {
                      {"not_held", mp.not_held},       {"rings", mp.rings},
                      {"rings_unmatched", mp.rings_unmatched},
                      {"rings_not_scored", mp.rings_not_scored}};
+  nlohmann::json rings = nlohmann::json::array();
+  for (const ModelPassMetrics::Ring& ring : mp.ring_matches) {
+    rings.push_back({{"label", ring.label},
+                     {"first_frame", ring.first_frame},
+                     {"gt_id", ring.gt_id ? nlohmann::json(*ring.gt_id) : nlohmann::json()}});
+  }
+  nlohmann::json seen = nlohmann::json::array();
+  for (const ModelPassMetrics::Fold& f : mp.seen_folds) {
+    seen.push_back({{"gt_id", f.gt_id}, {"held_by", f.held_by}});
+  }
+  j["model_pass"]["rings_matched"] = std::move(rings);
+  j["model_pass"]["seen_folds"] = std::move(seen);
   return j.dump(2);
 }
 

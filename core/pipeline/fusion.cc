@@ -199,9 +199,6 @@ bool Doubles(const Points3d& a, const RingSphere& sphere_a, const Points3d& b,
   return RelativeDistance(a, b, sphere_b.mean_radius) < max_fraction;
 }
 
-namespace {
-}  // namespace
-
 absl::Status FusionOptions::Validate() const {
   if (azimuth_bins < 8) return absl::InvalidArgumentError("azimuth_bins must be >= 8");
   if (!(closed_coverage > 0.0 && closed_coverage <= 1.0))
@@ -220,6 +217,8 @@ absl::Status FusionOptions::Validate() const {
     return absl::InvalidArgumentError("max_duplicate_distance_fraction must be >= 0");
   if (max_kept_observations < 8) return absl::InvalidArgumentError("max_kept_observations must be >= 8");
   if (retire_after_frames < 1) return absl::InvalidArgumentError("retire_after_frames must be >= 1");
+  if (revisit_check_observations < 1)
+    return absl::InvalidArgumentError("revisit_check_observations must be >= 1");
   return absl::OkStatus();
 }
 
@@ -466,15 +465,85 @@ std::optional<FoldMap::Ring> FoldMap::Fuse(int label, const History& history,
 void FoldMap::EndFrame(size_t registered_frames) {
   registered_ = registered_frames;
   for (auto it = live_.begin(); it != live_.end();) {
-    if (registered_frames - it->second.last_registered <=
-        static_cast<size_t>(options_.retire_after_frames)) {
+    History& h = it->second;
+    const auto revisit = revisits_.find(it->first);
+    if (registered_frames - h.last_registered <= static_cast<size_t>(options_.retire_after_frames)) {
+      if (revisit == revisits_.end() && !retired_.empty() &&
+          h.observations - h.revisit_tested_at >= options_.revisit_check_observations) {
+        h.revisit_tested_at = h.observations;
+        FindRevisit(it->first, h, registered_frames);
+      }
       ++it;
       continue;
     }
-    if (std::optional<Ring> ring = Fuse(it->first, it->second, registered_frames)) Retire(*std::move(ring));
+    if (revisit != revisits_.end()) {
+      // The fold seen again: its ring takes this label's counts.
+      Ring& kept = retired_[revisit->second.ring];
+      kept = Joined(kept, it->first, h, revisit->second, registered_frames);
+      revisits_.erase(revisit);
+    } else if (std::optional<Ring> ring = Fuse(it->first, h, registered_frames)) {
+      Retire(*std::move(ring));
+    }
     fused_.erase(it->first);
     it = live_.erase(it);
   }
+}
+
+void FoldMap::FindRevisit(int label, const History& history, size_t registered_frames) {
+  const std::optional<Ring> ring = Fuse(label, history, registered_frames);
+  if (!ring) return;
+  const double fraction = options_.max_duplicate_distance_fraction;
+  std::vector<Eigen::Vector3d> offsets = {Eigen::Vector3d::Zero()};
+  if (!revisit_offset_mm_.isZero()) offsets.push_back(revisit_offset_mm_);
+  std::optional<size_t> best;
+  double best_distance = std::numeric_limits<double>::infinity();
+  Eigen::Vector3d best_drift = Eigen::Vector3d::Zero();
+  Eigen::Vector3d best_offset = Eigen::Vector3d::Zero();
+  for (const Eigen::Vector3d& offset : offsets) {
+    Points3d moved = ring->fold.points_world_mm;
+    for (Eigen::Vector3d& p : moved) p += offset;
+    RingSphere sphere = ring->sphere;
+    sphere.centre += offset;
+    for (size_t k = 0; k < retired_.size(); ++k) {
+      const Ring& old = retired_[k];
+      // A ring observed over the same frames as this label is another fold.
+      if (old.fold.last_frame >= history.first_frame) continue;
+      if (!Doubles(moved, sphere, old.fold.points_world_mm, old.sphere, fraction) &&
+          !Doubles(old.fold.points_world_mm, old.sphere, moved, sphere, fraction)) {
+        continue;
+      }
+      const double distance = RelativeDistance(moved, old.fold.points_world_mm, old.sphere.mean_radius);
+      if (distance < best_distance) {
+        best_distance = distance;
+        best = k;
+        best_offset = old.sphere.centre - ring->sphere.centre;
+        // Found where it was: the two agree within the doubling distance, and the stronger's
+        // geometry stays where it is; found across the drift: it is moved to the old ring's
+        // place.
+        best_drift = offset.isZero() ? Eigen::Vector3d::Zero() : best_offset;
+      }
+    }
+  }
+  if (!best) return;
+  revisits_[label] = Revisit{*best, best_drift};
+  revisit_offset_mm_ = best_offset;
+}
+
+FoldMap::Ring FoldMap::Joined(const Ring& retired, int label, const History& history,
+                              const Revisit& revisit, size_t registered_frames) const {
+  Ring out = retired;
+  if (std::optional<Ring> live = Fuse(label, history, registered_frames);
+      live && StrongerRing(live->fold, live->residual, retired.fold, retired.residual)) {
+    out.fold.points_world_mm = std::move(live->fold.points_world_mm);
+    for (Eigen::Vector3d& p : out.fold.points_world_mm) p += revisit.drift_mm;
+    out.fold.closed = live->fold.closed;
+    out.residual = live->residual;
+    out.sphere = RingSphere::Of(out.fold.points_world_mm);
+  }
+  out.fold.last_frame = std::max(retired.fold.last_frame, history.last_frame);
+  out.fold.observations = retired.fold.observations + history.observations;
+  out.fold.confidence = RingConfidence(out.residual, out.fold.observations, options_);
+  return out;
 }
 
 void FoldMap::Retire(Ring ring) {
@@ -510,7 +579,14 @@ std::vector<RegisteredFold> FoldMap::Rings(size_t registered_frames) const {
     folds.push_back(ring.fold);
     residuals.push_back(ring.residual);
   }
+  // A live label seen again reports into its fold's retired ring.
+  for (const auto& [label, revisit] : revisits_) {
+    const Ring joined = Joined(retired_[revisit.ring], label, live_.at(label), revisit, registered_frames);
+    folds[revisit.ring] = joined.fold;
+    residuals[revisit.ring] = joined.residual;
+  }
   for (const auto& [label, history] : live_) {
+    if (revisits_.count(label) > 0) continue;
     if (std::optional<Ring> ring = Fuse(label, history, registered_frames)) {
       folds.push_back(std::move(ring->fold));
       residuals.push_back(ring->residual);

@@ -83,6 +83,15 @@ struct FusionOptions {
   // with the model's tests, its ring kept (merged into a kept ring it doubles: one fold, one
   // label) and its observations freed. 50 frames: 10-25 s at 2-6 frames/s.
   int retire_after_frames = 50;
+  // FoldMap: a live label is tested, each time it has this many more observations (>= 1), for
+  // a retired ring that is its fold seen again (a fold passed forward and seen again on the way
+  // back): a ring retired before the label was first seen that doubles the label's ring
+  // (max_duplicate_distance_fraction) as it is, or moved by the drift between the two
+  // sightings of the last fold found again this way. The label then reports into that ring
+  // (its first frame and label, the counts of both, and the geometry of the stronger of the
+  // two; the label's, when found across the drift, moved onto the retired ring's centroid)
+  // instead of a ring of its own.
+  int revisit_check_observations = 8;
   absl::Status Validate() const;
 };
 
@@ -143,8 +152,10 @@ std::vector<RegisteredFold> FuseModelRings(const std::map<int, std::vector<FoldO
 // A session's folds, in memory that grows with the colon seen, not with the frames: each live
 // label keeps a bounded sample of its observations (FusionOptions::max_kept_observations) and
 // the counts over all of them; a label not seen for retire_after_frames is fused once and kept
-// as its ring alone (merged into a retired ring it doubles, by geometry). Rings() gives what
-// FuseModelRings would give on every observation, up to the thinning.
+// as its ring alone (merged into a retired ring it doubles, by geometry). A live label that is
+// a retired ring's fold seen again (FusionOptions::revisit_check_observations) reports into
+// that ring. Without revisits, Rings() gives what FuseModelRings would give on every
+// observation, up to the thinning.
 class FoldMap {
  public:
   explicit FoldMap(FusionOptions options) : options_(std::move(options)) {}
@@ -158,6 +169,11 @@ class FoldMap {
 
   size_t live_labels() const { return live_.size(); }
   size_t retired_rings() const { return retired_.size(); }
+  // Live labels found to be a retired ring's fold seen again.
+  size_t revisits() const { return revisits_.size(); }
+  // The drift between the two sightings of the last fold found again (its retired ring's
+  // centroid minus its live ring's, world mm); zero before any.
+  const Eigen::Vector3d& revisit_offset_mm() const { return revisit_offset_mm_; }
   // Observations held for fusion, over every live label.
   size_t kept_observations() const;
 
@@ -168,6 +184,7 @@ class FoldMap {
     int64_t last_frame = 0;
     int observations = 0;  // all of them, kept or thinned
     size_t last_registered = 0;  // registered frames before its last observation's frame
+    int revisit_tested_at = 0;   // observations when last tested for a revisit
   };
   struct Ring {
     RegisteredFold fold;
@@ -181,6 +198,8 @@ class FoldMap {
   // (either way round: DropDoubledRings tests the weaker against the stronger), so that no two
   // retired rings double each other.
   void Retire(Ring ring);
+  // Links the live label to the retired ring that is its fold seen again, if there is one.
+  void FindRevisit(int label, const History& history, size_t registered_frames);
 
   FusionOptions options_;
   size_t registered_ = 0;
@@ -191,6 +210,19 @@ class FoldMap {
   // a FoldMap is used from one thread at a time (as a session's reconstructor is).
   mutable std::map<int, std::optional<Ring>> fused_;
   std::vector<Ring> retired_;
+  // A live label that is a retired ring's fold seen again: the ring's index in retired_, and
+  // the drift that carries the label's ring onto it: zero when it was found where it is, else
+  // the difference of their centroids.
+  struct Revisit {
+    size_t ring = 0;
+    Eigen::Vector3d drift_mm = Eigen::Vector3d::Zero();
+  };
+  // The retired ring of a revisit with the live label's counts, and its geometry when the live
+  // ring is the stronger (StrongerRing), moved by the drift.
+  Ring Joined(const Ring& retired, int label, const History& history, const Revisit& revisit,
+              size_t registered_frames) const;
+  std::map<int, Revisit> revisits_;
+  Eigen::Vector3d revisit_offset_mm_ = Eigen::Vector3d::Zero();
 };
 
 }  // namespace haustra

@@ -1205,6 +1205,17 @@ TEST(ModelPass, CountsFoldsHeldOnceTwiceOrNot) {
   EXPECT_EQ(mp.rings, 6);
   EXPECT_EQ(mp.rings_unmatched, 1);
   EXPECT_EQ(mp.rings_not_scored, 1);
+  // Which ring holds which fold (the rings are labelled 100, 101, ... in order).
+  ASSERT_EQ(mp.seen_folds.size(), 5u);
+  EXPECT_EQ(mp.seen_folds[0].held_by, std::vector<int>({100}));
+  EXPECT_EQ(mp.seen_folds[1].held_by, std::vector<int>({101, 102}));
+  EXPECT_EQ(mp.seen_folds[3].held_by, std::vector<int>{});
+  ASSERT_EQ(mp.ring_matches.size(), 7u);
+  EXPECT_EQ(mp.ring_matches[2].label, 102);
+  EXPECT_EQ(mp.ring_matches[2].first_frame, 8);
+  EXPECT_EQ(mp.ring_matches[2].gt_id, 1);
+  EXPECT_FALSE(mp.ring_matches[5].gt_id.has_value());  // between two folds
+  EXPECT_FALSE(mp.ring_matches[6].gt_id.has_value());  // first frame unknown
 }
 
 // The travel and the distance from the start that the session reported at its last frame,

@@ -408,6 +408,59 @@ TEST_F(FastPhantomTest, TravelDistanceFollowsThePass) {
   EXPECT_EQ(model.distance_from_start_mm, last.distance_from_start_mm);
 }
 
+// Issue 15: a pass forward and back through the same folds (120 mm forward and back over 400
+// frames, with the long motion's roll and tremor). The folds passed on the way in go out of
+// view, retire, and come back into view on the way out under new labels, where the trajectory
+// has drifted since: the model holds each GT fold it holds once, and no ring that is none of
+// them (each ring matched in the camera of its first frame, ScoreModelPass).
+TEST(LongPhantomPass, TheModelHoldsEachFoldOnceAfterAPassForwardAndBack) {
+  synth::TrajectoryOptions to;
+  to.motion = "long";
+  to.num_frames = 400;
+  to.long_distance_mm = 120.0;
+  auto phantom = RenderPhantom(to, 3000);
+  ASSERT_TRUE(phantom.ok()) << phantom.status();
+  io::Sequence seq;
+  seq.camera = PhantomCamera();
+  seq.info.name = "phantom-long-400";
+  seq.gt_poses.emplace();
+  for (int i = 0; i < to.num_frames; ++i) {
+    seq.frames.push_back({i, phantom->trajectory.timestamps_s[i], ""});
+    seq.gt_poses->push_back({phantom->trajectory.timestamps_s[i], phantom->trajectory.world_from_cam[i]});
+  }
+  seq.gt_folds = phantom->folds;
+  auto rec = MakeReconstructor("bam", seq.camera, LightCalibration{}, PipelineOptions{});
+  ASSERT_TRUE(rec.ok()) << rec.status();
+  for (int i = 0; i < to.num_frames; ++i) {
+    auto r = (*rec)->ProcessFrame({phantom->frames[i], i, seq.frames[i].timestamp_s});
+    ASSERT_TRUE(r.ok()) << r.status();
+  }
+  const ReconstructionModel model = (*rec)->Model();
+  eval::Reconstruction out;
+  out.metric_scale = model.metric_scale;
+  for (const auto& p : model.trajectory) out.trajectory.push_back({p.timestamp_s, p.world_from_frame});
+  out.folds.scale = "relative";
+  out.folds.folds = model.folds;
+  auto report = eval::Evaluate(seq, out);
+  ASSERT_TRUE(report.ok()) << report.status();
+  const eval::ModelPassMetrics& mp = report->model_pass;
+  ASSERT_TRUE(mp.available);
+  std::printf("long pass: GT folds seen %d, held once %d, more %d, not %d; rings %d, unmatched %d\n",
+              mp.gt_seen, mp.held_once, mp.held_more, mp.not_held, mp.rings, mp.rings_unmatched);
+  // Measured: 10 GT folds seen, 7 held once, none more, 3 not held (the farthest); 8 rings,
+  // one of them matching none (an open arc seen over 18 frames on the way back). Without the
+  // revisits (FusionOptions::revisit_check_observations): 6 once, 1 more, 10 rings, 2 matching
+  // none, and no ring spans the pass.
+  EXPECT_EQ(mp.held_more, 0);
+  EXPECT_GE(mp.held_once, 7);
+  EXPECT_LE(mp.rings_unmatched, 1);
+  EXPECT_EQ(mp.rings_not_scored, 0);
+  // The folds passed first are seen again on the way back: their rings span the pass.
+  int spanning = 0;
+  for (const RegisteredFold& f : model.folds) spanning += f.first_frame < 50 && f.last_frame > 350;
+  EXPECT_GE(spanning, 3);
+}
+
 // SimCol3D (another renderer, a pinhole camera; ../shared/data/real/simcol3d-10, with true
 // poses): the first target's start towards the lumen keeps the motion out of the
 // rotation-for-translation valley that the 3D-3D start alone led into (2.28 deg, 12.9 %).

@@ -323,6 +323,68 @@ TEST(FoldMapTest, AFoldSeenAgainUnderANewLabelIsMergedByGeometry) {
   }
 }
 
+// A pass forward through five folds 60 mm apart and back through them, the trajectory drifting
+// on the way back: each fold seen again lies a further (3, 0, -2.5) mm off where it was first
+// seen (4.5 mm more per fold, 19.5 mm for the last: beyond the doubled-ring distance of 8 mm
+// on its own). Each fold is found again under its new label with the drift of the fold found
+// before it: one ring per fold, the first pass's label and first frame, the counts of both
+// passes. A fold never seen on the way forward (30 mm from its neighbours) stays a ring of its
+// own. With the revisit test never run, the drifted folds double.
+TEST(FoldMapTest, AFoldSeenAgainAfterTheTrajectoryDriftedIsFoundAgain) {
+  auto run = [](FoldMap* map) {
+    size_t registered = 0;
+    auto frame = [&](int64_t k, int label, Eigen::Vector3d drift_mm, double z_mm) {
+      FoldObservation o = RingAt(k, z_mm, 0.3, static_cast<uint32_t>(label));
+      for (Eigen::Vector3d& p : o.points_world_mm) p += drift_mm;
+      o.camera_centre_world += drift_mm;
+      map->Add(label, std::move(o));
+      map->EndFrame(++registered);
+    };
+    int64_t k = 0;
+    for (int fold = 0; fold < 5; ++fold) {
+      for (int i = 0; i < 30; ++i, ++k) frame(k, fold, Eigen::Vector3d::Zero(), 80.0 + 60.0 * fold);
+    }
+    for (int i = 0; i < 30; ++i) map->EndFrame(++registered), ++k;  // the turn: all retire
+    const Eigen::Vector3d step_mm(3.0, 0.0, -2.5);
+    for (int fold = 4; fold >= 0; --fold) {
+      const Eigen::Vector3d drift_mm = static_cast<double>(5 - fold) * step_mm;
+      for (int i = 0; i < 30; ++i, ++k) frame(k, 10 + fold, drift_mm, 80.0 + 60.0 * fold);
+      if (fold == 3) {
+        for (int i = 0; i < 30; ++i, ++k) frame(k, 20, drift_mm + step_mm / 2, 80.0 + 60.0 * 2 + 30.0);
+      }
+    }
+    return registered;
+  };
+  FusionOptions options;
+  options.retire_after_frames = 20;
+  ASSERT_LT(options.max_duplicate_distance_fraction * 20.0, 19.5);
+  FoldMap map(options);
+  const size_t registered = run(&map);
+  const std::vector<RegisteredFold> rings = map.Rings(registered);
+  ASSERT_EQ(rings.size(), 6u);
+  for (int fold = 0; fold < 5; ++fold) {
+    const RegisteredFold& ring = rings[fold];
+    EXPECT_EQ(ring.label, fold);
+    EXPECT_EQ(ring.first_frame, 30 * fold);
+    EXPECT_EQ(ring.observations, 60) << "fold " << fold;
+    EXPECT_GT(ring.last_frame, 180) << "fold " << fold;  // seen again on the way back
+    // Where the first pass saw it.
+    Eigen::Vector3d centre = Eigen::Vector3d::Zero();
+    for (const Eigen::Vector3d& p : ring.points_world_mm) centre += p;
+    centre /= static_cast<double>(ring.points_world_mm.size());
+    EXPECT_LT((centre - Eigen::Vector3d(0, 0, 80.0 + 60.0 * fold)).norm(), 1.0) << "fold " << fold;
+  }
+  EXPECT_EQ(rings[5].label, 20);
+  EXPECT_EQ(rings[5].observations, 30);
+  EXPECT_EQ(map.revisits(), 1u);  // fold 0's second label, live, reports into its ring
+  EXPECT_LT((map.revisit_offset_mm() + 5.0 * Eigen::Vector3d(3.0, 0.0, -2.5)).norm(), 1.0);
+
+  FusionOptions never = options;
+  never.revisit_check_observations = 1 << 30;
+  FoldMap without(never);
+  EXPECT_GT(without.Rings(run(&without)).size(), 6u);
+}
+
 // The retired rings never double one another (each was tested, and merged, when it retired),
 // so the model's doubled-ring test need not compare them again: the model's rings pass the
 // full test unchanged. Folds at 80, 140 and 200 mm are seen again under new labels, some as
