@@ -354,7 +354,16 @@ void BamReconstructor::RetreatReference() {
 // Eq. 8-9: the flow from the reference, started from the previous frame's flow from it.
 absl::StatusOr<FlowField> BamReconstructor::FlowFromReference(const cv::Mat& gray, FrameResult* result) {
   const StageTimer timer;
-  auto flow = ComputeFlowField(reference_gray_, gray, options_.flow, last_flow_, &flow_workspace_);
+  std::optional<ImageTurn> turn;
+  if (options_.flow_turned_by_last_roll && last_epipolar_unit_) {
+    // Its rotation about the optical axis (the twist of its quaternion about z): a roll phi
+    // turns the reference's pixels by -phi in the target.
+    const Eigen::Quaterniond q(last_epipolar_unit_->rotation());
+    const double roll_rad = 2.0 * std::atan2(q.z(), q.w());
+    const double floor_rad = options_.flow_turn_floor_deg * M_PI / 180.0;
+    if (std::abs(roll_rad) >= floor_rad) turn = ImageTurn{-roll_rad, Eigen::Vector2d(camera_.cx_px(), camera_.cy_px())};
+  }
+  auto flow = ComputeFlowField(reference_gray_, gray, options_.flow, last_flow_, &flow_workspace_, turn);
   result->timings.push_back({"flow", timer.ms()});
   if (flow.ok()) last_flow_ = *flow;
   return flow;

@@ -62,6 +62,16 @@ struct BamOptions {
   // (180 = all): near the fisheye rim the near wall is stretched radially as the capsule
   // approaches it, which the patch flow does not follow.
   double epipolar_grid_max_off_axis_deg = 50.0;
+  // The flow from the reference is computed against the target turned back about the principal
+  // point by the roll of the previous frame's epipolar motion against the same reference (its
+  // rotation about the optical axis), and that turn composed back into the flow
+  // (ComputeFlowField's target_turn): DIS and the variational refinement catch ~35-50 % of a
+  // roll on the phantom's round folds (flow_probe, a 2 deg per frame roll), so the roll since
+  // the reference was lost in proportion; turned back, the flow measures only the roll since
+  // the previous frame.
+  bool flow_turned_by_last_roll = true;
+  // ... by that roll less this, deg, >= 0 (none below it).
+  double flow_turn_floor_deg = 1.0;
   // Where the optical flow gives the rotation but no epipolar motion (too few contour points for
   // the translation's length, or too little parallax for its direction: then the rotation that
   // turns the grid's target rays onto the reference rays), the 3D-3D Omega (Eq. 10-11) poses the

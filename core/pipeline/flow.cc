@@ -101,9 +101,60 @@ absl::StatusOr<cv::Mat> ComputeFlow(const cv::Mat& reference_gray, const cv::Mat
   return flow->AtInputResolution();
 }
 
+Eigen::Vector2d ImageTurn::Apply(const Eigen::Vector2d& x) const {
+  const double c = std::cos(angle_rad), s = std::sin(angle_rad);
+  const Eigen::Vector2d d = x - centre_px;
+  return centre_px + Eigen::Vector2d(c * d.x() - s * d.y(), s * d.x() + c * d.y());
+}
+
+void ComposeTurn(const ImageTurn& turn, FlowField* flow) {
+  if (flow->empty()) return;
+  const double sx = static_cast<double>(flow->input_size.width) / flow->field.cols;
+  const double sy = static_cast<double>(flow->input_size.height) / flow->field.rows;
+  for (int i = 0; i < flow->field.rows; ++i) {
+    cv::Vec2f* row = flow->field.ptr<cv::Vec2f>(i);
+    const double y = (i + 0.5) * sy - 0.5;
+    for (int j = 0; j < flow->field.cols; ++j) {
+      const Eigen::Vector2d p((j + 0.5) * sx - 0.5, y);
+      const Eigen::Vector2d q = turn.Apply(p + Eigen::Vector2d(row[j][0], row[j][1])) - p;
+      row[j] = cv::Vec2f(static_cast<float>(q.x()), static_cast<float>(q.y()));
+    }
+  }
+}
+
+namespace {
+
+// The target (at `size`, a working copy of an input of `input` px) turned back by the turn:
+// out(x) = target(turn(x)), every position mapped through input px as FlowField::At maps them.
+cv::Mat TurnedBack(const cv::Mat& target, cv::Size input, const ImageTurn& turn) {
+  const double sx = static_cast<double>(input.width) / target.cols;
+  const double sy = static_cast<double>(input.height) / target.rows;
+  // working -> input: x_in = s x_w + (s - 1) / 2; the turn in input px; and back.
+  Eigen::Matrix3d to_input = Eigen::Matrix3d::Identity(), to_working, rotate = Eigen::Matrix3d::Identity();
+  to_input(0, 0) = sx;
+  to_input(1, 1) = sy;
+  to_input(0, 2) = 0.5 * (sx - 1.0);
+  to_input(1, 2) = 0.5 * (sy - 1.0);
+  to_working = to_input.inverse();
+  const double c = std::cos(turn.angle_rad), s = std::sin(turn.angle_rad);
+  rotate.topLeftCorner<2, 2>() << c, -s, s, c;
+  rotate.topRightCorner<2, 1>() = turn.centre_px - rotate.topLeftCorner<2, 2>() * turn.centre_px;
+  const Eigen::Matrix3d m = to_working * rotate * to_input;
+  cv::Mat affine(2, 3, CV_64F);
+  for (int r = 0; r < 2; ++r)
+    for (int k = 0; k < 3; ++k) affine.at<double>(r, k) = m(r, k);
+  cv::Mat out;
+  cv::warpAffine(target, out, affine, target.size(), cv::INTER_LINEAR | cv::WARP_INVERSE_MAP,
+                 cv::BORDER_REPLICATE);
+  return out;
+}
+
+}  // namespace
+
 absl::StatusOr<FlowField> ComputeFlowField(const cv::Mat& reference_gray, const cv::Mat& target_gray,
                                            const FlowOptions& options, const FlowField& initial_flow,
-                                           FlowWorkspace* workspace) {
+                                           FlowWorkspace* workspace,
+                                           const std::optional<ImageTurn>& target_turn) {
   if (auto s = options.Validate(); !s.ok()) return s;
   if (reference_gray.empty() || reference_gray.type() != CV_8UC1 || target_gray.type() != CV_8UC1 ||
       reference_gray.size() != target_gray.size()) {
@@ -120,6 +171,8 @@ absl::StatusOr<FlowField> ComputeFlowField(const cv::Mat& reference_gray, const 
     ref = reference_gray;
     tgt = target_gray;
   }
+  const bool turned = target_turn && target_turn->angle_rad != 0.0;
+  if (turned) tgt = TurnedBack(tgt, target_gray.size(), *target_turn);
 
   FlowWorkspace local;
   FlowWorkspace& cache = workspace != nullptr ? *workspace : local;
@@ -134,6 +187,12 @@ absl::StatusOr<FlowField> ComputeFlowField(const cv::Mat& reference_gray, const 
     } else {
       flow = initial_flow.field.clone();
     }
+    if (turned) {
+      // The start against the turned-back target: p -> turn^-1(p + flow(p)) - p.
+      FlowField start(std::move(flow), initial_flow.input_size);
+      ComposeTurn(target_turn->Inverse(), &start);
+      flow = std::move(start.field);
+    }
     ScaleFlow(dis_size, initial_flow.input_size, &flow);
   }
   dis->calc(ref, tgt, flow);
@@ -142,7 +201,9 @@ absl::StatusOr<FlowField> ComputeFlowField(const cv::Mat& reference_gray, const 
   }
   // Displacements in input px, the field at its working size.
   if (flow.size() != reference_gray.size()) ScaleFlow(reference_gray.size(), flow.size(), &flow);
-  return FlowField(std::move(flow), reference_gray.size());
+  FlowField out(std::move(flow), reference_gray.size());
+  if (turned) ComposeTurn(*target_turn, &out);
+  return out;
 }
 
 }  // namespace haustra

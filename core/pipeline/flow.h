@@ -8,6 +8,7 @@
 
 #include <optional>
 
+#include <Eigen/Core>
 #include <opencv2/core.hpp>
 #include <opencv2/video/tracking.hpp>
 
@@ -73,11 +74,32 @@ absl::StatusOr<cv::Mat> ComputeFlow(const cv::Mat& reference_gray, const cv::Mat
                                     const FlowOptions& options, const cv::Mat& initial_flow = cv::Mat(),
                                     FlowWorkspace* workspace = nullptr);
 
+// A turn of the image about a centre (input px): x -> centre + Rot(angle) (x - centre), with
+// Rot(a) = [cos a, -sin a; sin a, cos a] in (x right, y down) pixel coordinates. A camera rolled
+// by phi about its optical axis (ref_from_target = Rz(phi)) sees the reference's pixels turned by
+// -phi about the principal point (exactly, for a lens symmetric about its axis with fx = fy).
+struct ImageTurn {
+  double angle_rad = 0.0;
+  Eigen::Vector2d centre_px = Eigen::Vector2d::Zero();
+  Eigen::Vector2d Apply(const Eigen::Vector2d& x) const;
+  ImageTurn Inverse() const { return {-angle_rad, centre_px}; }
+};
+
 // The same flow at the resolution it is computed at (the refinement's working size, or DIS's
 // without a refinement), read at input pixels (FlowField::At); ComputeFlow is this upsampled.
 // initial_flow: a FlowField of the same input size (e.g. the previous target's), or empty.
+// target_turn (optional): the turn expected between the images (a roll); the flow is computed
+// against the target turned back by it, so that DIS and the refinement, which under-measure a
+// turn (the aperture problem on round folds, and a smoothness that resists a flow's curl), see
+// only what the turn leaves, and the turn is composed back into the result: the same
+// correspondences, p -> p + flow(p) in the target as given.
 absl::StatusOr<FlowField> ComputeFlowField(const cv::Mat& reference_gray, const cv::Mat& target_gray,
                                            const FlowOptions& options, const FlowField& initial_flow,
-                                           FlowWorkspace* workspace = nullptr);
+                                           FlowWorkspace* workspace = nullptr,
+                                           const std::optional<ImageTurn>& target_turn = std::nullopt);
+
+// The flow p -> p + flow(p) followed by the turn: p -> turn(p + flow(p)) - p, at every sample of
+// the field (its positions in input px, as FlowField::At maps them).
+void ComposeTurn(const ImageTurn& turn, FlowField* flow);
 
 }  // namespace haustra

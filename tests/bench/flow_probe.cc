@@ -285,7 +285,7 @@ int main(int argc, char** argv) {
       // The flow's error against the true flow (reference depth, true pose), per ring of the
       // image radius about the principal point: mean radial and tangential error (px) and the
       // median error magnitude; and near depth edges (occlusion of the wall by a fold).
-      std::vector<double> ex[kRings], ey[kRings], rad[kRings], tan_[kRings], mag[kRings], edge_mag, flat_mag;
+      std::vector<double> ex[kRings], ey[kRings], rad[kRings], tan_[kRings], true_tan[kRings], mag[kRings], edge_mag, flat_mag;
       cv::Mat dx, dy;
       cv::Sobel(ref_depth, dx, CV_32F, 1, 0);
       cv::Sobel(ref_depth, dy, CV_32F, 0, 1);
@@ -305,6 +305,8 @@ int main(int argc, char** argv) {
         ex[k].push_back(e.x());
         ey[k].push_back(e.y());
         tan_[k].push_back(e.x() * -u.y() + e.y() * u.x());
+        const Eigen::Vector2d t = *q - Eigen::Vector2d(x, y);
+        true_tan[k].push_back(t.x() * -u.y() + t.y() * u.x());
         mag[k].push_back(e.norm());
         const double g = std::hypot(dx.at<float>(y, x), dy.at<float>(y, x)) / 8.0 / d;  // relative depth change per px
         (g > 0.02 ? edge_mag : flat_mag).push_back(e.norm());
@@ -312,6 +314,8 @@ int main(int argc, char** argv) {
       auto mean = [](const std::vector<double>& v) { double s = 0; for (double a : v) s += a; return v.empty() ? 0.0 : s / v.size(); };
       std::printf("     gt-flow px: ");
       for (int k = 0; k < kRings; ++k) std::printf("r%d rad %+.2f tan %+.2f |e| %.2f (%zu)  ", k, mean(rad[k]), mean(tan_[k]), Percentile(mag[k], 0.5), mag[k].size());
+      std::printf("\n     true tangential px per ring:");
+      for (int k = 0; k < kRings; ++k) std::printf("  r%d %+.2f", k, mean(true_tan[k]));
       std::printf("\n     mean error (x, y) px per ring:");
       for (int k = 0; k < kRings; ++k) std::printf("  r%d %+.2f %+.2f", k, mean(ex[k]), mean(ey[k]));
       std::printf("\n     edge |e| %.2f (%zu) flat %.2f (%zu)\n", Percentile(edge_mag, 0.5), edge_mag.size(), Percentile(flat_mag, 0.5), flat_mag.size());

@@ -131,5 +131,57 @@ TEST(FlowTest, ComputeFlowIsTheFieldUpsampled) {
   EXPECT_LT(cv::norm(upsampled, *full, cv::NORM_INF), 1e-4);
 }
 
+// ComposeTurn: a zero flow followed by the turn is the turn's displacement, read anywhere.
+TEST(FlowTurnTest, ComposeTurnOfAZeroFlowIsTheTurn) {
+  const ImageTurn turn{0.1, Eigen::Vector2d(150.0, 110.0)};
+  FlowField flow(cv::Mat(60, 80, CV_32FC2, cv::Scalar(0, 0)), cv::Size(320, 240));
+  ComposeTurn(turn, &flow);
+  for (const Eigen::Vector2d p : {Eigen::Vector2d(10.5, 20.5), Eigen::Vector2d(150, 110),
+                                  Eigen::Vector2d(301.5, 233.5)}) {
+    const Eigen::Vector2d expected = turn.Apply(p) - p;
+    EXPECT_LT((flow.At(p) - expected).norm(), 1e-3) << p.transpose();
+  }
+  EXPECT_LT((turn.Inverse().Apply(turn.Apply(Eigen::Vector2d(3, 4))) - Eigen::Vector2d(3, 4)).norm(), 1e-12);
+}
+
+// A texture turned by 6 deg about a point: computed against the target turned back by 4 deg
+// (a roll expected, 2 deg short), the flow is the whole turn, p -> turn(p), in the interior.
+TEST(FlowTurnTest, TheTurnBackIsComposedIntoTheFlow) {
+  const cv::Mat ref = Texture(320, 320, 11);
+  const Eigen::Vector2d centre(159.5, 159.5);
+  const double angle = 6.0 * M_PI / 180.0;
+  const ImageTurn truth{angle, centre};
+  // tgt(turn(p)) = ref(p): the affine map x -> Rot x + turn(0).
+  const Eigen::Vector2d origin = truth.Apply(Eigen::Vector2d::Zero());
+  const cv::Mat m = (cv::Mat_<double>(2, 3) << std::cos(angle), -std::sin(angle), origin.x(),
+                     std::sin(angle), std::cos(angle), origin.y());
+  cv::Mat tgt;
+  cv::warpAffine(ref, tgt, m, ref.size(), cv::INTER_CUBIC, cv::BORDER_REFLECT);
+  const auto flow = ComputeFlowField(ref, tgt, FlowOptions{}, FlowField(), nullptr,
+                                     ImageTurn{4.0 * M_PI / 180.0, centre});
+  ASSERT_TRUE(flow.ok()) << flow.status();
+  auto errors = [&](const FlowField& f) {
+    std::vector<double> error;
+    for (double y = 60; y <= 260; y += 10) {
+      for (double x = 60; x <= 260; x += 10) {
+        const Eigen::Vector2d p(x, y);
+        if ((p - centre).norm() <= 100.0) error.push_back((f.At(p) - (truth.Apply(p) - p)).norm());
+      }
+    }
+    std::sort(error.begin(), error.end());
+    return error;
+  };
+  // The turn moves these points by up to 10.5 px; the flow of a shifted texture errs by < 0.25.
+  const std::vector<double> error = errors(*flow);
+  EXPECT_LT(error[error.size() / 2], 0.25);
+  EXPECT_LT(error[error.size() * 9 / 10], 0.5);
+  // Started from that flow (the whole turn) with another turn back (5 deg): the same.
+  const auto again = ComputeFlowField(ref, tgt, FlowOptions{}, *flow, nullptr, ImageTurn{5.0 * M_PI / 180.0, centre});
+  ASSERT_TRUE(again.ok()) << again.status();
+  const std::vector<double> error_again = errors(*again);
+  EXPECT_LT(error_again[error_again.size() / 2], 0.25);
+  EXPECT_LT(error_again[error_again.size() * 9 / 10], 0.5);
+}
+
 }  // namespace
 }  // namespace haustra
