@@ -28,6 +28,7 @@ absl::Status BamOptions::Validate() const {
   if (!(epipolar_grid_fraction > 0.0)) return absl::InvalidArgumentError("epipolar_grid_fraction must be > 0");
   if (!(epipolar_grid_max_off_axis_deg > 0.0))
     return absl::InvalidArgumentError("epipolar_grid_max_off_axis_deg must be > 0");
+  if (!(flow_turn_floor_deg >= 0.0)) return absl::InvalidArgumentError("flow_turn_floor_deg must be >= 0");
   if (epipolar_contour_stride < 1) return absl::InvalidArgumentError("epipolar_contour_stride must be >= 1");
   if (!(scale_parallax_exponent >= 0.0 && scale_parallax_exponent <= 4.0))
     return absl::InvalidArgumentError("scale_parallax_exponent must be in [0, 4]");

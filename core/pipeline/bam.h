@@ -70,7 +70,9 @@ struct BamOptions {
   // the reference was lost in proportion; turned back, the flow measures only the roll since
   // the previous frame.
   bool flow_turned_by_last_roll = true;
-  // ... by that roll less this, deg, >= 0 (none below it).
+  // ... when that roll is at least this, deg, >= 0: below it the flow's own pull towards no
+  // roll is the better prior (at 0.5 deg SimCol3D's true 0.67 deg roll over its 10 frames came
+  // out at 1.4 deg; with no floor the phantom's motions without roll lost 0.01-0.05 deg).
   double flow_turn_floor_deg = 1.0;
   // Where the optical flow gives the rotation but no epipolar motion (too few contour points for
   // the translation's length, or too little parallax for its direction: then the rotation that

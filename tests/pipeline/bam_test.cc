@@ -413,38 +413,17 @@ TEST_F(FastPhantomTest, TravelDistanceFollowsThePass) {
 // and the variational refinement) catches about half of a roll on the phantom's round folds, so
 // the roll since each reference came out at half (4.0 deg; rotation error 4.4 deg, translation
 // 12.5 %); with the flow computed against the target turned back by the previous frame's roll
-// (BamOptions::flow_turned_by_last_roll) the roll is followed: 6.0 deg, error 2.1 deg, 7.6 %.
+// (BamOptions::flow_turned_by_last_roll) the roll is followed: 6.3 deg, error 1.7 deg, 4.2 %.
 TEST(RollingPhantom, TheRollIsFollowed) {
   synth::TrajectoryOptions to;
   to.motion = "custom";
   to.num_frames = 20;
   to.translation_mm = Eigen::Vector3d(0.0, 0.0, 10.0);
   to.rotation_deg = Eigen::Vector3d(0.0, 0.0, 8.0);
-  auto phantom = RenderPhantom(to, 4000);
-  ASSERT_TRUE(phantom.ok()) << phantom.status();
-  io::Sequence seq;
-  seq.camera = PhantomCamera();
-  seq.info.name = "phantom-roll";
-  seq.gt_poses.emplace();
-  for (int i = 0; i < to.num_frames; ++i) {
-    seq.frames.push_back({i, phantom->trajectory.timestamps_s[i], ""});
-    seq.gt_poses->push_back({phantom->trajectory.timestamps_s[i], phantom->trajectory.world_from_cam[i]});
-  }
-  seq.gt_folds = phantom->folds;
-  auto rec = MakeReconstructor("bam", seq.camera, LightCalibration{}, PipelineOptions{});
-  ASSERT_TRUE(rec.ok()) << rec.status();
-  for (int i = 0; i < to.num_frames; ++i) {
-    auto r = (*rec)->ProcessFrame({phantom->frames[i], i, seq.frames[i].timestamp_s});
-    ASSERT_TRUE(r.ok()) << r.status();
-    EXPECT_TRUE(r->has_pose) << "frame " << i;
-  }
-  const ReconstructionModel model = (*rec)->Model();
-  eval::Reconstruction out;
-  for (const auto& p : model.trajectory) out.trajectory.push_back({p.timestamp_s, p.world_from_frame});
-  out.folds.scale = "relative";
-  out.folds.folds = model.folds;
-  auto report = eval::Evaluate(seq, out);
-  ASSERT_TRUE(report.ok()) << report.status();
+  auto run = pipeline_test::RunBamOnPhantom(to, 4000, "phantom-roll");
+  ASSERT_TRUE(run.ok()) << run.status();
+  EXPECT_EQ(run->posed, to.num_frames);
+  const eval::EvalReport* report = &run->report;
   ASSERT_TRUE(report->motion.available);
   std::printf("rolling phantom: roll %.2f of %.2f deg, rotation error %.2f deg, translation %.1f %%\n",
               report->motion.r_est_deg.z(), report->motion.r_gt_deg.z(), report->motion.rotation_error_deg,
@@ -463,31 +442,10 @@ TEST(LongPhantomPass, TheModelHoldsEachFoldOnceAfterAPassForwardAndBack) {
   to.motion = "long";
   to.num_frames = 400;
   to.long_distance_mm = 120.0;
-  auto phantom = RenderPhantom(to, 3000);
-  ASSERT_TRUE(phantom.ok()) << phantom.status();
-  io::Sequence seq;
-  seq.camera = PhantomCamera();
-  seq.info.name = "phantom-long-400";
-  seq.gt_poses.emplace();
-  for (int i = 0; i < to.num_frames; ++i) {
-    seq.frames.push_back({i, phantom->trajectory.timestamps_s[i], ""});
-    seq.gt_poses->push_back({phantom->trajectory.timestamps_s[i], phantom->trajectory.world_from_cam[i]});
-  }
-  seq.gt_folds = phantom->folds;
-  auto rec = MakeReconstructor("bam", seq.camera, LightCalibration{}, PipelineOptions{});
-  ASSERT_TRUE(rec.ok()) << rec.status();
-  for (int i = 0; i < to.num_frames; ++i) {
-    auto r = (*rec)->ProcessFrame({phantom->frames[i], i, seq.frames[i].timestamp_s});
-    ASSERT_TRUE(r.ok()) << r.status();
-  }
-  const ReconstructionModel model = (*rec)->Model();
-  eval::Reconstruction out;
-  out.metric_scale = model.metric_scale;
-  for (const auto& p : model.trajectory) out.trajectory.push_back({p.timestamp_s, p.world_from_frame});
-  out.folds.scale = "relative";
-  out.folds.folds = model.folds;
-  auto report = eval::Evaluate(seq, out);
-  ASSERT_TRUE(report.ok()) << report.status();
+  auto run = pipeline_test::RunBamOnPhantom(to, 3000, "phantom-long-400");
+  ASSERT_TRUE(run.ok()) << run.status();
+  const ReconstructionModel& model = run->model;
+  const eval::EvalReport* report = &run->report;
   const eval::ModelPassMetrics& mp = report->model_pass;
   ASSERT_TRUE(mp.available);
   std::printf("long pass: GT folds seen %d, held once %d, more %d, not %d; rings %d, unmatched %d\n",

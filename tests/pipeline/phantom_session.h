@@ -49,6 +49,47 @@ inline absl::StatusOr<RenderedPhantom> RenderPhantom(const synth::TrajectoryOpti
   return out;
 }
 
+// bam (default options) over a rendered phantom trajectory, scored by core/eval: the model and
+// the report, and whether every frame was posed. name: the sequence's name in the report.
+struct PhantomRun {
+  ReconstructionModel model;
+  eval::EvalReport report;
+  int posed = 0;
+};
+inline absl::StatusOr<PhantomRun> RunBamOnPhantom(const synth::TrajectoryOptions& to, int frame_seed_base,
+                                                  const std::string& name) {
+  auto phantom = RenderPhantom(to, frame_seed_base);
+  if (!phantom.ok()) return phantom.status();
+  io::Sequence seq;
+  seq.camera = PhantomCamera();
+  seq.info.name = name;
+  seq.gt_poses.emplace();
+  const int frames = static_cast<int>(phantom->frames.size());
+  for (int i = 0; i < frames; ++i) {
+    seq.frames.push_back({i, phantom->trajectory.timestamps_s[i], ""});
+    seq.gt_poses->push_back({phantom->trajectory.timestamps_s[i], phantom->trajectory.world_from_cam[i]});
+  }
+  seq.gt_folds = phantom->folds;
+  auto rec = MakeReconstructor("bam", seq.camera, LightCalibration{}, PipelineOptions{});
+  if (!rec.ok()) return rec.status();
+  PhantomRun run;
+  for (int i = 0; i < frames; ++i) {
+    auto r = (*rec)->ProcessFrame({phantom->frames[i], i, seq.frames[i].timestamp_s});
+    if (!r.ok()) return r.status();
+    run.posed += r->has_pose ? 1 : 0;
+  }
+  run.model = (*rec)->Model();
+  eval::Reconstruction out;
+  out.metric_scale = run.model.metric_scale;
+  for (const auto& p : run.model.trajectory) out.trajectory.push_back({p.timestamp_s, p.world_from_frame});
+  out.folds.scale = "relative";
+  out.folds.folds = run.model.folds;
+  auto report = eval::Evaluate(seq, out);
+  if (!report.ok()) return report.status();
+  run.report = *std::move(report);
+  return run;
+}
+
 // A small version of the evaluation suite (tests/eval_suite.sh): 320 x 320, Xu et al.'s motion 1
 // (5 mm forward, 2 deg yaw) over 20 frames, noise and JPEG on, scored by core/eval with the
 // scale fitted on fold 0#. The bounds sit just above what the pipeline reaches today (each
