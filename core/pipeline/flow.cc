@@ -111,13 +111,16 @@ void ComposeTurn(const ImageTurn& turn, FlowField* flow) {
   if (flow->empty()) return;
   const double sx = static_cast<double>(flow->input_size.width) / flow->field.cols;
   const double sy = static_cast<double>(flow->input_size.height) / flow->field.rows;
+  const double c = std::cos(turn.angle_rad), s = std::sin(turn.angle_rad);
   for (int i = 0; i < flow->field.rows; ++i) {
     cv::Vec2f* row = flow->field.ptr<cv::Vec2f>(i);
     const double y = (i + 0.5) * sy - 0.5;
     for (int j = 0; j < flow->field.cols; ++j) {
-      const Eigen::Vector2d p((j + 0.5) * sx - 0.5, y);
-      const Eigen::Vector2d q = turn.Apply(p + Eigen::Vector2d(row[j][0], row[j][1])) - p;
-      row[j] = cv::Vec2f(static_cast<float>(q.x()), static_cast<float>(q.y()));
+      const double x = (j + 0.5) * sx - 0.5;
+      // turn(p + flow(p)) - p, the turn's cos and sin computed once.
+      const double dx = x + row[j][0] - turn.centre_px.x(), dy = y + row[j][1] - turn.centre_px.y();
+      row[j] = cv::Vec2f(static_cast<float>(turn.centre_px.x() + (c * dx - s * dy) - x),
+                         static_cast<float>(turn.centre_px.y() + (s * dx + c * dy) - y));
     }
   }
 }

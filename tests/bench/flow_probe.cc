@@ -111,6 +111,9 @@ int main(int argc, char** argv) {
   // prewarp=1: each target is warped onto the reference by the previous flow first (every frame
   // is computed).
   const bool prewarp = num("prewarp", 0) != 0;
+  // turn=G: the target turned back by G x its true roll before the flow (ComputeFlowField's
+  // target_turn), the turn composed back.
+  const double turn_gain = num("turn", 0.0);
   std::optional<Eigen::Isometry3d> warm_pose;
   std::vector<int> targets;
   for (auto s : absl::StrSplit(Arg(argc, argv, "targets", "4,8,16,32,49"), ',')) targets.push_back(std::stoi(std::string(s)));
@@ -229,6 +232,15 @@ int main(int argc, char** argv) {
       auto r = ComputeFlow(ref, WarpByFlow(tgt, flow), fo, cv::Mat(), &workspace);
       if (!r.ok()) return 1;
       f = absl::StatusOr<cv::Mat>(cv::Mat(*r + WarpByFlow(flow, *r)));
+    } else if (turn_gain != 0.0) {
+      // The target turned back by turn_gain x the true roll of ref_from_target (its twist about
+      // the optical axis) before the flow, the turn composed back (BamOptions'
+      // flow_turned_by_last_roll with an oracle roll).
+      const Eigen::Quaterniond q((w0.inverse() * (*seq->gt_poses)[t].world_from_cam).rotation());
+      const double roll_rad = 2.0 * std::atan2(q.z(), q.w());
+      auto field = ComputeFlowField(ref, tgt, fo, chain ? FlowField(flow) : FlowField(), &workspace,
+                                    ImageTurn{-turn_gain * roll_rad, Eigen::Vector2d(cam.cx_px(), cam.cy_px())});
+      f = field.ok() ? absl::StatusOr<cv::Mat>(field->AtInputResolution()) : absl::StatusOr<cv::Mat>(field.status());
     } else {
       f = ComputeFlow(ref, tgt, fo, chain ? flow : cv::Mat(), &workspace);
     }
