@@ -215,6 +215,12 @@ class BamReconstructor : public Reconstructor {
   // The last epipolar motion (unit translation) against the current reference: the next frame's
   // start.
   std::optional<Eigen::Isometry3d> last_epipolar_unit_;
+  // The roll (rad, about the optical axis) against the current reference of the last frame the
+  // epipolar motion gave one (the reference's own: 0), that frame, and the roll per frame between
+  // the last two such frames (kept across a reference switch): the next flow's turn.
+  std::optional<double> last_roll_rad_;
+  int64_t last_roll_index_ = 0;
+  double roll_rate_rad_ = 0.0;
   // A frame has been registered by the epipolar motion against the current reference.
   bool epipolar_registered_ = false;
   // The frame whose epipolar RANSAC against the current reference last failed, and why
@@ -356,11 +362,9 @@ void BamReconstructor::RetreatReference() {
 absl::StatusOr<FlowField> BamReconstructor::FlowFromReference(const cv::Mat& gray, FrameResult* result) {
   const StageTimer timer;
   std::optional<ImageTurn> turn;
-  if (options_.flow_turned_by_last_roll && last_epipolar_unit_) {
-    // Its rotation about the optical axis (the twist of its quaternion about z): a roll phi
-    // turns the reference's pixels by -phi in the target.
-    const Eigen::Quaterniond q(last_epipolar_unit_->rotation());
-    const double roll_rad = 2.0 * std::atan2(q.z(), q.w());
+  if (options_.flow_turned_by_last_roll && last_roll_rad_) {
+    // A roll phi turns the reference's pixels by -phi in the target.
+    const double roll_rad = *last_roll_rad_ + roll_rate_rad_ * static_cast<double>(result->index - last_roll_index_);
     const double floor_rad = options_.flow_turn_floor_deg * M_PI / 180.0;
     if (std::abs(roll_rad) >= floor_rad) turn = ImageTurn{-roll_rad, Eigen::Vector2d(camera_.cx_px(), camera_.cy_px())};
   }
@@ -433,6 +437,16 @@ FrameMotion BamReconstructor::MotionFromRays(const Points3d& ref_rays, const Poi
     if (!ransac && out.epipolar_lost) return out;
   } else {
     last_epipolar_unit_ = epipolar->ref_from_target_unit;
+    {
+      // Its rotation about the optical axis: the twist of its quaternion about z.
+      const Eigen::Quaterniond q(last_epipolar_unit_->rotation());
+      const double roll_rad = 2.0 * std::atan2(q.z(), q.w());
+      if (last_roll_rad_ && *last_index_ > last_roll_index_ && options_.flow_turn_roll_rate) {
+        roll_rate_rad_ = (roll_rad - *last_roll_rad_) / static_cast<double>(*last_index_ - last_roll_index_);
+      }
+      last_roll_rad_ = roll_rad;
+      last_roll_index_ = *last_index_;
+    }
     if (const auto scale = TranslationScale(*epipolar, matches, flow)) {
       MotionEstimate m;
       m.ref_from_target = epipolar->ref_from_target_unit;
@@ -717,6 +731,8 @@ void BamReconstructor::MakeReference(const FrameFolds& folds, FrameResult* r) {
   best_.Reset();
   last_good_.reset();
   last_epipolar_unit_.reset();
+  last_roll_rad_ = 0.0;
+  last_roll_index_ = r->index;
   epipolar_registered_ = false;
   ransac_failed_index_.reset();
   last_flow_ = FlowField();
