@@ -63,12 +63,13 @@ struct BamOptions {
   // approaches it, which the patch flow does not follow.
   double epipolar_grid_max_off_axis_deg = 50.0;
   // The flow from the reference is computed against the target turned back about the principal
-  // point by the roll of the previous frame's epipolar motion against the same reference (its
-  // rotation about the optical axis), and that turn composed back into the flow
+  // point by the roll expected against the reference (the rotation about the optical axis of the
+  // last epipolar motion against it; see flow_turn_roll_rate), and that turn composed back into
+  // the flow
   // (ComputeFlowField's target_turn): DIS and the variational refinement catch ~35-50 % of a
   // roll on the phantom's round folds (flow_probe, a 2 deg per frame roll), so the roll since
-  // the reference was lost in proportion; turned back, the flow measures only the roll since
-  // the previous frame.
+  // the reference was lost in proportion; turned back, the flow measures only what the
+  // expectation misses.
   bool flow_turned_by_last_roll = true;
   // ... when that roll is at least this, deg, >= 0: below it the flow's own pull towards no
   // roll is the better prior (at 0.5 deg SimCol3D's true 0.67 deg roll over its 10 frames came

@@ -413,7 +413,8 @@ TEST_F(FastPhantomTest, TravelDistanceFollowsThePass) {
 // and the variational refinement) catches about half of a roll on the phantom's round folds, so
 // the roll since each reference came out at half (4.0 deg; rotation error 4.4 deg, translation
 // 12.5 %); with the flow computed against the target turned back by the previous frame's roll
-// (BamOptions::flow_turned_by_last_roll) the roll is followed: 6.3 deg, error 1.7 deg, 4.2 %.
+// (BamOptions::flow_turned_by_last_roll, flow_turn_roll_rate) the roll is followed: 7.2 deg,
+// error 0.8 deg, translation 3.9 %.
 TEST(RollingPhantom, TheRollIsFollowed) {
   synth::TrajectoryOptions to;
   to.motion = "custom";
