@@ -65,8 +65,7 @@ struct BamOptions {
   // The flow from the reference is computed against the target turned back about the principal
   // point by the roll expected against the reference (the rotation about the optical axis of the
   // last epipolar motion against it; see flow_turn_roll_rate), and that turn composed back into
-  // the flow
-  // (ComputeFlowField's target_turn): DIS and the variational refinement catch ~35-50 % of a
+  // the flow (ComputeFlowField's target_turn): DIS and the variational refinement catch ~35-50 % of a
   // roll on the phantom's round folds (flow_probe, a 2 deg per frame roll), so the roll since
   // the reference was lost in proportion; turned back, the flow measures only what the
   // expectation misses.
