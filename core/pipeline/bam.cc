@@ -29,6 +29,8 @@ absl::Status BamOptions::Validate() const {
   if (!(epipolar_grid_max_off_axis_deg > 0.0))
     return absl::InvalidArgumentError("epipolar_grid_max_off_axis_deg must be > 0");
   if (!(flow_turn_floor_deg >= 0.0)) return absl::InvalidArgumentError("flow_turn_floor_deg must be >= 0");
+  if (!(flow_turn_max_rate_deg >= 0.0))
+    return absl::InvalidArgumentError("flow_turn_max_rate_deg must be >= 0");
   if (epipolar_contour_stride < 1) return absl::InvalidArgumentError("epipolar_contour_stride must be >= 1");
   if (!(scale_parallax_exponent >= 0.0 && scale_parallax_exponent <= 4.0))
     return absl::InvalidArgumentError("scale_parallax_exponent must be in [0, 4]");
@@ -64,6 +66,13 @@ absl::StatusOr<BamOptions> BamOptionsFrom(const PipelineOptions& options) {
 }
 
 namespace {
+
+// The rotation about the optical axis of ref_from_target (rad): the twist of its quaternion
+// about z.
+double RollRad(const Eigen::Isometry3d& ref_from_target) {
+  const Eigen::Quaterniond q(ref_from_target.rotation());
+  return 2.0 * std::atan2(q.z(), q.w());
+}
 
 // The 3D-3D correspondences of a target's same-label folds with the reference's (Eq. 10):
 // reference points (reference camera) and their target partners (target camera), and the number
@@ -437,16 +446,14 @@ FrameMotion BamReconstructor::MotionFromRays(const Points3d& ref_rays, const Poi
     if (!ransac && out.epipolar_lost) return out;
   } else {
     last_epipolar_unit_ = epipolar->ref_from_target_unit;
-    {
-      // Its rotation about the optical axis: the twist of its quaternion about z.
-      const Eigen::Quaterniond q(last_epipolar_unit_->rotation());
-      const double roll_rad = 2.0 * std::atan2(q.z(), q.w());
-      if (last_roll_rad_ && *last_index_ > last_roll_index_ && options_.flow_turn_roll_rate) {
-        roll_rate_rad_ = (roll_rad - *last_roll_rad_) / static_cast<double>(*last_index_ - last_roll_index_);
-      }
-      last_roll_rad_ = roll_rad;
-      last_roll_index_ = *last_index_;
+    const double roll_rad = RollRad(*last_epipolar_unit_);
+    if (last_roll_rad_ && *last_index_ > last_roll_index_ && options_.flow_turn_roll_rate) {
+      const double max_rate_rad = options_.flow_turn_max_rate_deg * M_PI / 180.0;
+      roll_rate_rad_ = std::clamp((roll_rad - *last_roll_rad_) / static_cast<double>(*last_index_ - last_roll_index_),
+                                  -max_rate_rad, max_rate_rad);
     }
+    last_roll_rad_ = roll_rad;
+    last_roll_index_ = *last_index_;
     if (const auto scale = TranslationScale(*epipolar, matches, flow)) {
       MotionEstimate m;
       m.ref_from_target = epipolar->ref_from_target_unit;

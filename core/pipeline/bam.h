@@ -74,8 +74,11 @@ struct BamOptions {
   // roll is the better prior (at 0.5 deg SimCol3D's true 0.67 deg roll over its 10 frames came
   // out at 1.4 deg; with no floor the phantom's motions without roll lost 0.01-0.05 deg).
   double flow_turn_floor_deg = 1.0;
-  // ... that roll carried on by the roll per frame between the last two frames that had one.
+  // ... that roll carried on by the roll per frame between the last two frames that had one,
+  // bounded by flow_turn_max_rate_deg (deg per frame, >= 0), so that one wrong motion does not
+  // turn the next flow far: the sets here roll at most 0.5 deg per frame.
   bool flow_turn_roll_rate = true;
+  double flow_turn_max_rate_deg = 10.0;
   // Where the optical flow gives the rotation but no epipolar motion (too few contour points for
   // the translation's length, or too little parallax for its direction: then the rotation that
   // turns the grid's target rays onto the reference rays), the 3D-3D Omega (Eq. 10-11) poses the

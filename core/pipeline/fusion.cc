@@ -537,6 +537,7 @@ FoldMap::Ring FoldMap::Joined(const Ring& retired, int label, const History& his
     out.fold.points_world_mm = std::move(live->fold.points_world_mm);
     for (Eigen::Vector3d& p : out.fold.points_world_mm) p += revisit.drift_mm;
     out.fold.closed = live->fold.closed;
+    out.fold.circumference_mm = live->fold.circumference_mm;
     out.residual = live->residual;
     out.sphere = RingSphere::Of(out.fold.points_world_mm);
   }

@@ -38,6 +38,12 @@ TEST(BamOptions, ValidateRejectsBadReferenceRules) {
     disagreement.max_registration_disagreement_deg = bound_deg;
     EXPECT_FALSE(disagreement.Validate().ok()) << bound_deg;
   }
+  BamOptions floor;
+  floor.flow_turn_floor_deg = -0.1;
+  EXPECT_FALSE(floor.Validate().ok());
+  BamOptions rate;
+  rate.flow_turn_max_rate_deg = -1.0;
+  EXPECT_FALSE(rate.Validate().ok());
 }
 
 TEST_F(PhantomSessionTest, BamRegistersEveryFrameAndMeasuresFoldsAndMotion) {

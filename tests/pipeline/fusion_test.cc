@@ -385,6 +385,37 @@ TEST(FoldMapTest, AFoldSeenAgainAfterTheTrajectoryDriftedIsFoundAgain) {
   EXPECT_GT(without.Rings(run(&without)).size(), 6u);
 }
 
+// A fold seen briefly (10 frames, its ring 20 mm across), retired, and seen again for longer (30
+// frames) at 21 mm: the ring seen again is the stronger, and the model's ring is its geometry
+// and length under the first label, with the counts of both.
+TEST(FoldMapTest, AFoldSeenAgainTakesTheStrongerRingsGeometry) {
+  FusionOptions options;
+  options.retire_after_frames = 5;
+  FoldMap map(options);
+  size_t registered = 0;
+  for (int64_t k = 0; k < 10; ++k) {
+    map.Add(0, RingAt(k, 80.0, 0.3, 1));
+    map.EndFrame(++registered);
+  }
+  for (int64_t k = 10; k < 20; ++k) map.EndFrame(++registered);
+  ASSERT_EQ(map.retired_rings(), 1u);
+  for (int64_t k = 20; k < 50; ++k) {
+    FoldObservation o = RingAt(k, 80.0, 0.3, 2);
+    for (Eigen::Vector3d& p : o.points_world_mm) p.head<2>() *= 21.0 / 20.0;
+    map.Add(3, std::move(o));
+    map.EndFrame(++registered);
+  }
+  EXPECT_EQ(map.revisits(), 1u);
+  const std::vector<RegisteredFold> rings = map.Rings(registered);
+  ASSERT_EQ(rings.size(), 1u);
+  EXPECT_EQ(rings[0].label, 0);
+  EXPECT_EQ(rings[0].first_frame, 0);
+  EXPECT_EQ(rings[0].last_frame, 49);
+  EXPECT_EQ(rings[0].observations, 40);
+  EXPECT_NEAR(rings[0].circumference_mm, 2 * kPi * 21.0, 0.02 * 2 * kPi * 21.0);
+  EXPECT_NEAR(rings[0].circumference_mm, PolylineLength(rings[0].points_world_mm, rings[0].closed), 1e-6);
+}
+
 // The retired rings never double one another (each was tested, and merged, when it retired),
 // so the model's doubled-ring test need not compare them again: the model's rings pass the
 // full test unchanged. Folds at 80, 140 and 200 mm are seen again under new labels, some as
