@@ -25,6 +25,11 @@ double RotationAngleDeg(const Eigen::Matrix3d& rotation) {
   return Eigen::AngleAxisd(rotation).angle() * 180.0 / M_PI;
 }
 
+double TwistAboutZRad(const Eigen::Matrix3d& rotation) {
+  const Eigen::Quaterniond q(rotation);
+  return 2.0 * std::atan2(q.z(), q.w());
+}
+
 Eigen::Matrix3d RotationBetweenRays(const Points3d& a, const Points3d& b) {
   const size_t n = std::min(a.size(), b.size());
   if (n < 2) return Eigen::Matrix3d::Identity();

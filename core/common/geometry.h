@@ -21,6 +21,10 @@ Eigen::Vector3d RotationVector(const Eigen::Matrix3d& rotation);
 // Angle of a rotation in degrees.
 double RotationAngleDeg(const Eigen::Matrix3d& rotation);
 
+// The angle (radians, (-pi, pi]) of a rotation about the z axis (a camera's optical axis: its
+// roll): the twist of its quaternion about z, the rest being a turn of the axis itself.
+double TwistAboutZRad(const Eigen::Matrix3d& rotation);
+
 // The rotation a_from_b that best turns the directions b_i onto a_i (least sum of |a_i - R b_i|^2
 // over the normalised vectors: Wahba's problem, solved by the SVD of sum a_i b_i^T with the
 // determinant kept at +1). The identity for fewer than 2 pairs.

@@ -67,13 +67,6 @@ absl::StatusOr<BamOptions> BamOptionsFrom(const PipelineOptions& options) {
 
 namespace {
 
-// The rotation about the optical axis of ref_from_target (rad): the twist of its quaternion
-// about z.
-double RollRad(const Eigen::Isometry3d& ref_from_target) {
-  const Eigen::Quaterniond q(ref_from_target.rotation());
-  return 2.0 * std::atan2(q.z(), q.w());
-}
-
 // The 3D-3D correspondences of a target's same-label folds with the reference's (Eq. 10):
 // reference points (reference camera) and their target partners (target camera), and the number
 // of reference folds the target shares.
@@ -446,7 +439,7 @@ FrameMotion BamReconstructor::MotionFromRays(const Points3d& ref_rays, const Poi
     if (!ransac && out.epipolar_lost) return out;
   } else {
     last_epipolar_unit_ = epipolar->ref_from_target_unit;
-    const double roll_rad = RollRad(*last_epipolar_unit_);
+    const double roll_rad = TwistAboutZRad(last_epipolar_unit_->rotation());
     if (last_roll_rad_ && *last_index_ > last_roll_index_ && options_.flow_turn_roll_rate) {
       const double max_rate_rad = options_.flow_turn_max_rate_deg * M_PI / 180.0;
       roll_rate_rad_ = std::clamp((roll_rad - *last_roll_rad_) / static_cast<double>(*last_index_ - last_roll_index_),

@@ -101,26 +101,36 @@ absl::StatusOr<cv::Mat> ComputeFlow(const cv::Mat& reference_gray, const cv::Mat
   return flow->AtInputResolution();
 }
 
-Eigen::Vector2d ImageTurn::Apply(const Eigen::Vector2d& x) const {
-  const double c = std::cos(angle_rad), s = std::sin(angle_rad);
-  const Eigen::Vector2d d = x - centre_px;
-  return centre_px + Eigen::Vector2d(c * d.x() - s * d.y(), s * d.x() + c * d.y());
-}
+namespace {
+
+// An ImageTurn with its cosine and sine computed once, for many points.
+struct TurnMap {
+  explicit TurnMap(const ImageTurn& turn)
+      : c(std::cos(turn.angle_rad)), s(std::sin(turn.angle_rad)), centre(turn.centre_px) {}
+  Eigen::Vector2d operator()(const Eigen::Vector2d& x) const {
+    const Eigen::Vector2d d = x - centre;
+    return centre + Eigen::Vector2d(c * d.x() - s * d.y(), s * d.x() + c * d.y());
+  }
+  double c, s;
+  Eigen::Vector2d centre;
+};
+
+}  // namespace
+
+Eigen::Vector2d ImageTurn::Apply(const Eigen::Vector2d& x) const { return TurnMap(*this)(x); }
 
 void ComposeTurn(const ImageTurn& turn, FlowField* flow) {
   if (flow->empty()) return;
   const double sx = static_cast<double>(flow->input_size.width) / flow->field.cols;
   const double sy = static_cast<double>(flow->input_size.height) / flow->field.rows;
-  const double c = std::cos(turn.angle_rad), s = std::sin(turn.angle_rad);
+  const TurnMap map(turn);
   for (int i = 0; i < flow->field.rows; ++i) {
     cv::Vec2f* row = flow->field.ptr<cv::Vec2f>(i);
     const double y = (i + 0.5) * sy - 0.5;
     for (int j = 0; j < flow->field.cols; ++j) {
-      const double x = (j + 0.5) * sx - 0.5;
-      // turn(p + flow(p)) - p, the turn's cos and sin computed once.
-      const double dx = x + row[j][0] - turn.centre_px.x(), dy = y + row[j][1] - turn.centre_px.y();
-      row[j] = cv::Vec2f(static_cast<float>(turn.centre_px.x() + (c * dx - s * dy) - x),
-                         static_cast<float>(turn.centre_px.y() + (s * dx + c * dy) - y));
+      const Eigen::Vector2d p((j + 0.5) * sx - 0.5, y);
+      const Eigen::Vector2d q = map(p + Eigen::Vector2d(row[j][0], row[j][1])) - p;
+      row[j] = cv::Vec2f(static_cast<float>(q.x()), static_cast<float>(q.y()));
     }
   }
 }
@@ -139,9 +149,9 @@ cv::Mat TurnedBack(const cv::Mat& target, cv::Size input, const ImageTurn& turn)
   to_input(0, 2) = 0.5 * (sx - 1.0);
   to_input(1, 2) = 0.5 * (sy - 1.0);
   to_working = to_input.inverse();
-  const double c = std::cos(turn.angle_rad), s = std::sin(turn.angle_rad);
-  rotate.topLeftCorner<2, 2>() << c, -s, s, c;
-  rotate.topRightCorner<2, 1>() = turn.centre_px - rotate.topLeftCorner<2, 2>() * turn.centre_px;
+  const TurnMap map(turn);
+  rotate.topLeftCorner<2, 2>() << map.c, -map.s, map.s, map.c;
+  rotate.topRightCorner<2, 1>() = map(Eigen::Vector2d::Zero());
   const Eigen::Matrix3d m = to_working * rotate * to_input;
   cv::Mat affine(2, 3, CV_64F);
   for (int r = 0; r < 2; ++r)

@@ -236,8 +236,7 @@ int main(int argc, char** argv) {
       // The target turned back by turn_gain x the true roll of ref_from_target (its twist about
       // the optical axis) before the flow, the turn composed back (BamOptions'
       // flow_turned_by_last_roll with an oracle roll).
-      const Eigen::Quaterniond q((w0.inverse() * (*seq->gt_poses)[t].world_from_cam).rotation());
-      const double roll_rad = 2.0 * std::atan2(q.z(), q.w());
+      const double roll_rad = TwistAboutZRad((w0.inverse() * (*seq->gt_poses)[t].world_from_cam).rotation());
       auto field = ComputeFlowField(ref, tgt, fo, chain ? FlowField(flow) : FlowField(), &workspace,
                                     ImageTurn{-turn_gain * roll_rad, Eigen::Vector2d(cam.cx_px(), cam.cy_px())});
       f = field.ok() ? absl::StatusOr<cv::Mat>(field->AtInputResolution()) : absl::StatusOr<cv::Mat>(field.status());

@@ -49,8 +49,34 @@ inline absl::StatusOr<RenderedPhantom> RenderPhantom(const synth::TrajectoryOpti
   return out;
 }
 
-// bam (default options) over a rendered phantom trajectory, scored by core/eval: the model and
-// the report, and whether every frame was posed. name: the sequence's name in the report.
+// The rendered phantom as a sequence's metadata (no folder behind it): PhantomCamera(), the
+// frames' timestamps, the true poses and fold rings. name: the sequence's name in reports.
+inline io::Sequence SequenceOf(const RenderedPhantom& phantom, const std::string& name) {
+  io::Sequence seq;
+  seq.camera = PhantomCamera();
+  seq.info.name = name;
+  seq.gt_poses.emplace();
+  for (size_t i = 0; i < phantom.frames.size(); ++i) {
+    const double t = phantom.trajectory.timestamps_s[i];
+    seq.frames.push_back({static_cast<int>(i), t, ""});
+    seq.gt_poses->push_back({t, phantom.trajectory.world_from_cam[i]});
+  }
+  seq.gt_folds = phantom.folds;
+  return seq;
+}
+
+// A session's model as core/eval reads a reconstruction (relative fold scale).
+inline eval::Reconstruction ReconstructionOf(const ReconstructionModel& model) {
+  eval::Reconstruction out;
+  out.metric_scale = model.metric_scale;
+  for (const auto& p : model.trajectory) out.trajectory.push_back({p.timestamp_s, p.world_from_frame});
+  out.folds.scale = "relative";
+  out.folds.folds = model.folds;
+  return out;
+}
+
+// bam (default options) over a rendered phantom trajectory, scored by core/eval: the model, the
+// report, and how many frames were posed. name: the sequence's name in the report.
 struct PhantomRun {
   ReconstructionModel model;
   eval::EvalReport report;
@@ -60,31 +86,17 @@ inline absl::StatusOr<PhantomRun> RunBamOnPhantom(const synth::TrajectoryOptions
                                                   const std::string& name) {
   auto phantom = RenderPhantom(to, frame_seed_base);
   if (!phantom.ok()) return phantom.status();
-  io::Sequence seq;
-  seq.camera = PhantomCamera();
-  seq.info.name = name;
-  seq.gt_poses.emplace();
-  const int frames = static_cast<int>(phantom->frames.size());
-  for (int i = 0; i < frames; ++i) {
-    seq.frames.push_back({i, phantom->trajectory.timestamps_s[i], ""});
-    seq.gt_poses->push_back({phantom->trajectory.timestamps_s[i], phantom->trajectory.world_from_cam[i]});
-  }
-  seq.gt_folds = phantom->folds;
+  const io::Sequence seq = SequenceOf(*phantom, name);
   auto rec = MakeReconstructor("bam", seq.camera, LightCalibration{}, PipelineOptions{});
   if (!rec.ok()) return rec.status();
   PhantomRun run;
-  for (int i = 0; i < frames; ++i) {
-    auto r = (*rec)->ProcessFrame({phantom->frames[i], i, seq.frames[i].timestamp_s});
+  for (size_t i = 0; i < phantom->frames.size(); ++i) {
+    auto r = (*rec)->ProcessFrame({phantom->frames[i], static_cast<int64_t>(i), seq.frames[i].timestamp_s});
     if (!r.ok()) return r.status();
     run.posed += r->has_pose ? 1 : 0;
   }
   run.model = (*rec)->Model();
-  eval::Reconstruction out;
-  out.metric_scale = run.model.metric_scale;
-  for (const auto& p : run.model.trajectory) out.trajectory.push_back({p.timestamp_s, p.world_from_frame});
-  out.folds.scale = "relative";
-  out.folds.folds = run.model.folds;
-  auto report = eval::Evaluate(seq, out);
+  auto report = eval::Evaluate(seq, ReconstructionOf(run.model));
   if (!report.ok()) return report.status();
   run.report = *std::move(report);
   return run;
@@ -102,16 +114,8 @@ class PhantomSessionTest : public ::testing::Test {
     to.num_frames = 20;
     auto phantom = RenderPhantom(to, 1000);
     ASSERT_TRUE(phantom.ok()) << phantom.status();
-    seq_ = new io::Sequence();
-    seq_->camera = PhantomCamera();
-    seq_->info.name = "phantom-m1-320";
-    seq_->gt_poses.emplace();
+    seq_ = new io::Sequence(SequenceOf(*phantom, "phantom-m1-320"));
     frames_ = new std::vector<cv::Mat>(std::move(phantom->frames));
-    for (int i = 0; i < to.num_frames; ++i) {
-      seq_->frames.push_back({i, phantom->trajectory.timestamps_s[i], ""});
-      seq_->gt_poses->push_back({phantom->trajectory.timestamps_s[i], phantom->trajectory.world_from_cam[i]});
-    }
-    seq_->gt_folds = std::move(phantom->folds);
   }
   static void TearDownTestSuite() {
     delete seq_;
@@ -127,13 +131,7 @@ class PhantomSessionTest : public ::testing::Test {
       auto r = rec->ProcessFrame({(*frames_)[i], static_cast<int64_t>(i), seq_->frames[i].timestamp_s});
       EXPECT_TRUE(r.ok()) << r.status();
     }
-    const ReconstructionModel model = rec->Model();
-    eval::Reconstruction out;
-    out.metric_scale = model.metric_scale;
-    for (const auto& p : model.trajectory) out.trajectory.push_back({p.timestamp_s, p.world_from_frame});
-    out.folds.scale = "relative";
-    out.folds.folds = model.folds;
-    auto report = eval::Evaluate(*seq_, out);
+    auto report = eval::Evaluate(*seq_, ReconstructionOf(rec->Model()));
     EXPECT_TRUE(report.ok()) << report.status();
     if (report.ok()) {
       // The figures the bounds below are set against.
