@@ -628,15 +628,30 @@ std::vector<FoldContour2d> LevelSetRings(const cv::Mat& smooth, const cv::Mat& d
     if (outlines.empty()) continue;
     const auto& outline = *std::max_element(
         outlines.begin(), outlines.end(), [](const auto& a, const auto& b) { return a.size() < b.size(); });
-    // Star-shaped around o: the outermost point per azimuth bin of about resample_step_px.
+    // Star-shaped around o: the outermost point per azimuth bin of about resample_step_px. The
+    // outline is walked as a closed polygon, each step cut into pieces of at most half a bin of
+    // azimuth, so that a ring whose outline passes near o (a lobed far fold around an off-centre
+    // lumen, where one px of outline sweeps several bins) still marks every bin it crosses.
     const int bins = std::max(24, static_cast<int>(std::lround(2.0 * kPi * radius / options.resample_step_px)));
     std::vector<double> bin_r(bins, -1.0);
-    for (const cv::Point& p : outline) {
-      const double x = to_full(p.x) - o.x(), y = to_full(p.y) - o.y();
+    const double bin_rad = kTwoPi / bins;
+    auto mark = [&](double x, double y) {
       double theta = std::atan2(y, x);
       if (theta < 0) theta += kTwoPi;
       const int b = std::min(bins - 1, static_cast<int>(theta / kTwoPi * bins));
       bin_r[b] = std::max(bin_r[b], std::hypot(x, y));
+    };
+    for (size_t i = 0; i < outline.size(); ++i) {
+      const cv::Point& p = outline[i];
+      const cv::Point& q = outline[(i + 1) % outline.size()];
+      const double px = to_full(p.x) - o.x(), py = to_full(p.y) - o.y();
+      const double qx = to_full(q.x) - o.x(), qy = to_full(q.y) - o.y();
+      const double step_rad = std::abs(WrapPi(std::atan2(qy, qx) - std::atan2(py, px)));
+      const int pieces = std::max(1, static_cast<int>(std::ceil(step_rad / (0.5 * bin_rad))));
+      for (int k = 0; k < pieces; ++k) {
+        const double f = static_cast<double>(k) / pieces;
+        mark(px + f * (qx - px), py + f * (qy - py));
+      }
     }
     PolarChain samples;
     for (int b = 0; b < bins; ++b) {

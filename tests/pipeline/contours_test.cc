@@ -163,6 +163,45 @@ TEST(ExtractFoldContours, SoftNestedFoldsAreClosedLevelSetRings) {
   }
 }
 
+// Step 6 on a far, three-lobed fold around an off-centre lumen (a colon that turns): the fold's
+// outline passes within 1 px of o at a concave side, where one px along the outline sweeps
+// more than one bin of azimuth. The ring must still be found, closed and on the fold: the
+// outline's steps cover every bin they cross (read as single points, o was "not inside" it).
+TEST(ExtractFoldContours, LobedFarFoldAroundAnOffCentreLumenIsALevelSetRing) {
+  const Eigen::Vector2d centre(160, 160);
+  const Eigen::Vector2d o = centre + Eigen::Vector2d(7.5, 0.0);  // 0.75 px inside a concave side
+  auto lobed_radius = [](double phi) { return 15.0 * (1.0 + 0.45 * std::cos(3.0 * phi + kPi)); };
+  cv::Mat img(320, 320, CV_8UC1);
+  cv::RNG rng(5);
+  for (int y = 0; y < img.rows; ++y) {
+    for (int x = 0; x < img.cols; ++x) {
+      const double dx = x - centre.x(), dy = y - centre.y();
+      const double r = std::hypot(dx, dy), phi = std::atan2(dy, dx);
+      double g = 15.0;  // the lumen
+      g += 30.0 / (1.0 + std::exp(-(r - lobed_radius(phi)) / 1.5));  // the far, lobed fold
+      g += 50.0 / (1.0 + std::exp(-(r - 50.0) / 3.0));                // nearer, round folds
+      g += 60.0 / (1.0 + std::exp(-(r - 95.0) / 3.0));
+      img.at<uint8_t>(y, x) = cv::saturate_cast<uint8_t>(g + rng.gaussian(1.0));
+    }
+  }
+  Lumen lumen;
+  lumen.found = true;
+  lumen.centre_px = o;
+  auto contours = ExtractFoldContours(img, cv::Mat(), lumen, ContourOptions());
+  ASSERT_TRUE(contours.ok()) << contours.status();
+  int on_the_lobed_fold = 0;
+  for (const FoldContour2d& c : *contours) {
+    if (!c.closed) continue;
+    double error = 0.0;
+    for (const Eigen::Vector2d& p : c.points_px) {
+      const Eigen::Vector2d d = p - centre;
+      error += std::abs(d.norm() - lobed_radius(std::atan2(d.y(), d.x())));
+    }
+    on_the_lobed_fold += error / c.points_px.size() < 2.0;
+  }
+  EXPECT_EQ(on_the_lobed_fold, 1);
+}
+
 // Step 7. A fold's ridge (a sharp rise of 60 gray at r = 90 px, all round) with, over half of
 // the azimuths, a weaker rise of 25 gray at r = 76 px. Drawn as a ramp climbing on into the
 // ridge, that rise is the ridge's second edge and the partial contour on it is dropped; drawn as

@@ -96,6 +96,24 @@ TEST(SharedSets, BamOnBlenderRollFindsTheLumenFoldsAndMotion) {
   EXPECT_LT(report->trajectory.ate_sim3->rmse_mm, 0.15);  // reaches 0.125 (0.11 before the turn)
 }
 
+// dev-lobes: 24 frames at 320 x 320 in a bent three-lobed tube. Its far folds are lobed rings
+// around a lumen off their centres, found by step 6 of the contours.
+TEST(SharedSets, BamOnBlenderLobesHoldsTheFarLobedFolds) {
+  SessionRun run;
+  if (!RunShared("blender-dev/dev-lobes", &run)) GTEST_SKIP() << "shared data not found";
+  auto report = eval::Evaluate(run.sequence, run.reconstruction);
+  ASSERT_TRUE(report.ok()) << report.status();
+  const eval::FrontEndMetrics& f = report->front_end;
+  std::printf("dev-lobes: posed %d, folds %d of %d GT, %d of %d rings matched\n", f.posed,
+              f.fold_recall_matched, f.fold_recall_gt, f.fold_precision_matched,
+              f.fold_precision_rings);
+  EXPECT_EQ(f.posed, 24);
+  ASSERT_EQ(f.fold_recall_gt, 5);         // within 150 mm
+  EXPECT_GE(f.fold_recall_matched, 4);   // reaches 4 (3 while a ring passing near the lumen's
+                                         // centre was taken for one that does not hold it)
+  EXPECT_EQ(f.fold_precision_matched, f.fold_precision_rings);  // 4 of 4
+}
+
 // c3vd-desc-19: 19 frames of a real colonoscope (338 x 270, Kannala-Brandt), the lumen large
 // and cut by the image's lower border. No truth: every frame shows the lumen, its centre moves
 // little between frames (the paper's detector jumped 224 px), and every frame is posed.
