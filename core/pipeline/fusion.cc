@@ -468,7 +468,7 @@ void FoldMap::EndFrame(size_t registered_frames) {
     History& h = it->second;
     const auto revisit = revisits_.find(it->first);
     if (registered_frames - h.last_registered <= static_cast<size_t>(options_.retire_after_frames)) {
-      if (revisit == revisits_.end() && !retired_.empty() &&
+      if (!retired_.empty() &&
           h.observations - h.revisit_tested_at >= options_.revisit_check_observations) {
         h.revisit_tested_at = h.observations;
         FindRevisit(it->first, h, registered_frames);

@@ -90,7 +90,9 @@ struct FusionOptions {
   // sightings of the last fold found again this way. The label then reports into that ring
   // (its first frame and label, the counts of both, and the geometry of the stronger of the
   // two; the label's, when found across the drift, moved onto the retired ring's centroid)
-  // instead of a ring of its own.
+  // instead of a ring of its own. A label that has found its ring is tested again as its own
+  // ring grows, and moves to a nearer ring that it doubles (its first observations can double
+  // a neighbouring fold); it keeps its ring when it doubles none.
   int revisit_check_observations = 8;
   absl::Status Validate() const;
 };

@@ -385,6 +385,35 @@ TEST(FoldMapTest, AFoldSeenAgainAfterTheTrajectoryDriftedIsFoundAgain) {
   EXPECT_GT(without.Rings(run(&without)).size(), 6u);
 }
 
+// A label's first observations can double the wrong retired ring: here its first 24 lie 4 mm
+// from fold A (z = 80 mm) and 8 mm from fold B (z = 92 mm), the next 60 on B. The label is
+// tested again as its ring grows, and reports into B, the fold it is; A keeps its own counts.
+TEST(FoldMapTest, ARevisitIsDecidedAgainAsTheLabelsRingGrows) {
+  auto run = [](FusionOptions options) {
+    options.retire_after_frames = 5;
+    FoldMap map(options);
+    size_t registered = 0;
+    int64_t k = 0;
+    for (; k < 30; ++k) map.Add(0, RingAt(k, 80.0, 0.3, 1)), map.EndFrame(++registered);
+    for (; k < 60; ++k) map.Add(1, RingAt(k, 92.0, 0.3, 2)), map.EndFrame(++registered);
+    for (; k < 70; ++k) map.EndFrame(++registered);
+    EXPECT_EQ(map.retired_rings(), 2u);
+    for (int i = 0; i < 84; ++i, ++k) {
+      map.Add(2, RingAt(k, i < 24 ? 84.0 : 92.0, 0.3, 3));
+      map.EndFrame(++registered);
+    }
+    EXPECT_EQ(map.revisits(), 1u);
+    return map.Rings(registered);
+  };
+  const std::vector<RegisteredFold> rings = run(FusionOptions());
+  ASSERT_EQ(rings.size(), 2u);
+  EXPECT_EQ(rings[0].label, 0);
+  EXPECT_EQ(rings[0].observations, 30);
+  EXPECT_EQ(rings[1].label, 1);
+  EXPECT_EQ(rings[1].observations, 30 + 84);
+  EXPECT_EQ(rings[1].last_frame, 153);
+}
+
 // A fold seen briefly (10 frames, its ring 20 mm across), retired, and seen again for longer (30
 // frames) at 21 mm: the ring seen again is the stronger, and the model's ring is its geometry
 // and length under the first label, with the counts of both.
