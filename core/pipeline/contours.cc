@@ -635,22 +635,27 @@ std::vector<FoldContour2d> LevelSetRings(const cv::Mat& smooth, const cv::Mat& d
     const int bins = std::max(24, static_cast<int>(std::lround(2.0 * kPi * radius / options.resample_step_px)));
     std::vector<double> bin_r(bins, -1.0);
     const double bin_rad = kTwoPi / bins;
-    auto mark = [&](double x, double y) {
-      double theta = std::atan2(y, x);
+    auto mark = [&](double x, double y, double theta) {
       if (theta < 0) theta += kTwoPi;
       const int b = std::min(bins - 1, static_cast<int>(theta / kTwoPi * bins));
       bin_r[b] = std::max(bin_r[b], std::hypot(x, y));
     };
+    // The outline's points about o, with their azimuths (each computed once).
+    std::vector<Eigen::Vector3d> polar(outline.size());
     for (size_t i = 0; i < outline.size(); ++i) {
-      const cv::Point& p = outline[i];
-      const cv::Point& q = outline[(i + 1) % outline.size()];
-      const double px = to_full(p.x) - o.x(), py = to_full(p.y) - o.y();
-      const double qx = to_full(q.x) - o.x(), qy = to_full(q.y) - o.y();
-      const double step_rad = std::abs(WrapPi(std::atan2(qy, qx) - std::atan2(py, px)));
+      const double x = to_full(outline[i].x) - o.x(), y = to_full(outline[i].y) - o.y();
+      polar[i] = {x, y, std::atan2(y, x)};
+    }
+    for (size_t i = 0; i < polar.size(); ++i) {
+      const Eigen::Vector3d& p = polar[i];
+      const Eigen::Vector3d& q = polar[(i + 1) % polar.size()];
+      mark(p.x(), p.y(), p.z());
+      const double step_rad = std::abs(WrapPi(q.z() - p.z()));
       const int pieces = std::max(1, static_cast<int>(std::ceil(step_rad / (0.5 * bin_rad))));
-      for (int k = 0; k < pieces; ++k) {
+      for (int k = 1; k < pieces; ++k) {
         const double f = static_cast<double>(k) / pieces;
-        mark(px + f * (qx - px), py + f * (qy - py));
+        const double x = p.x() + f * (q.x() - p.x()), y = p.y() + f * (q.y() - p.y());
+        mark(x, y, std::atan2(y, x));
       }
     }
     PolarChain samples;
