@@ -430,17 +430,20 @@ void FoldMap::Add(int label, FoldObservation observation) {
   if (inserted) h.first_frame = observation.frame_index;
   h.last_frame = observation.frame_index;
   h.last_registered = registered_;
-  ++h.observations;
+  h.last.push_back(observation);
+  if (h.last.size() > static_cast<size_t>(options_.revisit_check_observations))
+    h.last.erase(h.last.begin());
+  // Every stride-th observation is kept, so that the sample is spread evenly over the fold's
+  // life: the views as the fold is lost (far, small, among its neighbours) come last, and a
+  // sample densest in the recent views retired the fold on them.
+  if (h.observations++ % h.stride != 0) return;
   h.kept.push_back(std::move(observation));
-  const size_t cap = static_cast<size_t>(options_.max_kept_observations);
-  if (h.kept.size() <= cap) return;
-  // Thin the older half to every second observation; the newer half stays whole.
-  const size_t older = h.kept.size() / 2;
-  std::vector<FoldObservation> thinned;
-  thinned.reserve(cap);
-  for (size_t i = 0; i < older; i += 2) thinned.push_back(std::move(h.kept[i]));
-  for (size_t i = older; i < h.kept.size(); ++i) thinned.push_back(std::move(h.kept[i]));
-  h.kept = std::move(thinned);
+  if (h.kept.size() <= static_cast<size_t>(options_.max_kept_observations)) return;
+  // Full: every second one stays, and the stride doubles.
+  size_t n = 0;
+  for (size_t i = 0; i < h.kept.size(); i += 2) h.kept[n++] = std::move(h.kept[i]);
+  h.kept.resize(n);
+  h.stride *= 2;
 }
 
 std::optional<FoldMap::Ring> FoldMap::Fuse(int label, const History& history,
@@ -480,12 +483,23 @@ void FoldMap::EndFrame(size_t registered_frames) {
       // The fold seen again: its ring takes this label's counts.
       Ring& kept = retired_[revisit->second.ring];
       kept = Joined(kept, it->first, h, revisit->second, registered_frames);
+      if (h.last_frame >= kept.fold.last_frame) SetEnd(it->first, h, &kept);
       revisits_.erase(revisit);
     } else if (std::optional<Ring> ring = Fuse(it->first, h, registered_frames)) {
+      SetEnd(it->first, h, &*ring);
       Retire(*std::move(ring));
     }
     fused_.erase(it->first);
     it = live_.erase(it);
+  }
+}
+
+void FoldMap::SetEnd(int label, const History& history, Ring* ring) const {
+  ring->end_points_world_mm.clear();
+  ring->end_sphere = RingSphere{};
+  if (auto end = FuseModelRing(label, history.last, options_)) {
+    ring->end_points_world_mm = std::move(end->first.points_world_mm);
+    ring->end_sphere = RingSphere::Of(ring->end_points_world_mm);
   }
 }
 
@@ -550,19 +564,30 @@ FoldMap::Ring FoldMap::Joined(const Ring& retired, int label, const History& his
 void FoldMap::Retire(Ring ring) {
   for (Ring& kept : retired_) {
     const double fraction = options_.max_duplicate_distance_fraction;
-    if (!Doubles(ring.fold.points_world_mm, ring.sphere, kept.fold.points_world_mm, kept.sphere,
-                 fraction) &&
-        !Doubles(kept.fold.points_world_mm, kept.sphere, ring.fold.points_world_mm, ring.sphere,
-                 fraction)) {
-      continue;
-    }
+    const bool doubles = Doubles(ring.fold.points_world_mm, ring.sphere, kept.fold.points_world_mm,
+                                 kept.sphere, fraction) ||
+                         Doubles(kept.fold.points_world_mm, kept.sphere, ring.fold.points_world_mm,
+                                 ring.sphere, fraction);
+    // A label that began soon after the ring's last label was lost, where that one was lost:
+    // the fold found again (the trajectory drifts over a fold's life, and its whole-life ring
+    // can lie over the doubling distance from where it was last seen).
+    const bool found_again =
+        !kept.end_points_world_mm.empty() && kept.fold.last_frame < ring.fold.first_frame &&
+        ring.fold.first_frame - kept.fold.last_frame <= options_.retire_after_frames &&
+        Doubles(ring.fold.points_world_mm, ring.sphere, kept.end_points_world_mm, kept.end_sphere,
+                fraction);
+    if (!doubles && !found_again) continue;
     // One fold seen twice: the stronger ring's geometry (as DropDoubledRings orders them), the
     // first label, and the counts of both.
     const int label = std::min(ring.fold.label, kept.fold.label);
     const int64_t first = std::min(ring.fold.first_frame, kept.fold.first_frame);
     const int64_t last = std::max(ring.fold.last_frame, kept.fold.last_frame);
     const int observations = ring.fold.observations + kept.fold.observations;
+    Points3d end_points = ring.fold.last_frame >= kept.fold.last_frame ? ring.end_points_world_mm
+                                                                       : kept.end_points_world_mm;
     if (StrongerRing(ring.fold, ring.residual, kept.fold, kept.residual)) kept = std::move(ring);
+    kept.end_points_world_mm = std::move(end_points);
+    kept.end_sphere = RingSphere::Of(kept.end_points_world_mm);
     kept.fold.label = label;
     kept.fold.first_frame = first;
     kept.fold.last_frame = last;

@@ -76,12 +76,14 @@ struct FusionOptions {
   // radius apart). >= 0; 0 keeps every ring.
   double max_duplicate_distance_fraction = 0.4;
   // FoldMap (a session's folds): observations kept per label for its fusion, >= 8; beyond,
-  // the older half is thinned to every second one, so the sample spans the fold's whole life
-  // with the recent views densest (a fold seen for 10,000 frames fuses at most this many).
+  // every second one is dropped and from then on every second one is kept (the stride doubles
+  // each time), so the sample spans the fold's whole life evenly (a fold seen for 10,000 frames
+  // fuses at most this many; its last views, as it is lost, weigh no more than the others).
   int max_kept_observations = 64;
   // FoldMap: a label not observed for this many registered frames is retired, >= 1: fused once
-  // with the model's tests, its ring kept (merged into a kept ring it doubles: one fold, one
-  // label) and its observations freed. 50 frames: 10-25 s at 2-6 frames/s.
+  // with the model's tests, its ring kept (merged into a kept ring it doubles, or into the
+  // ring of a label lost at most this many frames before it began whose last views it doubles:
+  // one fold, one label) and its observations freed. 50 frames: 10-25 s at 2-6 frames/s.
   int retire_after_frames = 50;
   // FoldMap: a live label is tested, each time it has this many more observations (>= 1), for
   // a retired ring that is its fold seen again (a fold passed forward and seen again on the way
@@ -185,6 +187,8 @@ class FoldMap {
     int64_t first_frame = 0;
     int64_t last_frame = 0;
     int observations = 0;  // all of them, kept or thinned
+    int stride = 1;        // every stride-th observation is kept
+    std::vector<FoldObservation> last;  // the last revisit_check_observations, in order
     size_t last_registered = 0;  // registered frames before its last observation's frame
     int revisit_tested_at = 0;   // observations when last tested for a revisit
   };
@@ -192,13 +196,22 @@ class FoldMap {
     RegisteredFold fold;
     double residual = 0.0;
     RingSphere sphere;  // of fold.points_world_mm
+    // The fusion of its last label's last views, where the label was lost (empty when those
+    // fail the model's tests): a label that begins soon after is tested against it too.
+    Points3d end_points_world_mm;
+    RingSphere end_sphere;
   };
+  // The ring of the label's last views (FusionOptions::revisit_check_observations of them).
+  void SetEnd(int label, const History& history, Ring* ring) const;
 
   // The label's ring when it passes the model's tests.
   std::optional<Ring> Fuse(int label, const History& history, size_t registered_frames) const;
   // Keeps a retired label's ring, merged into a retired ring that it doubles or that doubles it
   // (either way round: DropDoubledRings tests the weaker against the stronger), so that no two
-  // retired rings double each other.
+  // retired rings double each other; or into a retired ring whose last label was lost at most
+  // retire_after_frames before this one began, when it doubles that label's last views (the
+  // fold found again: over a fold's life the trajectory drifts, and its ring from its whole
+  // life can lie beyond the doubling distance from where it was lost).
   void Retire(Ring ring);
   // Links the live label to the retired ring that is its fold seen again, if there is one.
   void FindRevisit(int label, const History& history, size_t registered_frames);

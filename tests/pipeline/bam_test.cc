@@ -468,12 +468,13 @@ TEST(LongPhantomPass, TheModelHoldsEachFoldOnceAfterAPassForwardAndBack) {
   }
   // The folds nearest the start (GT folds 0-2) go out of view behind the capsule on the way in
   // and come back into view on the way out: each is held by one ring, which spans the pass.
-  // Measured: GT folds 0-3 each one ring of frames 0-307 or 0-399; of the 10 GT folds seen, 5
-  // held once, one by two rings observed together (the far folds, whose depths the eval
-  // compresses, match by ray angle ambiguously: issue 13's recall), 4 not held; 8 rings, one
-  // matching none. Without the revisits (FusionOptions::revisit_check_observations) no ring
-  // spans the pass (GT fold 0's of frames 0-68, fold 2's 0-285), GT fold 1 is not held, and two
-  // rings match none.
+  // Measured: GT folds 0-2 each one ring of frames 0-399; of the 10 GT folds seen, 7 held
+  // once, 3 not held (the far folds, 0.2-1 px from a neighbour's ring: issue 13's recall); 8
+  // rings, one matching none. With a fold's sample densest in its last views (before
+  // FoldMap's even stride) 5 were held once, one by two rings observed together, 4 not held.
+  // Without the test of a label found again against the last views of the one lost just
+  // before it, GT fold 7 is held by two rings, of frames 105-271 and 277-287. Without the
+  // revisits (FusionOptions::revisit_check_observations) no ring spans the pass.
   std::map<int, std::pair<int64_t, int64_t>> span;
   for (const RegisteredFold& ring : model.folds) span[ring.label] = {ring.first_frame, ring.last_frame};
   for (const eval::ModelPassMetrics::Fold& f : mp.seen_folds) {

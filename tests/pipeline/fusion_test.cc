@@ -220,6 +220,54 @@ TEST(FoldMapTest, AFoldSeenForTenThousandFramesIsOneBoundedRing) {
   EXPECT_LE(rings[0].confidence, 1.0);
 }
 
+// The views as a fold is lost come last (far, small, a px from the next fold's ring, where the
+// flow can carry its label onto that fold): its kept sample spreads over its whole life, so its
+// last 40 of 340 views, on a fold 20 mm further on, do not move its ring there.
+TEST(FoldMapTest, AFoldsLastViewsDoNotOutvoteItsLife) {
+  FusionOptions options;
+  FoldMap map(options);
+  size_t registered = 0;
+  for (int64_t k = 0; k < 400; ++k) {
+    if (k < 340) map.Add(7, RingAt(k, k < 300 ? 80.0 : 100.0, 0.3, 1));
+    map.EndFrame(++registered);
+  }
+  ASSERT_EQ(map.live_labels(), 0u);  // retired
+  const std::vector<RegisteredFold> rings = map.Rings(registered);
+  ASSERT_EQ(rings.size(), 1u);
+  EXPECT_EQ(rings[0].observations, 340);
+  Eigen::Vector3d centroid = Eigen::Vector3d::Zero();
+  for (const Eigen::Vector3d& p : rings[0].points_world_mm) centroid += p;
+  centroid /= static_cast<double>(rings[0].points_world_mm.size());
+  EXPECT_NEAR(centroid.z(), 80.0, 2.0);
+}
+
+// A fold lost and found again a few frames later under a new label, while the trajectory
+// drifted over its life: label A's views move from z = 80 to 100 mm over 200 frames, so its
+// ring (the sample of its whole life) lies near 90 mm, 10 mm (half a radius) from label B,
+// which begins 6 frames after A is lost, where A was lost. B is A's fold found again: one
+// ring. Label C, beginning with B 20 mm further on, is the next fold: a ring of its own.
+TEST(FoldMapTest, AFoldLostAndFoundAgainSoonAfterIsOneRing) {
+  FoldMap map(FusionOptions{});
+  size_t registered = 0;
+  for (int64_t k = 0; k < 300; ++k) {
+    if (k < 200) map.Add(0, RingAt(k, 80.0 + 20.0 * static_cast<double>(k) / 199.0, 0.3, 1));
+    if (k >= 206 && k < 218) {
+      map.Add(1, RingAt(k, 100.0, 0.3, 2));
+      map.Add(2, RingAt(k, 120.0, 0.3, 3));
+    }
+    map.EndFrame(++registered);
+  }
+  ASSERT_EQ(map.live_labels(), 0u);
+  const std::vector<RegisteredFold> rings = map.Rings(registered);
+  ASSERT_EQ(rings.size(), 2u);
+  EXPECT_EQ(rings[0].label, 0);
+  EXPECT_EQ(rings[0].observations, 200 + 12);
+  EXPECT_EQ(rings[0].first_frame, 0);
+  EXPECT_EQ(rings[0].last_frame, 217);
+  EXPECT_EQ(rings[1].label, 2);
+  EXPECT_EQ(rings[1].observations, 12);
+}
+
 TEST(RingConfidenceTest, AgreementTimesASaturatingCount) {
   const FusionOptions options;  // max_fusion_residual 0.15
   EXPECT_DOUBLE_EQ(RingConfidence(0.0, 10, options), 1.0 - std::exp(-1.0));
