@@ -268,6 +268,27 @@ TEST(FoldMapTest, AFoldLostAndFoundAgainSoonAfterIsOneRing) {
   EXPECT_EQ(rings[1].observations, 12);
 }
 
+// The same after a revisit: fold A (label 0, z = 80 mm) is seen again by label 1, whose views
+// drift to z = 95 mm before it is lost; label 2 begins 6 frames later at 95.5 mm. The revisit's
+// ring keeps label 1's last views, so label 2 is the fold found again: one ring of all three.
+TEST(FoldMapTest, AFoldLostSoonAfterARevisitIsFoundAgainWhereTheRevisitLostIt) {
+  FoldMap map(FusionOptions{});
+  size_t registered = 0;
+  for (int64_t k = 0; k < 400; ++k) {
+    if (k < 100) map.Add(0, RingAt(k, 80.0, 0.3, 1));
+    if (k >= 200 && k < 300) map.Add(1, RingAt(k, 80.0 + 15.0 * static_cast<double>(k - 200) / 99.0, 0.3, 2));
+    if (k >= 306 && k < 318) map.Add(2, RingAt(k, 95.5, 0.3, 3));
+    map.EndFrame(++registered);
+  }
+  ASSERT_EQ(map.live_labels(), 0u);
+  const std::vector<RegisteredFold> rings = map.Rings(registered);
+  ASSERT_EQ(rings.size(), 1u);
+  EXPECT_EQ(rings[0].label, 0);
+  EXPECT_EQ(rings[0].observations, 100 + 100 + 12);
+  EXPECT_EQ(rings[0].first_frame, 0);
+  EXPECT_EQ(rings[0].last_frame, 317);
+}
+
 TEST(RingConfidenceTest, AgreementTimesASaturatingCount) {
   const FusionOptions options;  // max_fusion_residual 0.15
   EXPECT_DOUBLE_EQ(RingConfidence(0.0, 10, options), 1.0 - std::exp(-1.0));
