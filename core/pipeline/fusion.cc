@@ -583,11 +583,15 @@ void FoldMap::Retire(Ring ring) {
     const int64_t first = std::min(ring.fold.first_frame, kept.fold.first_frame);
     const int64_t last = std::max(ring.fold.last_frame, kept.fold.last_frame);
     const int observations = ring.fold.observations + kept.fold.observations;
-    Points3d end_points = ring.fold.last_frame >= kept.fold.last_frame ? ring.end_points_world_mm
-                                                                       : kept.end_points_world_mm;
+    // Whichever geometry stays, it keeps the later label's last views.
+    if (ring.fold.last_frame >= kept.fold.last_frame) {
+      kept.end_points_world_mm = ring.end_points_world_mm;
+      kept.end_sphere = ring.end_sphere;
+    } else {
+      ring.end_points_world_mm = kept.end_points_world_mm;
+      ring.end_sphere = kept.end_sphere;
+    }
     if (StrongerRing(ring.fold, ring.residual, kept.fold, kept.residual)) kept = std::move(ring);
-    kept.end_points_world_mm = std::move(end_points);
-    kept.end_sphere = RingSphere::Of(kept.end_points_world_mm);
     kept.fold.label = label;
     kept.fold.first_frame = first;
     kept.fold.last_frame = last;
