@@ -31,6 +31,13 @@ absl::Status BamOptions::Validate() const {
   if (!(flow_turn_floor_deg >= 0.0)) return absl::InvalidArgumentError("flow_turn_floor_deg must be >= 0");
   if (!(flow_turn_max_rate_deg >= 0.0))
     return absl::InvalidArgumentError("flow_turn_max_rate_deg must be >= 0");
+  if (flow_refine_passes < 0) return absl::InvalidArgumentError("flow_refine_passes must be >= 0");
+  if (!(flow_refine_min_roll_deg >= 0.0))
+    return absl::InvalidArgumentError("flow_refine_min_roll_deg must be >= 0");
+  if (!(flow_refine_min_change_deg >= 0.0))
+    return absl::InvalidArgumentError("flow_refine_min_change_deg must be >= 0");
+  if (!(flow_refine_min_inlier_fraction >= 0.0 && flow_refine_min_inlier_fraction <= 1.0))
+    return absl::InvalidArgumentError("flow_refine_min_inlier_fraction must be in [0, 1]");
   if (epipolar_contour_stride < 1) return absl::InvalidArgumentError("epipolar_contour_stride must be >= 1");
   if (!(scale_parallax_exponent >= 0.0 && scale_parallax_exponent <= 4.0))
     return absl::InvalidArgumentError("scale_parallax_exponent must be in [0, 4]");
@@ -146,7 +153,25 @@ class BamReconstructor : public Reconstructor {
 
  private:
   // The steps of ProcessFrame.
-  absl::StatusOr<FlowField> FlowFromReference(const cv::Mat& gray, FrameResult* result);
+  // turn_roll_rad: the roll to turn the target back by (none: the roll carried from the last
+  // frames, BamOptions::flow_turned_by_last_roll).
+  absl::StatusOr<FlowField> FlowFromReference(const cv::Mat& gray, FrameResult* result,
+                                              std::optional<double> turn_roll_rad = std::nullopt);
+  // BamOptions::flow_refine_passes: the flow against the target turned by the motion's own roll,
+  // and the frame's matches and motion from it, while the options ask for another pass.
+  // What the epipolar motion carries from frame to frame (its warm start, the roll and its rate,
+  // whether it has registered a frame against the reference).
+  struct MotionState {
+    std::optional<Eigen::Isometry3d> last_epipolar_unit;
+    std::optional<double> last_roll_rad;
+    int64_t last_roll_index = 0;
+    double roll_rate_rad = 0.0;
+    bool epipolar_registered = false;
+  };
+  MotionState SaveMotionState() const;
+  void RestoreMotionState(const MotionState& state);
+  void RefineFlowByRoll(const cv::Mat& gray, FlowField* flow, FoldMatches* matches, FrameMotion* motion,
+                        FrameResult* result);
   void AssignLabels(const FlowField& flow, FrameResult* result);
   FoldMatches MatchFolds(const FrameResult& result, const FlowField& flow) const;
   // The motion and its uncertainty on the epipolar grid.
@@ -223,6 +248,10 @@ class BamReconstructor : public Reconstructor {
   std::optional<double> last_roll_rad_;
   int64_t last_roll_index_ = 0;
   double roll_rate_rad_ = 0.0;
+  // The roll (rad) the last flow's target was turned back by (0: not turned), and whether a
+  // refinement pass (BamOptions::flow_refine_passes) has been kept against this reference.
+  double flow_turn_rad_ = 0.0;
+  bool roll_refined_ = false;
   // A frame has been registered by the epipolar motion against the current reference.
   bool epipolar_registered_ = false;
   // The frame whose epipolar RANSAC against the current reference last failed, and why
@@ -327,6 +356,7 @@ absl::StatusOr<FrameResult> BamReconstructor::ProcessFrame(const FrameInput& fra
     motion = EstimateFrameMotion(matches, *flow);
     r.timings.push_back({"motion", motion_timer.ms()});
   }
+  RefineFlowByRoll(folds->gray, &*flow, &matches, &motion, &r);
   r.motion_source = motion.source;
   r.epipolar_failure = motion.epipolar_failure;
   r.registration_failure = motion.registration_failure;
@@ -361,19 +391,71 @@ void BamReconstructor::RetreatReference() {
 }
 
 // Eq. 8-9: the flow from the reference, started from the previous frame's flow from it.
-absl::StatusOr<FlowField> BamReconstructor::FlowFromReference(const cv::Mat& gray, FrameResult* result) {
+absl::StatusOr<FlowField> BamReconstructor::FlowFromReference(const cv::Mat& gray, FrameResult* result,
+                                                              std::optional<double> turn_roll_rad) {
   const StageTimer timer;
-  std::optional<ImageTurn> turn;
-  if (options_.flow_turned_by_last_roll && last_roll_rad_) {
-    // A roll phi turns the reference's pixels by -phi in the target.
+  if (!turn_roll_rad && options_.flow_turned_by_last_roll && last_roll_rad_) {
     const double roll_rad = *last_roll_rad_ + roll_rate_rad_ * static_cast<double>(result->index - last_roll_index_);
     const double floor_rad = options_.flow_turn_floor_deg * M_PI / 180.0;
-    if (std::abs(roll_rad) >= floor_rad) turn = ImageTurn{-roll_rad, Eigen::Vector2d(camera_.cx_px(), camera_.cy_px())};
+    if (std::abs(roll_rad) >= floor_rad || roll_refined_) turn_roll_rad = roll_rad;
   }
+  std::optional<ImageTurn> turn;
+  // A roll phi turns the reference's pixels by -phi in the target.
+  if (turn_roll_rad) turn = ImageTurn{-*turn_roll_rad, Eigen::Vector2d(camera_.cx_px(), camera_.cy_px())};
   auto flow = ComputeFlowField(reference_gray_, gray, options_.flow, last_flow_, &flow_workspace_, turn);
   result->timings.push_back({"flow", timer.ms()});
-  if (flow.ok()) last_flow_ = *flow;
+  if (flow.ok()) {
+    last_flow_ = *flow;
+    flow_turn_rad_ = turn_roll_rad.value_or(0.0);
+  }
   return flow;
+}
+
+BamReconstructor::MotionState BamReconstructor::SaveMotionState() const {
+  return MotionState{last_epipolar_unit_, last_roll_rad_, last_roll_index_, roll_rate_rad_, epipolar_registered_};
+}
+
+void BamReconstructor::RestoreMotionState(const MotionState& state) {
+  last_epipolar_unit_ = state.last_epipolar_unit;
+  last_roll_rad_ = state.last_roll_rad;
+  last_roll_index_ = state.last_roll_index;
+  roll_rate_rad_ = state.roll_rate_rad;
+  epipolar_registered_ = state.epipolar_registered;
+}
+
+void BamReconstructor::RefineFlowByRoll(const cv::Mat& gray, FlowField* flow, FoldMatches* matches,
+                                        FrameMotion* motion, FrameResult* result) {
+  const double min_roll_rad = options_.flow_refine_min_roll_deg * M_PI / 180.0;
+  const double min_change_rad = options_.flow_refine_min_change_deg * M_PI / 180.0;
+  for (int pass = 0; pass < options_.flow_refine_passes; ++pass) {
+    if (!motion->estimate || motion->source != MotionSource::kEpipolar) return;
+    const MotionEstimate& estimate = *motion->estimate;
+    const double roll_rad = TwistAboutZRad(estimate.ref_from_target.rotation());
+    if (std::abs(roll_rad) < min_roll_rad || std::abs(roll_rad - flow_turn_rad_) < min_change_rad) return;
+    if (estimate.inliers < options_.flow_refine_min_inlier_fraction * std::max(1, estimate.correspondences)) return;
+    const MotionState kept = SaveMotionState();
+    const FlowField kept_flow = last_flow_;
+    const double kept_turn_rad = flow_turn_rad_;
+    auto turned = FlowFromReference(gray, result, roll_rad);
+    if (!turned.ok()) return;  // the same images gave a flow once: kept as it was
+    result->timings.back().stage = "flow_refine";
+    const StageTimer timer;
+    // The pass refines from the last pass's motion (the epipolar warm start); the roll rate stays
+    // as the frame's first estimate measured it.
+    FoldMatches turned_matches = MatchFolds(*result, *turned);
+    FrameMotion turned_motion = EstimateFrameMotion(turned_matches, *turned, /*ransac=*/false);
+    result->timings.push_back({"motion_refine", timer.ms()});
+    if (!turned_motion.estimate || turned_motion.source != MotionSource::kEpipolar) {
+      RestoreMotionState(kept);
+      last_flow_ = kept_flow;
+      flow_turn_rad_ = kept_turn_rad;
+      return;
+    }
+    *flow = *std::move(turned);
+    *matches = std::move(turned_matches);
+    *motion = std::move(turned_motion);
+    roll_refined_ = true;
+  }
 }
 
 void BamReconstructor::AssignLabels(const FlowField& flow, FrameResult* result) {
@@ -733,6 +815,7 @@ void BamReconstructor::MakeReference(const FrameFolds& folds, FrameResult* r) {
   last_epipolar_unit_.reset();
   last_roll_rad_ = 0.0;
   last_roll_index_ = r->index;
+  roll_refined_ = false;
   epipolar_registered_ = false;
   ransac_failed_index_.reset();
   last_flow_ = FlowField();

@@ -79,6 +79,23 @@ struct BamOptions {
   // turn the next flow far: the sets here roll at most 0.5 deg per frame.
   bool flow_turn_roll_rate = true;
   double flow_turn_max_rate_deg = 10.0;
+  // The flow computed again within the frame, against the target turned back by the roll that
+  // the frame's own epipolar motion found: the flow catches about half of a roll on a smooth
+  // wall (the shading of a tube turns with the capsule's light; only the texture moves), so a
+  // reference whose roll stays below flow_turn_floor_deg kept about half of it (the held-out
+  // small-bowel pass, whose references switch every frame or two: 0.17 of 0.28 deg, 0.30 of
+  // 0.65, 0.12 of 0.42). At most flow_refine_passes passes (>= 0; 0 = off), each while the
+  // epipolar motion's roll against the reference is at least flow_refine_min_roll_deg (deg,
+  // >= 0) and differs from the turn that its flow was computed under by at least
+  // flow_refine_min_change_deg (deg, >= 0), and at least flow_refine_min_inlier_fraction of the
+  // grid rays agree with it ([0, 1]: a flow that mostly disagrees with one rigid motion, as
+  // SimCol3D's frame 6 does at 0.12, is not turned further by its own reading). A pass whose
+  // turned flow gives no epipolar motion leaves the frame as it was. Once a pass has been kept,
+  // the reference's later frames are turned by the carried roll below flow_turn_floor_deg too.
+  int flow_refine_passes = 2;
+  double flow_refine_min_roll_deg = 0.5;
+  double flow_refine_min_change_deg = 0.2;
+  double flow_refine_min_inlier_fraction = 0.25;
   // Where the optical flow gives the rotation but no epipolar motion (too few contour points for
   // the translation's length, or too little parallax for its direction: then the rotation that
   // turns the grid's target rays onto the reference rays), the 3D-3D Omega (Eq. 10-11) poses the

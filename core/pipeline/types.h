@@ -97,7 +97,7 @@ struct FoldContour {
 };
 
 struct StageTiming {
-  std::string stage;  // "lumen", "contours", "depth", "flow", "registry", "motion", ...
+  std::string stage;  // "lumen", "contours", "depth", "flow", "registry", "motion", "flow_refine", ...
   double ms = 0.0;
 };
 

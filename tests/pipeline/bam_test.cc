@@ -44,6 +44,20 @@ TEST(BamOptions, ValidateRejectsBadReferenceRules) {
   BamOptions rate;
   rate.flow_turn_max_rate_deg = -1.0;
   EXPECT_FALSE(rate.Validate().ok());
+  BamOptions passes;
+  passes.flow_refine_passes = -1;
+  EXPECT_FALSE(passes.Validate().ok());
+  BamOptions refine_roll;
+  refine_roll.flow_refine_min_roll_deg = -0.1;
+  EXPECT_FALSE(refine_roll.Validate().ok());
+  BamOptions refine_change;
+  refine_change.flow_refine_min_change_deg = -0.1;
+  EXPECT_FALSE(refine_change.Validate().ok());
+  for (const double fraction : {-0.1, 1.1}) {
+    BamOptions inliers;
+    inliers.flow_refine_min_inlier_fraction = fraction;
+    EXPECT_FALSE(inliers.Validate().ok()) << fraction;
+  }
 }
 
 TEST_F(PhantomSessionTest, BamRegistersEveryFrameAndMeasuresFoldsAndMotion) {
@@ -420,7 +434,8 @@ TEST_F(FastPhantomTest, TravelDistanceFollowsThePass) {
 // the roll since each reference came out at half (4.0 deg; rotation error 4.4 deg, translation
 // 12.5 %); with the flow computed against the target turned back by the previous frame's roll
 // (BamOptions::flow_turned_by_last_roll, flow_turn_roll_rate) the roll is followed: 7.2 deg,
-// error 0.8 deg, translation 3.9 %.
+// error 0.8 deg, translation 3.9 %; with the flow turned again within the frame
+// (flow_refine_passes) 7.35 deg, error 0.65 deg, translation 4.5 %.
 TEST(RollingPhantom, TheRollIsFollowed) {
   synth::TrajectoryOptions to;
   to.motion = "custom";
@@ -437,6 +452,36 @@ TEST(RollingPhantom, TheRollIsFollowed) {
               report->motion.translation_error_pct.value_or(-1.0));
   EXPECT_GT(report->motion.r_est_deg.z(), 0.65 * report->motion.r_gt_deg.z());
   EXPECT_LT(report->motion.rotation_error_deg, 3.0);
+}
+
+// Issue 14 item 2, a slow roll: 10 mm forward with a 1.6 deg roll over 20 frames, below
+// BamOptions::flow_turn_floor_deg for most of the reference's life. The flow alone catches a
+// quarter of it (0.41 deg; rotation error 1.31 deg, translation 7.2 %); with the flow computed
+// again against the target turned by the frame's own roll (BamOptions::flow_refine_passes) the
+// roll is followed: 1.08 deg, error 0.55 deg, translation 2.9 %.
+TEST(RollingPhantom, ASlowRollIsFollowedByTheTurnedFlow) {
+  synth::TrajectoryOptions to;
+  to.motion = "custom";
+  to.num_frames = 20;
+  to.translation_mm = Eigen::Vector3d(0.0, 0.0, 10.0);
+  to.rotation_deg = Eigen::Vector3d(0.0, 0.0, 1.6);
+  BamOptions one_flow;
+  one_flow.flow_refine_passes = 0;
+  const BamOptions turned;
+  auto without = pipeline_test::RunBamOnPhantom(to, 4100, "phantom-slow-roll", &one_flow);
+  auto with = pipeline_test::RunBamOnPhantom(to, 4100, "phantom-slow-roll", &turned);
+  ASSERT_TRUE(without.ok()) << without.status();
+  ASSERT_TRUE(with.ok()) << with.status();
+  EXPECT_EQ(with->posed, to.num_frames);
+  const eval::MotionMetrics& one = without->report.motion;
+  const eval::MotionMetrics& two = with->report.motion;
+  ASSERT_TRUE(one.available);
+  ASSERT_TRUE(two.available);
+  std::printf("slow roll: roll %.2f (one flow) and %.2f (turned flow) of %.2f deg, rotation error %.2f and %.2f deg\n",
+              one.r_est_deg.z(), two.r_est_deg.z(), two.r_gt_deg.z(), one.rotation_error_deg, two.rotation_error_deg);
+  EXPECT_GT(two.r_est_deg.z(), 0.6 * two.r_gt_deg.z());
+  EXPECT_LT(two.rotation_error_deg, 0.8);
+  EXPECT_LT(two.rotation_error_deg, one.rotation_error_deg);
 }
 
 // Issue 15: a pass forward and back through the same folds (120 mm forward and back over 400
@@ -468,9 +513,10 @@ TEST(LongPhantomPass, TheModelHoldsEachFoldOnceAfterAPassForwardAndBack) {
   }
   // The folds nearest the start (GT folds 0-2) go out of view behind the capsule on the way in
   // and come back into view on the way out: each is held by one ring, which spans the pass.
-  // Measured: GT folds 0-2 each one ring of frames 0-399; of the 10 GT folds seen, 7 held
-  // once, 3 not held (the far folds, 0.2-1 px from a neighbour's ring: issue 13's recall); 8
-  // rings, one matching none. With a fold's sample densest in its last views (before
+  // Measured: GT folds 0-2 each one ring of frames 0-399; of the 10 GT folds seen, 9 held
+  // once, 1 not held (a far fold, 0.2-1 px from a neighbour's ring: issue 13's recall); 9
+  // rings, none matching no fold (with one flow per frame, BamOptions::flow_refine_passes 0:
+  // 7 held once, 3 not held, 8 rings, one matching none). With a fold's sample densest in its last views (before
   // FoldMap's even stride) 5 were held once, one by two rings observed together, 4 not held.
   // Without the test of a label found again against the last views of the one lost just
   // before it, GT fold 7 is held by two rings, of frames 105-271 and 277-287. Without the

@@ -75,19 +75,20 @@ inline eval::Reconstruction ReconstructionOf(const ReconstructionModel& model) {
   return out;
 }
 
-// bam (default options) over a rendered phantom trajectory, scored by core/eval: the model, the
-// report, and how many frames were posed. name: the sequence's name in the report.
+// bam (default options, or *bam) over a rendered phantom trajectory, scored by core/eval: the
+// model, the report, and how many frames were posed. name: the sequence's name in the report.
 struct PhantomRun {
   ReconstructionModel model;
   eval::EvalReport report;
   int posed = 0;
 };
 inline absl::StatusOr<PhantomRun> RunBamOnPhantom(const synth::TrajectoryOptions& to, int frame_seed_base,
-                                                  const std::string& name) {
+                                                  const std::string& name, const BamOptions* bam = nullptr) {
   auto phantom = RenderPhantom(to, frame_seed_base);
   if (!phantom.ok()) return phantom.status();
   const io::Sequence seq = SequenceOf(*phantom, name);
-  auto rec = MakeReconstructor("bam", seq.camera, LightCalibration{}, PipelineOptions{});
+  auto rec = bam != nullptr ? MakeBamReconstructor(seq.camera, LightCalibration{}, *bam)
+                            : MakeReconstructor("bam", seq.camera, LightCalibration{}, PipelineOptions{});
   if (!rec.ok()) return rec.status();
   PhantomRun run;
   for (size_t i = 0; i < phantom->frames.size(); ++i) {
