@@ -157,11 +157,12 @@ class BamReconstructor : public Reconstructor {
   // frames, BamOptions::flow_turned_by_last_roll).
   absl::StatusOr<FlowField> FlowFromReference(const cv::Mat& gray, FrameResult* result,
                                               std::optional<double> turn_roll_rad = std::nullopt);
-  // BamOptions::flow_refine_passes: the flow against the target turned by the motion's own roll,
-  // and the frame's matches and motion from it, while the options ask for another pass.
-  // What the epipolar motion carries from frame to frame (its warm start, the roll and its rate,
-  // whether it has registered a frame against the reference).
+  // What the flow and the epipolar motion carry from frame to frame (the flow's start and turn,
+  // the motion's warm start, the roll and its rate, whether a frame has been registered against
+  // the reference): a refinement pass that is not kept restores it.
   struct MotionState {
+    FlowField last_flow;
+    double flow_turn_rad = 0.0;
     std::optional<Eigen::Isometry3d> last_epipolar_unit;
     std::optional<double> last_roll_rad;
     int64_t last_roll_index = 0;
@@ -170,6 +171,8 @@ class BamReconstructor : public Reconstructor {
   };
   MotionState SaveMotionState() const;
   void RestoreMotionState(const MotionState& state);
+  // BamOptions::flow_refine_passes: the flow against the target turned by the motion's own roll,
+  // and the frame's matches and motion from it, while the options ask for another pass.
   void RefineFlowByRoll(const cv::Mat& gray, FlowField* flow, FoldMatches* matches, FrameMotion* motion,
                         FrameResult* result);
   void AssignLabels(const FlowField& flow, FrameResult* result);
@@ -412,10 +415,13 @@ absl::StatusOr<FlowField> BamReconstructor::FlowFromReference(const cv::Mat& gra
 }
 
 BamReconstructor::MotionState BamReconstructor::SaveMotionState() const {
-  return MotionState{last_epipolar_unit_, last_roll_rad_, last_roll_index_, roll_rate_rad_, epipolar_registered_};
+  return MotionState{last_flow_, flow_turn_rad_, last_epipolar_unit_, last_roll_rad_,
+                     last_roll_index_, roll_rate_rad_, epipolar_registered_};
 }
 
 void BamReconstructor::RestoreMotionState(const MotionState& state) {
+  last_flow_ = state.last_flow;
+  flow_turn_rad_ = state.flow_turn_rad;
   last_epipolar_unit_ = state.last_epipolar_unit;
   last_roll_rad_ = state.last_roll_rad;
   last_roll_index_ = state.last_roll_index;
@@ -434,8 +440,6 @@ void BamReconstructor::RefineFlowByRoll(const cv::Mat& gray, FlowField* flow, Fo
     if (std::abs(roll_rad) < min_roll_rad || std::abs(roll_rad - flow_turn_rad_) < min_change_rad) return;
     if (estimate.inliers < options_.flow_refine_min_inlier_fraction * std::max(1, estimate.correspondences)) return;
     const MotionState kept = SaveMotionState();
-    const FlowField kept_flow = last_flow_;
-    const double kept_turn_rad = flow_turn_rad_;
     auto turned = FlowFromReference(gray, result, roll_rad);
     if (!turned.ok()) return;  // the same images gave a flow once: kept as it was
     result->timings.back().stage = "flow_refine";
@@ -447,8 +451,6 @@ void BamReconstructor::RefineFlowByRoll(const cv::Mat& gray, FlowField* flow, Fo
     result->timings.push_back({"motion_refine", timer.ms()});
     if (!turned_motion.estimate || turned_motion.source != MotionSource::kEpipolar) {
       RestoreMotionState(kept);
-      last_flow_ = kept_flow;
-      flow_turn_rad_ = kept_turn_rad;
       return;
     }
     *flow = *std::move(turned);
