@@ -89,12 +89,6 @@ struct FlowRay {
   Eigen::Vector3d ref_mm, ref_ray, target_ray;
 };
 
-// The fraction of the grid rays (MotionEstimate::correspondences of an epipolar motion) that are
-// inliers of the motion.
-double InlierFraction(const MotionEstimate& estimate) {
-  return static_cast<double>(estimate.inliers) / std::max(1, estimate.correspondences);
-}
-
 // A frame's motion against the reference and why it is what it is.
 struct FrameMotion {
   std::optional<MotionEstimate> estimate;
@@ -444,7 +438,7 @@ void BamReconstructor::RefineFlowByRoll(const cv::Mat& gray, FlowField* flow, Fo
     const MotionEstimate& estimate = *motion->estimate;
     const double roll_rad = TwistAboutZRad(estimate.ref_from_target.rotation());
     if (std::abs(roll_rad) < min_roll_rad || std::abs(roll_rad - flow_turn_rad_) < min_change_rad) return;
-    if (InlierFraction(estimate) < options_.flow_refine_min_inlier_fraction) return;
+    if (estimate.inliers < options_.flow_refine_min_inlier_fraction * std::max(1, estimate.correspondences)) return;
     const MotionState kept = SaveMotionState();
     auto turned = FlowFromReference(gray, result, roll_rad);
     if (!turned.ok()) return;  // the same images gave a flow once: kept as it was
@@ -455,8 +449,7 @@ void BamReconstructor::RefineFlowByRoll(const cv::Mat& gray, FlowField* flow, Fo
     FoldMatches turned_matches = MatchFolds(*result, *turned);
     FrameMotion turned_motion = EstimateFrameMotion(turned_matches, *turned, /*ransac=*/false);
     result->timings.push_back({"motion_refine", timer.ms()});
-    if (!turned_motion.estimate || turned_motion.source != MotionSource::kEpipolar ||
-        InlierFraction(*turned_motion.estimate) < InlierFraction(estimate)) {
+    if (!turned_motion.estimate || turned_motion.source != MotionSource::kEpipolar) {
       RestoreMotionState(kept);
       return;
     }

@@ -90,9 +90,7 @@ struct BamOptions {
   // flow_refine_min_change_deg (deg, >= 0), and at least flow_refine_min_inlier_fraction of the
   // grid rays agree with it ([0, 1]: a flow that mostly disagrees with one rigid motion, as
   // SimCol3D's frame 6 does at 0.12, is not turned further by its own reading). A pass whose
-  // turned flow gives no epipolar motion, or one with fewer of the grid rays among its inliers
-  // (as a fraction) than the flow it would replace has, leaves the frame as it was: a turn that
-  // the flow fits worse is not the frame's roll. Once a pass has been kept,
+  // turned flow gives no epipolar motion leaves the frame as it was. Once a pass has been kept,
   // the reference's later frames are turned by the carried roll below flow_turn_floor_deg too.
   int flow_refine_passes = 2;
   double flow_refine_min_roll_deg = 0.5;

@@ -87,11 +87,10 @@ TEST(SharedSets, BamOnBlenderRollFindsTheLumenFoldsAndMotion) {
   EXPECT_GE(f.fold_recall_matched, 3);   // of 5 within 150 mm
   EXPECT_EQ(f.fold_precision_matched, f.fold_precision_rings);  // 4 of 4 rings (3 of 4 before
                                                                  // the level-set spill test)
-  // Reaches 0.28 (1.05 before the flow was computed against the target turned back by the
-  // predicted roll, the roll half lost; 0.34 with every turned flow of the frame's own roll kept;
-  // the paper's detector: 1.45). The last frame's error moves by +-0.3 deg with such changes
-  // (0.19 with the turn but no roll rate) while the mean over the frames of the error since
-  // frame 0 stays at 0.31 deg (0.34 with every turned flow kept, 0.61 before the turn).
+  // Reaches 0.45 (1.05 before the flow was computed against the target turned back by the
+  // predicted roll, the roll half lost; the paper's detector: 1.45). The last frame's error moves
+  // by +-0.3 deg with such changes (0.19 with the turn but no roll rate) while the mean over the
+  // frames of the error since frame 0 stays at 0.34 deg (0.61 before the turn).
   EXPECT_LT(report->motion.rotation_error_deg, 0.6);
   ASSERT_TRUE(report->trajectory.ate_sim3.has_value());
   EXPECT_LT(report->trajectory.ate_sim3->rmse_mm, 0.15);  // reaches 0.125 (0.11 before the turn)
