@@ -10,7 +10,9 @@
 # near_light, --light ignore): lumen found / right, posed, fold recall / precision, the four
 # errors and the frame times (evaluation.md, "Front end and coverage").
 # Environment: SIZES="320 960", MOTIONS="1 2 3 4", PIPELINES="bam single-frame",
-# DEPTHS="near_light paper" narrow the matrix.
+# DEPTHS="near_light paper" narrow the matrix. HELD_OUT=DIR adds to the generality table every
+# sequence in DIR (renders of tests/data/scenes/*.json, made outside the repository), named
+# "held:NAME": the scenes a change was not developed on.
 set -euo pipefail
 ROOT="$(cd "$(dirname "$0")/.." && pwd)"
 BUILD="${1:-$ROOT/build}"
@@ -114,6 +116,14 @@ for sdir in "$BLENDER"/*/ "$DATA"/*/; do
   for pipe in $PIPELINES; do row "$sdir" "$pipe" near_light; done
   generality+=("$name ${sdir%/}")
 done
+
+# Held-out renders (HELD_OUT): the generality table's configuration only.
+if [[ -n "${HELD_OUT:-}" ]]; then
+  for sdir in "$HELD_OUT"/*/; do
+    [[ -f "$sdir/camera.yaml" ]] || continue
+    generality+=("held:$(basename "$sdir") ${sdir%/}")
+  done
+fi
 
 # The generality table: every set in one configuration (bam, near_light, as above), run here
 # when the matrix above left it out.
