@@ -4,8 +4,10 @@
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
+#include <functional>
 #include <map>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <gtest/gtest.h>
@@ -27,36 +29,25 @@ using pipeline_test::RenderPhantom;
 
 TEST(BamOptions, ValidateRejectsBadReferenceRules) {
   EXPECT_TRUE(BamOptions().Validate().ok());
-  BamOptions folds;
-  folds.min_reference_folds = 0;
-  EXPECT_FALSE(folds.Validate().ok());
-  BamOptions lost;
-  lost.relocalise_after_lost_frames = 0;
-  EXPECT_FALSE(lost.Validate().ok());
-  for (const double bound_deg : {0.0, -1.0, 181.0}) {
-    BamOptions disagreement;
-    disagreement.max_registration_disagreement_deg = bound_deg;
-    EXPECT_FALSE(disagreement.Validate().ok()) << bound_deg;
-  }
-  BamOptions floor;
-  floor.flow_turn_floor_deg = -0.1;
-  EXPECT_FALSE(floor.Validate().ok());
-  BamOptions rate;
-  rate.flow_turn_max_rate_deg = -1.0;
-  EXPECT_FALSE(rate.Validate().ok());
-  BamOptions passes;
-  passes.flow_refine_passes = -1;
-  EXPECT_FALSE(passes.Validate().ok());
-  BamOptions refine_roll;
-  refine_roll.flow_refine_min_roll_deg = -0.1;
-  EXPECT_FALSE(refine_roll.Validate().ok());
-  BamOptions refine_change;
-  refine_change.flow_refine_min_change_deg = -0.1;
-  EXPECT_FALSE(refine_change.Validate().ok());
-  for (const double fraction : {-0.1, 1.1}) {
-    BamOptions inliers;
-    inliers.flow_refine_min_inlier_fraction = fraction;
-    EXPECT_FALSE(inliers.Validate().ok()) << fraction;
+  // Each case: one option out of its range, the rest at their defaults.
+  const std::vector<std::pair<std::string, std::function<void(BamOptions*)>>> bad = {
+      {"min_reference_folds 0", [](BamOptions* o) { o->min_reference_folds = 0; }},
+      {"relocalise_after_lost_frames 0", [](BamOptions* o) { o->relocalise_after_lost_frames = 0; }},
+      {"max_registration_disagreement_deg 0", [](BamOptions* o) { o->max_registration_disagreement_deg = 0.0; }},
+      {"max_registration_disagreement_deg -1", [](BamOptions* o) { o->max_registration_disagreement_deg = -1.0; }},
+      {"max_registration_disagreement_deg 181", [](BamOptions* o) { o->max_registration_disagreement_deg = 181.0; }},
+      {"flow_turn_floor_deg -0.1", [](BamOptions* o) { o->flow_turn_floor_deg = -0.1; }},
+      {"flow_turn_max_rate_deg -1", [](BamOptions* o) { o->flow_turn_max_rate_deg = -1.0; }},
+      {"flow_refine_passes -1", [](BamOptions* o) { o->flow_refine_passes = -1; }},
+      {"flow_refine_min_roll_deg -0.1", [](BamOptions* o) { o->flow_refine_min_roll_deg = -0.1; }},
+      {"flow_refine_min_change_deg -0.1", [](BamOptions* o) { o->flow_refine_min_change_deg = -0.1; }},
+      {"flow_refine_min_inlier_fraction -0.1", [](BamOptions* o) { o->flow_refine_min_inlier_fraction = -0.1; }},
+      {"flow_refine_min_inlier_fraction 1.1", [](BamOptions* o) { o->flow_refine_min_inlier_fraction = 1.1; }},
+  };
+  for (const auto& [name, set] : bad) {
+    BamOptions options;
+    set(&options);
+    EXPECT_FALSE(options.Validate().ok()) << name;
   }
 }
 
